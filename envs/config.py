@@ -1,0 +1,151 @@
+"""The validated Milk Factory game config and its named presets.
+
+Every number of SPEC section 1 is a field of :class:`GameConfig`; the presets are just
+field values. Validation happens once, at construction, so that the engine, the renderer
+and the three env faces can trust the config and a user gets one clear ``ValueError``
+naming the bad value and what is allowed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+COMM_MAPS = ("none", "holder", "separate")
+OBSERVATIONS = ("pixels", "grid")
+
+
+@dataclass(frozen=True)
+class GameConfig:
+    """One Milk Factory layout and how the agents see it."""
+
+    width: int = 5
+    """Tiles per row (columns of the belt and the floor)."""
+    height: int = 5
+    """Tile rows, the belt (row 0) included."""
+    n_pickup: int = 1
+    """Pick-up robots: carry bottles from the belt to a box; fail at random."""
+    n_mechanic: int = 1
+    """Mechanics: repair failed pick-up robots; never fail."""
+    n_bottles: int = 1
+    """Bottles on the belt; bottle j starts at column j."""
+    boxes: tuple[tuple[int, int], ...] = ((4, 2),)
+    """(row, col) of every box; boxes lie on the floor (rows 1..height-1) and do not block."""
+    milk_period: int = 3
+    """Bottles advance one column after every step whose number is a multiple of this."""
+    error_rate: float = 0.01
+    """Probability per step that a working pick-up robot fails (ER)."""
+    max_steps: int = 200
+    """Episode length; ending there is a truncation, not a terminal state."""
+    comm_map: str = "holder"
+    """Visual communication map: 'none' (A3C), 'holder' (one picture) or 'separate' (one per robot)."""
+    map_all: bool = False
+    """Map every robot; the default is the paper's condensed rule (pick-up robots only)."""
+    status_on_robots: bool = False
+    """Ablation: draw each robot's status into its own sprite (off: status is hidden)."""
+    observation: str = "pixels"
+    """'pixels' (grey 84x84 frames, the paper) or 'grid' (symbolic planes at grid resolution)."""
+    frame_size: int = 84
+    """Side of the square grey frame the network sees."""
+    frame_stack: int = 4
+    """How many of the latest pictures are stacked into one observation."""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "boxes", tuple(tuple(int(v) for v in box) for box in self.boxes))
+        _validate(self)
+
+    @property
+    def n_robots(self) -> int:
+        """Robots in index order: pick-up robots first, then mechanics."""
+        return self.n_pickup + self.n_mechanic
+
+    @property
+    def n_mapped(self) -> int:
+        """Robots shown on the communication map (the condensed rule maps pick-up robots only)."""
+        return self.n_robots if self.map_all else self.n_pickup
+
+    @property
+    def band_rows(self) -> int:
+        """Tile rows of the holder band below the grid (one slot per mapped robot, row-major)."""
+        return -(-self.n_mapped // self.width) if self.comm_map == "holder" else 0
+
+    @property
+    def agent_names(self) -> tuple[str, ...]:
+        """PettingZoo agent ids in robot index order."""
+        return tuple(f"pickup_{i}" for i in range(self.n_pickup)) + tuple(
+            f"mechanic_{i}" for i in range(self.n_mechanic)
+        )
+
+    def replace(self, **changes: Any) -> GameConfig:
+        """A copy with some fields changed, validated again."""
+        return dataclasses.replace(self, **changes)
+
+
+def _fail(name: str, value: Any, allowed: str) -> None:
+    raise ValueError(f"invalid {name}={value!r}: {allowed}")
+
+
+def _validate(cfg: GameConfig) -> None:
+    for name in ("width", "height", "n_pickup", "n_mechanic", "n_bottles", "milk_period", "max_steps",
+                 "frame_size", "frame_stack"):
+        value = getattr(cfg, name)
+        if isinstance(value, bool) or not isinstance(value, int):
+            _fail(name, value, "must be an integer")
+    if cfg.width < 1:
+        _fail("width", cfg.width, "must be >= 1")
+    if cfg.height < 2:
+        _fail("height", cfg.height, "must be >= 2 (row 0 is the belt, the floor needs a row)")
+    if cfg.n_pickup < 1:
+        _fail("n_pickup", cfg.n_pickup, "must be >= 1 (the game needs a pick-up robot)")
+    if cfg.n_mechanic < 0:
+        _fail("n_mechanic", cfg.n_mechanic, "must be >= 0")
+    floor_tiles = cfg.width * (cfg.height - 1)
+    if cfg.n_robots > floor_tiles:
+        _fail("robots", cfg.n_robots, f"at most {floor_tiles} (the floor tiles of a {cfg.width}x{cfg.height} grid)")
+    if not 1 <= cfg.n_bottles <= cfg.width:
+        _fail("n_bottles", cfg.n_bottles, f"must be in 1..{cfg.width} (bottle j starts at column j)")
+    if len(cfg.boxes) < 1:
+        _fail("boxes", cfg.boxes, "at least one box is needed")
+    for box in cfg.boxes:
+        if len(box) != 2 or not (1 <= box[0] < cfg.height and 0 <= box[1] < cfg.width):
+            _fail("box", box, f"must be a (row, col) on the floor: row in 1..{cfg.height - 1}, col in 0..{cfg.width - 1}")
+    if len(set(cfg.boxes)) != len(cfg.boxes):
+        _fail("boxes", cfg.boxes, "box positions must be distinct")
+    if cfg.milk_period < 1:
+        _fail("milk_period", cfg.milk_period, "must be >= 1")
+    if not isinstance(cfg.error_rate, int | float) or not 0.0 <= float(cfg.error_rate) <= 1.0:
+        _fail("error_rate", cfg.error_rate, "must be a probability in [0, 1]")
+    if cfg.max_steps < 1:
+        _fail("max_steps", cfg.max_steps, "must be >= 1")
+    if cfg.comm_map not in COMM_MAPS:
+        _fail("comm_map", cfg.comm_map, f"allowed: {', '.join(COMM_MAPS)}")
+    if cfg.observation not in OBSERVATIONS:
+        _fail("observation", cfg.observation, f"allowed: {', '.join(OBSERVATIONS)}")
+    min_side = 4 * (cfg.height + cfg.band_rows)
+    if cfg.frame_size < max(min_side, 4 * cfg.width):
+        _fail("frame_size", cfg.frame_size, f"must be >= {max(min_side, 4 * cfg.width)} (4 px per tile)")
+    if cfg.frame_stack < 1:
+        _fail("frame_stack", cfg.frame_stack, "must be >= 1")
+
+
+PRESETS: dict[str, dict[str, Any]] = {
+    "two-agent": dict(n_pickup=1, n_mechanic=1, n_bottles=1, boxes=((4, 2),)),
+    "three-agent": dict(n_pickup=2, n_mechanic=1, n_bottles=2, boxes=((4, 0), (4, 4))),
+}
+
+
+def make_config(preset: str | None = "two-agent", **overrides: Any) -> GameConfig:
+    """The config of a named preset with some fields overridden (``preset=None``: the defaults)."""
+    if preset is not None and preset not in PRESETS:
+        _fail("preset", preset, f"allowed: {', '.join(PRESETS)}")
+    fields = {f.name for f in dataclasses.fields(GameConfig)}
+    unknown = sorted(set(overrides) - fields)
+    if unknown:
+        _fail("option", unknown[0], f"allowed: {', '.join(sorted(fields))}")
+    values: dict[str, Any] = dict(PRESETS[preset]) if preset is not None else {}
+    values.update(overrides)
+    return GameConfig(**values)
+
+
+__all__ = ["COMM_MAPS", "OBSERVATIONS", "GameConfig", "PRESETS", "make_config"]

@@ -1,0 +1,200 @@
+"""The rules of Milk Factory (SPEC section 1), for a batch of games at once.
+
+This is the one place where the game's rules live. The Gymnasium env is a batch of one,
+the PettingZoo env wraps that, and the vector env is a batch of many: all three call
+:meth:`MilkFactoryEngine.step`, so they cannot drift apart.
+
+The hot path loops over robots (a handful), never over games: every rule is a numpy
+operation on arrays whose first axis is the game.
+
+Randomness: each game owns one ``numpy.random.Generator`` (Gymnasium's ``np_random``),
+used for the start positions. Failures come from a second generator that is seeded
+from the first whenever the game is seeded; its uniforms are drawn in blocks of
+:data:`FAILURE_BLOCK` steps, so a batch of games does not pay one generator call per
+game per step. Blocks do not change the stream (``Generator.random`` draws one 64-bit
+word per double), so a game gives the same episode alone or inside a batch.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from envs.config import GameConfig
+
+LEFT, RIGHT, UP, DOWN, ACT = range(5)
+ACTION_NAMES = ("left", "right", "up", "down", "act")
+ACTION_DELTAS = np.array([[0, -1], [0, 1], [-1, 0], [1, 0], [0, 0]], dtype=np.int64)
+
+IDLE, BUSY, FAILED = range(3)
+STATUS_NAMES = ("idle", "busy", "failed")
+
+REWARD = 10.0
+FAILURE_BLOCK = 256
+
+
+class MilkFactoryEngine:
+    """The state of ``num_games`` Milk Factory games and the step function that advances them.
+
+    State arrays (first axis: the game):
+        ``pos`` (G, N, 2) robot (row, col), pick-up robots first;
+        ``carrying`` and ``failed`` (G, P) per pick-up robot;
+        ``bottles`` (G, K) column of each bottle (-1: picked, ``width``: just past the edge);
+        ``t`` (G,) steps taken in the episode; ``score`` (G,) team reward so far.
+    """
+
+    def __init__(self, config: GameConfig, num_games: int = 1) -> None:
+        if num_games < 1:
+            raise ValueError(f"invalid num_games={num_games!r}: must be >= 1")
+        self.config = config
+        self.num_games = num_games
+        c = config
+        self.pos = np.zeros((num_games, c.n_robots, 2), dtype=np.int64)
+        self.carrying = np.zeros((num_games, c.n_pickup), dtype=bool)
+        self.failed = np.zeros((num_games, c.n_pickup), dtype=bool)
+        self.bottles = np.zeros((num_games, c.n_bottles), dtype=np.int64)
+        self.t = np.zeros(num_games, dtype=np.int64)
+        self.score = np.zeros(num_games, dtype=np.float64)
+        self.is_box = np.zeros((c.height, c.width), dtype=bool)
+        for row, col in c.boxes:
+            self.is_box[row, col] = True
+        self.floor_tiles = np.arange(c.width, c.width * c.height)  # flat indices of rows 1..H-1
+        self._rngs: list[np.random.Generator | None] = [None] * num_games
+        self._failure_rngs: list[np.random.Generator | None] = [None] * num_games
+        self._failure_buf = np.zeros((num_games, FAILURE_BLOCK, c.n_pickup))
+        self._failure_cursor = np.full(num_games, FAILURE_BLOCK, dtype=np.int64)
+        self._games = np.arange(num_games)
+
+    # -- episodes -------------------------------------------------------------------------
+
+    def seed_game(self, game: int, rng: np.random.Generator) -> None:
+        """Give a game its generator (Gymnasium's ``np_random``) and derive its failure stream."""
+        self._rngs[game] = rng
+        self._failure_rngs[game] = np.random.Generator(np.random.PCG64(int(rng.integers(2**63 - 1))))
+        self._failure_cursor[game] = FAILURE_BLOCK
+
+    def reset_game(self, game: int) -> None:
+        """Start a new episode: robots on distinct random floor tiles, bottle j at column j."""
+        rng = self._rngs[game]
+        if rng is None:
+            raise RuntimeError(f"game {game} has no generator: call seed_game first")
+        c = self.config
+        tiles = rng.choice(self.floor_tiles, size=c.n_robots, replace=False)
+        self.pos[game, :, 0] = tiles // c.width
+        self.pos[game, :, 1] = tiles % c.width
+        self.carrying[game] = False
+        self.failed[game] = False
+        self.bottles[game] = np.arange(c.n_bottles)
+        self.t[game] = 0
+        self.score[game] = 0.0
+
+    # -- the rules ------------------------------------------------------------------------
+
+    def step(self, actions: np.ndarray, active: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Advance the games one step; return per-robot rewards (G, N) and ``truncated`` (G,).
+
+        Order (SPEC): robots act in index order, each seeing the positions that earlier
+        robots already took -> bottles advance -> failures are drawn -> the step counter grows.
+        Games outside ``active`` (a (G,) mask) are left exactly as they are, their random
+        streams included.
+        """
+        c = self.config
+        actions = np.asarray(actions, dtype=np.int64).reshape(self.num_games, c.n_robots)
+        rewards = np.zeros((self.num_games, c.n_robots), dtype=np.float32)
+        everyone = np.ones(self.num_games, dtype=bool)
+        active = everyone if active is None else np.asarray(active, dtype=bool)
+        for robot in range(c.n_robots):
+            action = actions[:, robot]
+            working = active & ~self.failed[:, robot] if robot < c.n_pickup else active
+            self._move(robot, working & (action != ACT), action)
+            acting = working & (action == ACT)
+            if acting.any():
+                if robot < c.n_pickup:
+                    rewards[:, robot] += self._pick_or_drop(robot, acting)
+                else:
+                    rewards[:, robot] += self._repair(robot, acting)
+        self._advance_bottles(active)
+        self.failed |= (self._failure_uniforms(active) < c.error_rate) & active[:, None]
+        self.t += active
+        self.score += rewards.sum(axis=1)
+        return rewards, (self.t >= c.max_steps) & active
+
+    def _move(self, robot: int, moving: np.ndarray, action: np.ndarray) -> None:
+        """Moves into an edge, into the belt row or onto another robot's tile do nothing."""
+        if not moving.any():
+            return
+        c = self.config
+        target = self.pos[:, robot] + ACTION_DELTAS[action]
+        row, col = target[:, 0], target[:, 1]
+        ok = moving & (row >= 1) & (row < c.height) & (col >= 0) & (col < c.width)
+        taken = ((self.pos[:, :, 0] == row[:, None]) & (self.pos[:, :, 1] == col[:, None])).any(axis=1)
+        ok &= ~taken
+        self.pos[ok, robot] = target[ok]
+
+    def _pick_or_drop(self, robot: int, acting: np.ndarray) -> np.ndarray:
+        """Pick from row 1 directly below a bottle (empty-handed), or drop on a box (carrying)."""
+        row, col = self.pos[:, robot, 0], self.pos[:, robot, 1]
+        carrying = self.carrying[:, robot]
+        drop = acting & carrying & self.is_box[row, col]
+        below = (self.bottles == col[:, None]) & (row == 1)[:, None]
+        pick = acting & ~carrying & below.any(axis=1)
+        if pick.any():
+            first = below.argmax(axis=1)  # the lowest-index bottle in that column
+            self.bottles[pick, first[pick]] = -1
+        self.carrying[:, robot] = (carrying | pick) & ~drop
+        return REWARD * (pick | drop)
+
+    def _repair(self, robot: int, acting: np.ndarray) -> np.ndarray:
+        """A mechanic repairs one 4-adjacent failed pick-up robot per act, the lowest index first."""
+        c = self.config
+        me = self.pos[:, robot]
+        pickups = self.pos[:, : c.n_pickup]
+        adjacent = np.abs(pickups - me[:, None, :]).sum(axis=2) == 1
+        candidates = adjacent & self.failed & acting[:, None]
+        repaired = candidates.any(axis=1)
+        if repaired.any():
+            first = candidates.argmax(axis=1)
+            self.failed[repaired, first[repaired]] = False
+        return REWARD * repaired
+
+    def _advance_bottles(self, active: np.ndarray) -> None:
+        """After every step whose number is a multiple of milk_period, all bottles move right.
+
+        Column ``width`` (past the edge) and -1 (picked) both come back at column 0.
+        """
+        c = self.config
+        advancing = active & ((self.t + 1) % c.milk_period == 0)
+        if not advancing.any():
+            return
+        cols = self.bottles[advancing]
+        self.bottles[advancing] = np.where((cols == c.width) | (cols == -1), 0, cols + 1)
+
+    def _failure_uniforms(self, active: np.ndarray) -> np.ndarray:
+        """One uniform per pick-up robot per game, from each game's failure stream, in blocks.
+
+        Inactive games draw nothing (their rows are garbage for the caller to mask).
+        """
+        empty = np.flatnonzero(active & (self._failure_cursor >= FAILURE_BLOCK))
+        for game in empty:
+            rng = self._failure_rngs[game]
+            if rng is None:
+                raise RuntimeError(f"game {game} has no generator: call seed_game first")
+            self._failure_buf[game] = rng.random((FAILURE_BLOCK, self.config.n_pickup))
+            self._failure_cursor[game] = 0
+        uniforms = self._failure_buf[self._games, np.minimum(self._failure_cursor, FAILURE_BLOCK - 1)]
+        self._failure_cursor += active
+        return uniforms
+
+    # -- what can be read from outside ------------------------------------------------------
+
+    def status(self) -> np.ndarray:
+        """(G, N) status codes: a pick-up robot is failed, else busy when carrying, else idle.
+
+        A mechanic (never failed, never carrying) is busy while some pick-up robot of its game
+        is failed, i.e. while it has a repair to do: its status follows from theirs, which is
+        why the paper's condensed rule leaves it off the map.
+        """
+        c = self.config
+        status = np.zeros((self.num_games, c.n_robots), dtype=np.int64)
+        status[:, : c.n_pickup] = np.where(self.failed, FAILED, np.where(self.carrying, BUSY, IDLE))
+        status[:, c.n_pickup :] = np.where(self.failed.any(axis=1), BUSY, IDLE)[:, None]
+        return status

@@ -1,0 +1,138 @@
+"""What the agents see (SPEC section 2): stacked grey frames with the map, or symbolic planes.
+
+Observation shapes for ``frame_stack`` S, ``frame_size`` F and M mapped robots:
+
+=================  ====================  ===============================================
+mode               shape                 content
+=================  ====================  ===============================================
+pixels, none       (S, F, F)             the grid picture
+pixels, holder     (S, F, F)             grid plus a band of slots below it (Lemma 1)
+pixels, separate   (1 + M, S, F, F)      grid picture, then one map picture per robot
+grid (any map)     (S, C, H, W)          one plane per object kind, map as extra planes
+=================  ====================  ===============================================
+
+All are ``uint8``; at reset the stack is filled with the first picture.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from gymnasium import spaces
+
+from envs.config import GameConfig
+from envs.engine import BUSY, FAILED, MilkFactoryEngine
+from envs.render import (
+    SLOT_BUSY,
+    SLOT_EMPTY,
+    SLOT_FAILED,
+    SLOT_REPAIR,
+    MosaicRenderer,
+    TileLayout,
+    draw_code,
+    grey_palette,
+    shrink,
+    slot_codes,
+)
+
+
+def grid_planes(cfg: GameConfig) -> int:
+    """Planes of the symbolic observation: bottles, boxes, one per robot, two per mapped robot."""
+    mapped = cfg.n_mapped if cfg.comm_map != "none" else 0
+    status = cfg.n_robots * 2 if cfg.status_on_robots else 0
+    return 2 + cfg.n_robots + 2 * mapped + status
+
+
+def observation_shape(cfg: GameConfig) -> tuple[int, ...]:
+    """The shape of one game's observation for this config (see the module table)."""
+    s, f = cfg.frame_stack, cfg.frame_size
+    if cfg.observation == "grid":
+        return (s, grid_planes(cfg), cfg.height, cfg.width)
+    if cfg.comm_map == "separate":
+        return (1 + cfg.n_mapped, s, f, f)
+    return (s, f, f)
+
+
+def observation_space(cfg: GameConfig) -> spaces.Box:
+    high = 1 if cfg.observation == "grid" else 255
+    return spaces.Box(0, high, shape=observation_shape(cfg), dtype=np.uint8)
+
+
+class Observer:
+    """Turns engine state into the observations of a batch of games, frame stack included."""
+
+    def __init__(self, cfg: GameConfig, num_games: int) -> None:
+        self.cfg = cfg
+        self.num_games = num_games
+        self.stack = np.zeros((num_games, *observation_shape(cfg)), dtype=np.uint8)
+        self._fresh = np.ones(num_games, dtype=bool)
+        if cfg.observation == "pixels":
+            band = cfg.band_rows if cfg.comm_map == "holder" else 0
+            self.layout = TileLayout(cfg, band_rows=band)
+            self.renderer = MosaicRenderer(self.layout, grey_palette(cfg.n_pickup, cfg.n_mechanic),
+                                           cfg.frame_size, cfg.frame_size, channels=1, num_games=num_games)
+            if cfg.comm_map == "separate":
+                slot = [SLOT_EMPTY, SLOT_BUSY, SLOT_FAILED, SLOT_REPAIR]
+                palette = grey_palette(cfg.n_pickup, cfg.n_mechanic)
+                table = np.zeros((max(slot) + 1, cfg.frame_size, cfg.frame_size), dtype=np.uint8)
+                for code in slot:
+                    table[code] = shrink(draw_code(code, cfg, palette), cfg.frame_size, cfg.frame_size, 1)
+                self._map_table = table
+
+    def reset(self, games: np.ndarray | list[int]) -> None:
+        """The next observation of these games starts a new stack (filled with its first picture)."""
+        self._fresh[games] = True
+        if self.cfg.observation == "pixels":
+            self.renderer.forget(games)
+
+    def observe(self, engine: MilkFactoryEngine, status: np.ndarray, fresh_only: bool = False) -> np.ndarray:
+        """Push the current picture of every game onto its stack; return the (G, ...) stack.
+
+        ``fresh_only``: leave the stacks of games not reset since the last call untouched.
+        """
+        picture = self._picture(engine, status)
+        separate = self.cfg.observation == "pixels" and self.cfg.comm_map == "separate"
+        stack = np.moveaxis(self.stack, 2, 1) if separate else self.stack  # (G, S, ...) view
+        if not fresh_only:
+            stack[:, :-1] = stack[:, 1:].copy()
+            stack[:, -1] = picture
+        fresh = np.flatnonzero(self._fresh)
+        if fresh.size:
+            stack[fresh] = picture[fresh][:, None]
+            self._fresh[:] = False
+        return self.stack
+
+    def _picture(self, engine: MilkFactoryEngine, status: np.ndarray) -> np.ndarray:
+        cfg = self.cfg
+        if cfg.observation == "grid":
+            return self._planes(engine, status)
+        frames = self.renderer.update(self.layout.codes(engine, status))
+        if cfg.comm_map != "separate":
+            return frames
+        maps = self._map_table[slot_codes(cfg, status)]  # (G, M, F, F)
+        return np.concatenate([frames[:, None], maps], axis=1)
+
+    def _planes(self, engine: MilkFactoryEngine, status: np.ndarray) -> np.ndarray:
+        cfg, g = self.cfg, engine.num_games
+        planes = np.zeros((g, grid_planes(cfg), cfg.height, cfg.width), dtype=np.uint8)
+        games = np.arange(g)
+        for bottle in range(cfg.n_bottles):
+            col = engine.bottles[:, bottle]
+            on_belt = (col >= 0) & (col < cfg.width)
+            planes[games[on_belt], 0, 0, col[on_belt]] = 1
+        for row, col in cfg.boxes:
+            planes[:, 1, row, col] = 1
+        for robot in range(cfg.n_robots):
+            planes[games, 2 + robot, engine.pos[:, robot, 0], engine.pos[:, robot, 1]] = 1
+        plane = 2 + cfg.n_robots
+        if cfg.comm_map != "none":
+            for robot in range(cfg.n_mapped):
+                planes[:, plane] = (status[:, robot] == BUSY)[:, None, None]
+                planes[:, plane + 1] = (status[:, robot] == FAILED)[:, None, None]
+                plane += 2
+        if cfg.status_on_robots:
+            for robot in range(cfg.n_robots):
+                at = engine.pos[:, robot, 0], engine.pos[:, robot, 1]
+                planes[games, plane, at[0], at[1]] = status[:, robot] == BUSY
+                planes[games, plane + 1, at[0], at[1]] = status[:, robot] == FAILED
+                plane += 2
+        return planes

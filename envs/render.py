@@ -1,0 +1,303 @@
+"""Sprites, the agents' grey frames (grid, holder band, separate maps) and the colour view.
+
+Every tile of a picture shows one *tile code*: a background (floor, box, belt, band slot)
+with at most one thing on it (a bottle, robot i in some look, a status icon). The codes of
+a batch of games are computed with numpy from the engine state, and a frame is a mosaic
+of pre-drawn patches, one per tile. Each patch is drawn once with OpenCV at a 60 px master
+size (the authors' pygame tile) and shrunk with ``INTER_AREA`` to the tile's size in the
+84 x 84 frame, so a frame equals the grey picture resized to 84 x 84 tile by tile, without
+paying a resize per game per step. Only the tiles whose code changed are written.
+
+Grey levels are chosen, not derived from the colours, so that every object keeps its own
+level after the resize: floor 30, belt 90, box 140 (ringed), bottle 235, robots spread
+over 160..255 (discs for pick-up robots, diamonds for mechanics), band black.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from envs.config import GameConfig
+from envs.engine import BUSY, FAILED, MilkFactoryEngine
+
+MASTER = 60
+"""Side in pixels of a tile as drawn (the authors' pygame tile size)."""
+
+# Tile codes -------------------------------------------------------------------------------
+FLOOR, BOX, BELT, BELT_BOTTLE, SLOT_EMPTY, SLOT_BUSY, SLOT_FAILED, SLOT_REPAIR = range(8)
+ROBOT_BASE = 8
+
+
+def robot_code(robot: int | np.ndarray, status: int | np.ndarray, on_box: bool | np.ndarray) -> np.ndarray:
+    """Code of robot ``robot`` drawn in look ``status`` on a floor (0) or box (1) tile."""
+    return ROBOT_BASE + (np.asarray(robot) * 3 + np.asarray(status)) * 2 + np.asarray(on_box, dtype=np.int64)
+
+
+@dataclass(frozen=True)
+class Palette:
+    """Colours (RGB) of one picture style: the agents' grey one or the people's colour one."""
+
+    floor: tuple[int, int, int]
+    belt: tuple[int, int, int]
+    belt_mark: tuple[int, int, int]
+    bottle: tuple[int, int, int]
+    bottle_cap: tuple[int, int, int]
+    box: tuple[int, int, int]
+    box_inner: tuple[int, int, int]
+    band: tuple[int, int, int]
+    question: tuple[int, int, int]
+    wrench: tuple[int, int, int]
+    pickups: tuple[tuple[int, int, int], ...]
+    mechanics: tuple[tuple[int, int, int], ...]
+    labels: bool
+
+
+def _grey(v: int) -> tuple[int, int, int]:
+    return (v, v, v)
+
+
+def grey_palette(n_pickup: int, n_mechanic: int) -> Palette:
+    """The agents' palette: one distinct grey level per robot, spread over 160..255."""
+    n = n_pickup + n_mechanic
+    levels = [int(round(255 - i * (95 / max(n - 1, 1)))) for i in range(n)]
+    return Palette(
+        floor=_grey(30), belt=_grey(90), belt_mark=_grey(90), bottle=_grey(235), bottle_cap=_grey(235),
+        box=_grey(140), box_inner=_grey(70), band=_grey(0), question=_grey(200), wrench=_grey(170),
+        pickups=tuple(_grey(v) for v in levels[:n_pickup]),
+        mechanics=tuple(_grey(v) for v in levels[n_pickup:]), labels=False,
+    )
+
+
+_PICKUP_COLOURS = ((40, 110, 230), (40, 170, 80), (150, 60, 200), (0, 170, 170), (200, 60, 120))
+_MECHANIC_COLOURS = ((240, 140, 20), (200, 40, 40), (120, 80, 20))
+
+
+def colour_palette(n_pickup: int, n_mechanic: int) -> Palette:
+    """The people's palette, used for videos and logs only."""
+    return Palette(
+        floor=(205, 205, 200), belt=(70, 70, 75), belt_mark=(230, 200, 40), bottle=(250, 250, 250),
+        bottle_cap=(40, 90, 220), box=(160, 110, 60), box_inner=(110, 70, 35), band=(25, 25, 30),
+        question=(250, 60, 60), wrench=(240, 140, 20),
+        pickups=tuple(_PICKUP_COLOURS[i % len(_PICKUP_COLOURS)] for i in range(n_pickup)),
+        mechanics=tuple(_MECHANIC_COLOURS[i % len(_MECHANIC_COLOURS)] for i in range(n_mechanic)),
+        labels=True,
+    )
+
+
+# Drawing ----------------------------------------------------------------------------------
+
+
+def _tile(colour: tuple[int, int, int]) -> np.ndarray:
+    return np.full((MASTER, MASTER, 3), colour, dtype=np.uint8)
+
+
+def _draw_bottle(img: np.ndarray, p: Palette, scale: float = 1.0) -> None:
+    s, m = MASTER, MASTER // 2
+    w, h = int(s * 0.34 * scale), int(s * 0.50 * scale)
+    top = m - h // 2 + int(s * 0.08 * scale)
+    cv2.rectangle(img, (m - w // 2, top), (m + w // 2, top + h), p.bottle, -1)
+    neck = int(s * 0.16 * scale)
+    cv2.rectangle(img, (m - neck // 2, top - int(s * 0.16 * scale)), (m + neck // 2, top), p.bottle, -1)
+    cv2.rectangle(img, (m - neck // 2, top - int(s * 0.22 * scale)), (m + neck // 2, top - int(s * 0.14 * scale)),
+                  p.bottle_cap, -1)
+
+
+def _draw_question(img: np.ndarray, p: Palette) -> None:
+    m = MASTER // 2
+    cv2.ellipse(img, (m, int(MASTER * 0.32)), (int(MASTER * 0.17), int(MASTER * 0.15)), 0, 180, 405, p.question, 6)
+    cv2.line(img, (m + 4, int(MASTER * 0.44)), (m, int(MASTER * 0.62)), p.question, 6)
+    cv2.circle(img, (m, int(MASTER * 0.80)), 5, p.question, -1)
+
+
+def _draw_wrench(img: np.ndarray, p: Palette) -> None:
+    cv2.line(img, (14, 46), (42, 18), p.wrench, 8)
+    cv2.circle(img, (44, 16), 10, p.wrench, -1)
+    cv2.circle(img, (50, 10), 5, p.band, -1)
+
+
+def _draw_box(img: np.ndarray, p: Palette) -> None:
+    cv2.rectangle(img, (6, 6), (MASTER - 7, MASTER - 7), p.box, -1)
+    cv2.rectangle(img, (16, 16), (MASTER - 17, MASTER - 17), p.box_inner, -1)
+
+
+def _draw_robot(img: np.ndarray, p: Palette, cfg: GameConfig, robot: int, status: int) -> None:
+    m = MASTER // 2
+    if robot < cfg.n_pickup:
+        colour = p.pickups[robot]
+        cv2.circle(img, (m, m), int(MASTER * 0.36), colour, -1, lineType=cv2.LINE_AA)
+        label = f"P{robot}"
+    else:
+        colour = p.mechanics[robot - cfg.n_pickup]
+        r = int(MASTER * 0.40)
+        diamond = np.array([[m, m - r], [m + r, m], [m, m + r], [m - r, m]], dtype=np.int32)
+        cv2.fillPoly(img, [diamond], colour, lineType=cv2.LINE_AA)
+        label = f"M{robot - cfg.n_pickup}"
+    if p.labels:
+        cv2.putText(img, label, (m - 14, m + 7), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 2, cv2.LINE_AA)
+    if cfg.status_on_robots and status == BUSY:
+        mark = np.zeros_like(img)
+        _draw_bottle(mark, p, scale=0.5)
+        img[mark.any(axis=2)] = mark[mark.any(axis=2)]
+    elif cfg.status_on_robots and status == FAILED:
+        cv2.line(img, (14, 14), (MASTER - 15, MASTER - 15), p.band, 6)
+        cv2.line(img, (MASTER - 15, 14), (14, MASTER - 15), p.band, 6)
+
+
+def draw_code(code: int, cfg: GameConfig, p: Palette) -> np.ndarray:
+    """The master (60 x 60 RGB) picture of one tile code."""
+    if code == FLOOR:
+        return _tile(p.floor)
+    if code == BOX:
+        img = _tile(p.floor)
+        _draw_box(img, p)
+        return img
+    if code in (BELT, BELT_BOTTLE):
+        img = _tile(p.belt)
+        for x in range(0, MASTER, 20):
+            cv2.line(img, (x, MASTER - 4), (x + 10, MASTER - 4), p.belt_mark, 3)
+        if code == BELT_BOTTLE:
+            _draw_bottle(img, p)
+        return img
+    if code in (SLOT_EMPTY, SLOT_BUSY, SLOT_FAILED, SLOT_REPAIR):
+        img = _tile(p.band)
+        {SLOT_BUSY: _draw_bottle, SLOT_FAILED: _draw_question, SLOT_REPAIR: _draw_wrench}.get(
+            code, lambda *_: None)(img, p)
+        return img
+    robot, rest = divmod(code - ROBOT_BASE, 6)
+    status, on_box = divmod(rest, 2)
+    img = _tile(p.floor)
+    if on_box:
+        _draw_box(img, p)
+    _draw_robot(img, p, cfg, robot, status)
+    return img
+
+
+def n_codes(cfg: GameConfig) -> int:
+    return ROBOT_BASE + cfg.n_robots * 6
+
+
+def slot_codes(cfg: GameConfig, status: np.ndarray) -> np.ndarray:
+    """(G, M) band-slot codes of the mapped robots: bottle for busy, '?' for failed, empty for idle.
+
+    A mapped mechanic's busy (it has a repair to do) shows a wrench: the paper leaves the
+    mechanic's icon open since its condensed rule does not map mechanics.
+    """
+    mapped = status[:, : cfg.n_mapped]
+    codes = np.where(mapped == FAILED, SLOT_FAILED, np.where(mapped == BUSY, SLOT_BUSY, SLOT_EMPTY))
+    if cfg.n_mapped > cfg.n_pickup:
+        mech = mapped[:, cfg.n_pickup :]
+        codes[:, cfg.n_pickup :] = np.where(mech == BUSY, SLOT_REPAIR, SLOT_EMPTY)
+    return codes
+
+
+# Tile codes of a batch -------------------------------------------------------------------
+
+
+class TileLayout:
+    """Which tile code sits on each tile of a picture of ``rows`` x ``width`` tiles."""
+
+    def __init__(self, cfg: GameConfig, band_rows: int) -> None:
+        self.cfg = cfg
+        self.rows = cfg.height + band_rows
+        self.n_tiles = self.rows * cfg.width
+        base = np.full((self.rows, cfg.width), FLOOR, dtype=np.int64)
+        base[0] = BELT
+        for row, col in cfg.boxes:
+            base[row, col] = BOX
+        base[cfg.height :] = SLOT_EMPTY
+        self.base = base.reshape(-1)
+        self.is_box = base.reshape(-1) == BOX
+        self.band_rows = band_rows
+
+    def codes(self, engine: MilkFactoryEngine, status: np.ndarray) -> np.ndarray:
+        """(G, tiles) codes from the engine state; the band (if any) from ``status``."""
+        cfg, g = self.cfg, engine.num_games
+        codes = np.broadcast_to(self.base, (g, self.n_tiles)).copy()
+        games = np.arange(g)
+        for bottle in range(cfg.n_bottles):
+            col = engine.bottles[:, bottle]
+            on_belt = (col >= 0) & (col < cfg.width)
+            codes[games[on_belt], col[on_belt]] = BELT_BOTTLE
+        look = status if cfg.status_on_robots else np.zeros_like(status)
+        tiles = engine.pos[:, :, 0] * cfg.width + engine.pos[:, :, 1]
+        for robot in range(cfg.n_robots):
+            tile = tiles[:, robot]
+            codes[games, tile] = robot_code(robot, look[:, robot], self.is_box[tile])
+        if self.band_rows:
+            start = cfg.height * cfg.width
+            codes[:, start : start + cfg.n_mapped] = slot_codes(cfg, status)
+        return codes
+
+
+def tile_edges(n: int, size: int) -> np.ndarray:
+    """Pixel edges of ``n`` tiles spread over ``size`` pixels (integer, as even as can be)."""
+    return np.round(np.linspace(0, size, n + 1)).astype(np.int64)
+
+
+class MosaicRenderer:
+    """Keeps the current picture of every game of a batch and redraws only changed tiles."""
+
+    def __init__(self, layout: TileLayout, palette: Palette, height_px: int, width_px: int,
+                 channels: int, num_games: int) -> None:
+        cfg = layout.cfg
+        self.layout = layout
+        ys, xs = tile_edges(layout.rows, height_px), tile_edges(cfg.width, width_px)
+        masters = [draw_code(code, cfg, palette) for code in range(n_codes(cfg))]
+        patches: dict[tuple[int, int], np.ndarray] = {}
+        self.tiles: list[tuple[slice, slice, np.ndarray]] = []
+        for row in range(layout.rows):
+            for col in range(cfg.width):
+                h, w = int(ys[row + 1] - ys[row]), int(xs[col + 1] - xs[col])
+                if (h, w) not in patches:
+                    patches[(h, w)] = np.stack([shrink(m, h, w, channels) for m in masters])
+                self.tiles.append((slice(ys[row], ys[row + 1]), slice(xs[col], xs[col + 1]), patches[(h, w)]))
+        shape = (num_games, height_px, width_px) + ((channels,) if channels > 1 else ())
+        self.pictures = np.zeros(shape, dtype=np.uint8)
+        self._drawn = np.full((num_games, layout.n_tiles), -1, dtype=np.int64)
+
+    def forget(self, games: np.ndarray | list[int]) -> None:
+        """Mark games as redrawn from scratch at the next update (after a reset)."""
+        self._drawn[games] = -1
+
+    def update(self, codes: np.ndarray) -> np.ndarray:
+        """Redraw the tiles whose code changed; return the (G, h, w[, 3]) pictures."""
+        changed = codes != self._drawn
+        for tile in np.flatnonzero(changed.any(axis=0)):
+            games = np.flatnonzero(changed[:, tile])
+            ys, xs, patches = self.tiles[tile]
+            self.pictures[games, ys, xs] = patches[codes[games, tile]]
+        self._drawn = codes
+        return self.pictures
+
+
+def shrink(master: np.ndarray, h: int, w: int, channels: int) -> np.ndarray:
+    img = master[:, :, 0] if channels == 1 else master
+    return cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
+
+
+# The people's colour view ------------------------------------------------------------------
+
+HEADER = 36
+
+
+def colour_frame(engine: MilkFactoryEngine, game: int, renderer: MosaicRenderer, status: np.ndarray) -> np.ndarray:
+    """The colour picture of one game: grid, status band (always shown) and a score header."""
+    body = renderer.update(renderer.layout.codes(engine, status)[game : game + 1])[0]
+    header = np.full((HEADER, body.shape[1], 3), 245, dtype=np.uint8)
+    text = f"step {int(engine.t[game])}  score {engine.score[game]:.0f}"
+    cv2.putText(header, text, (8, 25), cv2.FONT_HERSHEY_SIMPLEX, 0.7, (20, 20, 20), 2, cv2.LINE_AA)
+    return np.concatenate([header, body], axis=0)
+
+
+def colour_renderer(cfg: GameConfig) -> MosaicRenderer:
+    """A one-game colour renderer at the master tile size, with the status band always on."""
+    band = -(-cfg.n_mapped // cfg.width)
+    layout = TileLayout(cfg, band_rows=band)
+    return MosaicRenderer(layout, colour_palette(cfg.n_pickup, cfg.n_mechanic),
+                          layout.rows * MASTER, cfg.width * MASTER, channels=3, num_games=1)
+
+
+__all__ = ["MosaicRenderer", "TileLayout", "colour_frame", "colour_renderer", "grey_palette"]
