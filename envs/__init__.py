@@ -20,11 +20,27 @@ from envs.vector import MilkFactoryVectorEnv, make_vec
 ENV_ID = "MilkFactory-v0"
 
 if ENV_ID not in registry:
-    register(id=ENV_ID, entry_point="envs.gym_env:MilkFactoryEnv", vector_entry_point="envs.vector:MilkFactoryVectorEnv",
-             max_episode_steps=None, disable_env_checker=False)
+    register(
+        id=ENV_ID,
+        entry_point="envs.gym_env:MilkFactoryEnv",
+        vector_entry_point="envs.vector:MilkFactoryVectorEnv",
+        max_episode_steps=None,
+        disable_env_checker=False,
+    )
 
 __all__ = [
-    "ACTION_NAMES", "COMM_MAPS", "ENV_ID", "PRESETS", "STATUS_NAMES", "GameConfig", "MilkFactoryEngine",
-    "MilkFactoryEnv", "MilkFactoryParallelEnv", "MilkFactoryVectorEnv", "ScriptedPolicy", "make_config",
-    "make_vec", "parallel_env",
+    "ACTION_NAMES",
+    "COMM_MAPS",
+    "ENV_ID",
+    "PRESETS",
+    "STATUS_NAMES",
+    "GameConfig",
+    "MilkFactoryEngine",
+    "MilkFactoryEnv",
+    "MilkFactoryParallelEnv",
+    "MilkFactoryVectorEnv",
+    "ScriptedPolicy",
+    "make_config",
+    "make_vec",
+    "parallel_env",
 ]

@@ -87,8 +87,17 @@ def _fail(name: str, value: Any, allowed: str) -> None:
 
 
 def _validate(cfg: GameConfig) -> None:
-    for name in ("width", "height", "n_pickup", "n_mechanic", "n_bottles", "milk_period", "max_steps",
-                 "frame_size", "frame_stack"):
+    for name in (
+        "width",
+        "height",
+        "n_pickup",
+        "n_mechanic",
+        "n_bottles",
+        "milk_period",
+        "max_steps",
+        "frame_size",
+        "frame_stack",
+    ):
         value = getattr(cfg, name)
         if isinstance(value, bool) or not isinstance(value, int):
             _fail(name, value, "must be an integer")
@@ -109,7 +118,9 @@ def _validate(cfg: GameConfig) -> None:
         _fail("boxes", cfg.boxes, "at least one box is needed")
     for box in cfg.boxes:
         if len(box) != 2 or not (1 <= box[0] < cfg.height and 0 <= box[1] < cfg.width):
-            _fail("box", box, f"must be a (row, col) on the floor: row in 1..{cfg.height - 1}, col in 0..{cfg.width - 1}")
+            _fail(
+                "box", box, f"must be a (row, col) on the floor: row in 1..{cfg.height - 1}, col in 0..{cfg.width - 1}"
+            )
     if len(set(cfg.boxes)) != len(cfg.boxes):
         _fail("boxes", cfg.boxes, "box positions must be distinct")
     if cfg.milk_period < 1:

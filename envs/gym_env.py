@@ -73,8 +73,13 @@ class MilkFactoryEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 8}
 
-    def __init__(self, preset: str | None = "two-agent", render_mode: str | None = None,
-                 config: GameConfig | None = None, **overrides: Any) -> None:
+    def __init__(
+        self,
+        preset: str | None = "two-agent",
+        render_mode: str | None = None,
+        config: GameConfig | None = None,
+        **overrides: Any,
+    ) -> None:
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"invalid render_mode={render_mode!r}: allowed: None, rgb_array")
         self.config = config.replace(**overrides) if config is not None else make_config(preset, **overrides)
@@ -95,8 +100,9 @@ class MilkFactoryEnv(gym.Env):
     def step(self, action):
         action = np.asarray(action, dtype=np.int64).reshape(1, -1)
         if action.shape[1] != self.config.n_robots or (action < 0).any() or (action > 4).any():
-            raise ValueError(f"invalid action={action.ravel().tolist()!r}: one of 0..4 per robot "
-                             f"({self.config.n_robots} robots)")
+            raise ValueError(
+                f"invalid action={action.ravel().tolist()!r}: one of 0..4 per robot ({self.config.n_robots} robots)"
+            )
         rewards, truncated = self.game.step(action)
         obs = self.game.observe()[0].copy()
         return obs, float(rewards.sum()), False, bool(truncated[0]), self._info()

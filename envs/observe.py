@@ -68,8 +68,14 @@ class Observer:
         if cfg.observation == "pixels":
             band = cfg.band_rows if cfg.comm_map == "holder" else 0
             self.layout = TileLayout(cfg, band_rows=band)
-            self.renderer = MosaicRenderer(self.layout, grey_palette(cfg.n_pickup, cfg.n_mechanic),
-                                           cfg.frame_size, cfg.frame_size, channels=1, num_games=num_games)
+            self.renderer = MosaicRenderer(
+                self.layout,
+                grey_palette(cfg.n_pickup, cfg.n_mechanic),
+                cfg.frame_size,
+                cfg.frame_size,
+                channels=1,
+                num_games=num_games,
+            )
             if cfg.comm_map == "separate":
                 slot = [SLOT_EMPTY, SLOT_BUSY, SLOT_FAILED, SLOT_REPAIR]
                 palette = grey_palette(cfg.n_pickup, cfg.n_mechanic)

@@ -64,10 +64,19 @@ def grey_palette(n_pickup: int, n_mechanic: int) -> Palette:
     n = n_pickup + n_mechanic
     levels = [int(round(255 - i * (95 / max(n - 1, 1)))) for i in range(n)]
     return Palette(
-        floor=_grey(30), belt=_grey(90), belt_mark=_grey(90), bottle=_grey(235), bottle_cap=_grey(235),
-        box=_grey(140), box_inner=_grey(70), band=_grey(0), question=_grey(200), wrench=_grey(170),
+        floor=_grey(30),
+        belt=_grey(90),
+        belt_mark=_grey(90),
+        bottle=_grey(235),
+        bottle_cap=_grey(235),
+        box=_grey(140),
+        box_inner=_grey(70),
+        band=_grey(0),
+        question=_grey(200),
+        wrench=_grey(170),
         pickups=tuple(_grey(v) for v in levels[:n_pickup]),
-        mechanics=tuple(_grey(v) for v in levels[n_pickup:]), labels=False,
+        mechanics=tuple(_grey(v) for v in levels[n_pickup:]),
+        labels=False,
     )
 
 
@@ -78,9 +87,16 @@ _MECHANIC_COLOURS = ((240, 140, 20), (200, 40, 40), (120, 80, 20))
 def colour_palette(n_pickup: int, n_mechanic: int) -> Palette:
     """The people's palette, used for videos and logs only."""
     return Palette(
-        floor=(205, 205, 200), belt=(70, 70, 75), belt_mark=(230, 200, 40), bottle=(250, 250, 250),
-        bottle_cap=(40, 90, 220), box=(160, 110, 60), box_inner=(110, 70, 35), band=(25, 25, 30),
-        question=(250, 60, 60), wrench=(240, 140, 20),
+        floor=(205, 205, 200),
+        belt=(70, 70, 75),
+        belt_mark=(230, 200, 40),
+        bottle=(250, 250, 250),
+        bottle_cap=(40, 90, 220),
+        box=(160, 110, 60),
+        box_inner=(110, 70, 35),
+        band=(25, 25, 30),
+        question=(250, 60, 60),
+        wrench=(240, 140, 20),
         pickups=tuple(_PICKUP_COLOURS[i % len(_PICKUP_COLOURS)] for i in range(n_pickup)),
         mechanics=tuple(_MECHANIC_COLOURS[i % len(_MECHANIC_COLOURS)] for i in range(n_mechanic)),
         labels=True,
@@ -101,8 +117,13 @@ def _draw_bottle(img: np.ndarray, p: Palette, scale: float = 1.0) -> None:
     cv2.rectangle(img, (m - w // 2, top), (m + w // 2, top + h), p.bottle, -1)
     neck = int(s * 0.16 * scale)
     cv2.rectangle(img, (m - neck // 2, top - int(s * 0.16 * scale)), (m + neck // 2, top), p.bottle, -1)
-    cv2.rectangle(img, (m - neck // 2, top - int(s * 0.22 * scale)), (m + neck // 2, top - int(s * 0.14 * scale)),
-                  p.bottle_cap, -1)
+    cv2.rectangle(
+        img,
+        (m - neck // 2, top - int(s * 0.22 * scale)),
+        (m + neck // 2, top - int(s * 0.14 * scale)),
+        p.bottle_cap,
+        -1,
+    )
 
 
 def _draw_question(img: np.ndarray, p: Palette) -> None:
@@ -163,8 +184,9 @@ def draw_code(code: int, cfg: GameConfig, p: Palette) -> np.ndarray:
         return img
     if code in (SLOT_EMPTY, SLOT_BUSY, SLOT_FAILED, SLOT_REPAIR):
         img = _tile(p.band)
-        {SLOT_BUSY: _draw_bottle, SLOT_FAILED: _draw_question, SLOT_REPAIR: _draw_wrench}.get(
-            code, lambda *_: None)(img, p)
+        {SLOT_BUSY: _draw_bottle, SLOT_FAILED: _draw_question, SLOT_REPAIR: _draw_wrench}.get(code, lambda *_: None)(
+            img, p
+        )
         return img
     robot, rest = divmod(code - ROBOT_BASE, 6)
     status, on_box = divmod(rest, 2)
@@ -240,8 +262,9 @@ def tile_edges(n: int, size: int) -> np.ndarray:
 class MosaicRenderer:
     """Keeps the current picture of every game of a batch and redraws only changed tiles."""
 
-    def __init__(self, layout: TileLayout, palette: Palette, height_px: int, width_px: int,
-                 channels: int, num_games: int) -> None:
+    def __init__(
+        self, layout: TileLayout, palette: Palette, height_px: int, width_px: int, channels: int, num_games: int
+    ) -> None:
         cfg = layout.cfg
         self.layout = layout
         ys, xs = tile_edges(layout.rows, height_px), tile_edges(cfg.width, width_px)
@@ -296,8 +319,14 @@ def colour_renderer(cfg: GameConfig) -> MosaicRenderer:
     """A one-game colour renderer at the master tile size, with the status band always on."""
     band = -(-cfg.n_mapped // cfg.width)
     layout = TileLayout(cfg, band_rows=band)
-    return MosaicRenderer(layout, colour_palette(cfg.n_pickup, cfg.n_mechanic),
-                          layout.rows * MASTER, cfg.width * MASTER, channels=3, num_games=1)
+    return MosaicRenderer(
+        layout,
+        colour_palette(cfg.n_pickup, cfg.n_mechanic),
+        layout.rows * MASTER,
+        cfg.width * MASTER,
+        channels=3,
+        num_games=1,
+    )
 
 
 __all__ = ["MosaicRenderer", "TileLayout", "colour_frame", "colour_renderer", "grey_palette"]

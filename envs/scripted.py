@@ -144,8 +144,14 @@ class ScriptedPolicy:
         delta = (step[0] - pos[robot][0], step[1] - pos[robot][1])
         return next(a for a, d in _MOVES if d == delta), ideal
 
-    def _path(self, robot: int, pos: list[Tile], target: Tile, avoid_robots: bool,
-              avoid: set[Tile] | frozenset[Tile] = frozenset()) -> list[Tile] | None:
+    def _path(
+        self,
+        robot: int,
+        pos: list[Tile],
+        target: Tile,
+        avoid_robots: bool,
+        avoid: set[Tile] | frozenset[Tile] = frozenset(),
+    ) -> list[Tile] | None:
         """Shortest path by breadth-first search, around other robots and ``avoid`` if asked."""
         c = self.config
         blocked = ({p for i, p in enumerate(pos) if i != robot} if avoid_robots else set()) | set(avoid)

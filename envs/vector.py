@@ -20,8 +20,11 @@ from envs.game import BatchedMilkFactory
 from envs.observe import observation_space
 from envs.render import colour_frame, colour_renderer
 
-_AUTORESET = {"next_step": AutoresetMode.NEXT_STEP, "same_step": AutoresetMode.SAME_STEP,
-              "disabled": AutoresetMode.DISABLED}
+_AUTORESET = {
+    "next_step": AutoresetMode.NEXT_STEP,
+    "same_step": AutoresetMode.SAME_STEP,
+    "disabled": AutoresetMode.DISABLED,
+}
 
 
 class MilkFactoryVectorEnv(VectorEnv):
@@ -38,9 +41,16 @@ class MilkFactoryVectorEnv(VectorEnv):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 8, "autoreset_mode": AutoresetMode.NEXT_STEP}
 
-    def __init__(self, num_envs: int, preset: str | None = "two-agent", render_mode: str | None = None,
-                 autoreset_mode: str | AutoresetMode = "next_step", copy: bool = True,
-                 config: GameConfig | None = None, **overrides: Any) -> None:
+    def __init__(
+        self,
+        num_envs: int,
+        preset: str | None = "two-agent",
+        render_mode: str | None = None,
+        autoreset_mode: str | AutoresetMode = "next_step",
+        copy: bool = True,
+        config: GameConfig | None = None,
+        **overrides: Any,
+    ) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"invalid num_envs={num_envs!r}: must be an integer >= 1")
         if render_mode not in (None, "rgb_array"):
@@ -82,15 +92,16 @@ class MilkFactoryVectorEnv(VectorEnv):
         self._seeded = True
         seeds = [seed + i for i in range(self.num_envs)] if isinstance(seed, int) else list(seed)
         if len(seeds) != self.num_envs:
-            raise ValueError(f"invalid seed list of length {len(seeds)}: must have one seed per game "
-                             f"({self.num_envs})")
+            raise ValueError(f"invalid seed list of length {len(seeds)}: must have one seed per game ({self.num_envs})")
         return [None if seeds[g] is None else seeding.np_random(seeds[g])[0] for g in games]
 
     def step(self, actions):
         actions = np.asarray(actions, dtype=np.int64)
         if actions.shape != (self.num_envs, self.config.n_robots) or actions.min() < 0 or actions.max() > 4:
-            raise ValueError(f"invalid actions of shape {actions.shape}: must be ({self.num_envs}, "
-                             f"{self.config.n_robots}) integers in 0..4")
+            raise ValueError(
+                f"invalid actions of shape {actions.shape}: must be ({self.num_envs}, "
+                f"{self.config.n_robots}) integers in 0..4"
+            )
         active = ~self._needs_reset
         rewards, truncated = self.game.step(actions, active)
         team = rewards.sum(axis=1)
