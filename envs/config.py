@@ -81,6 +81,21 @@ class GameConfig:
         """A copy with some fields changed, validated again."""
         return dataclasses.replace(self, **changes)
 
+    def to_dict(self) -> dict[str, Any]:
+        """Plain values (boxes as lists), for JSON, TOML and checkpoints."""
+        values = dataclasses.asdict(self)
+        values["boxes"] = [list(box) for box in self.boxes]
+        return values
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> GameConfig:
+        """The inverse of :meth:`to_dict`; unknown keys are a ValueError naming them."""
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            _fail("option", unknown[0], f"allowed: {', '.join(sorted(known))}")
+        return cls(**values)
+
 
 def _fail(name: str, value: Any, allowed: str) -> None:
     raise ValueError(f"invalid {name}={value!r}: {allowed}")

@@ -17,6 +17,8 @@ word per double), so a game gives the same episode alone or inside a batch.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from envs.config import GameConfig
@@ -184,6 +186,35 @@ class MilkFactoryEngine:
         self._failure_cursor += active
         return uniforms
 
+    # -- saving and restoring (exact resumption of training) --------------------------------
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything that decides the future of the games: arrays and generator states."""
+        return {
+            "pos": self.pos.copy(),
+            "carrying": self.carrying.copy(),
+            "failed": self.failed.copy(),
+            "bottles": self.bottles.copy(),
+            "t": self.t.copy(),
+            "score": self.score.copy(),
+            "failure_buf": self._failure_buf.copy(),
+            "failure_cursor": self._failure_cursor.copy(),
+            "rngs": [None if r is None else r.bit_generator.state for r in self._rngs],
+            "failure_rngs": [None if r is None else r.bit_generator.state for r in self._failure_rngs],
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        if np.asarray(state["pos"]).shape != self.pos.shape:
+            raise ValueError(
+                f"invalid engine state: pos shape {np.asarray(state['pos']).shape}, this engine has {self.pos.shape}"
+            )
+        for name in ("pos", "carrying", "failed", "bottles", "t", "score"):
+            getattr(self, name)[...] = np.asarray(state[name])
+        self._failure_buf[...] = np.asarray(state["failure_buf"])
+        self._failure_cursor[...] = np.asarray(state["failure_cursor"])
+        self._rngs = [_generator(s) for s in state["rngs"]]
+        self._failure_rngs = [_generator(s) for s in state["failure_rngs"]]
+
     # -- what can be read from outside ------------------------------------------------------
 
     def status(self) -> np.ndarray:
@@ -198,3 +229,12 @@ class MilkFactoryEngine:
         status[:, : c.n_pickup] = np.where(self.failed, FAILED, np.where(self.carrying, BUSY, IDLE))
         status[:, c.n_pickup :] = np.where(self.failed.any(axis=1), BUSY, IDLE)[:, None]
         return status
+
+
+def _generator(state: dict[str, Any] | None) -> np.random.Generator | None:
+    """A generator restored from ``bit_generator.state`` (PCG64, what Gymnasium seeds)."""
+    if state is None:
+        return None
+    bit_generator = getattr(np.random, state["bit_generator"])()
+    bit_generator.state = state
+    return np.random.Generator(bit_generator)

@@ -50,6 +50,18 @@ class BatchedMilkFactory:
         self._last_rewards = rewards
         return rewards, truncated
 
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "engine": self.engine.state_dict(),
+            "observer": self.observer.state_dict(),
+            "last_rewards": self._last_rewards.copy(),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.engine.load_state_dict(state["engine"])
+        self.observer.load_state_dict(state["observer"])
+        self._last_rewards = np.asarray(state["last_rewards"], dtype=np.float32).copy()
+
     def info(self) -> dict[str, Any]:
         """The true state of every game, as arrays whose first axis is the game."""
         e = self.engine

@@ -90,6 +90,15 @@ class Observer:
         if self.cfg.observation == "pixels":
             self.renderer.forget(games)
 
+    def state_dict(self) -> dict[str, np.ndarray]:
+        return {"stack": self.stack.copy(), "fresh": self._fresh.copy()}
+
+    def load_state_dict(self, state: dict[str, np.ndarray]) -> None:
+        self.stack[...] = np.asarray(state["stack"])
+        self._fresh[...] = np.asarray(state["fresh"])
+        if self.cfg.observation == "pixels":
+            self.renderer.forget(np.arange(self.num_games))  # pictures are redrawn from the state
+
     def observe(self, engine: MilkFactoryEngine, status: np.ndarray, fresh_only: bool = False) -> np.ndarray:
         """Push the current picture of every game onto its stack; return the (G, ...) stack.
 

@@ -139,11 +139,29 @@ class MilkFactoryVectorEnv(VectorEnv):
         info.update({f"_{key}": mask for key, mask in self._masks.items()})
         return info
 
+    def state_dict(self) -> dict[str, Any]:
+        """The whole state of the batch (games, generators, frame stacks), for exact resumption."""
+        return {"game": self.game.state_dict(), "needs_reset": self._needs_reset.copy(), "seeded": self._seeded}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.game.load_state_dict(state["game"])
+        self._needs_reset = np.asarray(state["needs_reset"], dtype=bool).copy()
+        self._seeded = bool(state["seeded"])
+
+    def current_obs(self) -> np.ndarray:
+        """The latest observation of every game (the internal buffer; copy it to keep it)."""
+        return self.game.observer.stack
+
     def render(self) -> tuple[np.ndarray, ...] | None:
         if self._colour is None:
             return None
-        status = self.game.engine.status()
-        return tuple(colour_frame(self.game.engine, g, self._colour, status) for g in range(self.num_envs))
+        return tuple(self.render_game(g) for g in range(self.num_envs))
+
+    def render_game(self, game: int) -> np.ndarray:
+        """The colour picture of one game (needs ``render_mode="rgb_array"``)."""
+        if self._colour is None:
+            raise ValueError("invalid render call: make the env with render_mode='rgb_array'")
+        return colour_frame(self.game.engine, game, self._colour, self.game.engine.status())
 
 
 def make_vec(num_envs: int, **kwargs: Any) -> MilkFactoryVectorEnv:

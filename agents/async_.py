@@ -1,0 +1,204 @@
+"""True A3C (Mnih et al. 2016): actor-learner processes updating a shared model without locks.
+
+The model's parameters and the RMSProp statistics live in shared memory. Each worker
+process copies the shared weights into its own model, plays T_max steps of its own games,
+computes the same VMA3C loss as the sync runner (the parts come from ``agents.learner``),
+and applies its gradients to the shared parameters with no lock (Hogwild). The order in
+which workers interleave depends on the OS scheduler: async runs are NOT reproducible,
+by nature, even with a fixed seed.
+
+Workers are started once (``spawn``, one torch thread each) and wait for work: the
+parent raises a shared target step, workers update until the shared step count reaches
+it, and the parent then checkpoints the shared model while they wait.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import queue
+import time
+from typing import Any
+
+import torch
+import torch.multiprocessing as tmp
+
+from agents.config import LearnerConfig
+from agents.learner import ActorLearner, annealed_lr, make_model, make_optimizer
+from agents.sync import UpdateHook
+from envs.config import GameConfig
+
+_POLL_SECONDS = 0.005
+
+
+def share_optimizer_state(optimizer: torch.optim.RMSprop) -> None:
+    """Create RMSProp's per-parameter state now, in shared memory, so every worker updates it."""
+    for group in optimizer.param_groups:
+        for p in group["params"]:
+            state = optimizer.state[p]
+            if not state:
+                state["step"] = torch.zeros(())
+                state["square_avg"] = torch.zeros_like(p, memory_format=torch.preserve_format)
+            for value in state.values():
+                value.share_memory_()
+
+
+def _worker(
+    rank: int,
+    game: GameConfig,
+    cfg: LearnerConfig,
+    model: torch.nn.Module,
+    optimizer: torch.optim.RMSprop,
+    step: Any,
+    target: Any,
+    stop: Any,
+    busy: Any,
+    metrics: Any,
+) -> None:
+    """One actor-learner: pull the weights, play, push the gradients, until told to stop."""
+    torch.set_num_threads(1)
+    local = make_model(game)
+    games = cfg.num_envs // cfg.workers
+    actor = ActorLearner(game, cfg, games, cfg.seed + 1000 * (rank + 1), torch.device("cpu"))
+    while not stop.is_set():
+        with busy.get_lock():  # claim work under the lock the parent checks "all idle" with
+            idle = step.value >= target.value
+            if not idle:
+                busy.value += 1
+        if idle:
+            time.sleep(_POLL_SECONDS)
+            continue
+        try:
+            started = time.perf_counter()
+            local.load_state_dict(model.state_dict())
+            actor.collect(local)
+            loss, terms = actor.loss(local)
+            local.zero_grad(set_to_none=True)
+            loss.backward()
+            norm = torch.nn.utils.clip_grad_norm_(local.parameters(), cfg.max_grad_norm)
+            lr = annealed_lr(cfg, step.value)
+            for group in optimizer.param_groups:
+                group["lr"] = lr
+            for shared, own in zip(model.parameters(), local.parameters(), strict=True):
+                shared.grad = own.grad
+            optimizer.step()  # Hogwild: no lock around the shared parameters
+            with step.get_lock():
+                step.value += cfg.t_max * games
+                now = step.value
+            record = {k: float(v) for k, v in terms.items()}
+            record.update(
+                {
+                    "loss/total": float(loss.detach()),
+                    "train/grad_norm": float(norm),
+                    "train/lr": lr,
+                    "train/update_seconds": time.perf_counter() - started,
+                    "train/worker": rank,
+                }
+            )
+            episodes = actor.take_episode_rewards()
+            if episodes:
+                record["train/episode_reward"] = sum(episodes) / len(episodes)
+            metrics.put((now, record))
+        finally:
+            with busy.get_lock():
+                busy.value -= 1
+
+
+class AsyncTrainer:
+    """Same interface as :class:`agents.sync.SyncTrainer`; workers start at the first ``train``."""
+
+    def __init__(self, game: GameConfig, cfg: LearnerConfig) -> None:
+        if cfg.device != "cpu":
+            raise ValueError(f"invalid device={cfg.device!r} for async mode: Hogwild workers run on the cpu")
+        self.game, self.cfg = game, cfg
+        self.device = torch.device("cpu")
+        torch.manual_seed(cfg.seed)
+        self.model = make_model(game)
+        self.model.share_memory()
+        self.optimizer = make_optimizer(self.model.parameters(), cfg)
+        share_optimizer_state(self.optimizer)
+        ctx = tmp.get_context("spawn")
+        self._step = ctx.Value("q", 0)
+        self._target = ctx.Value("q", 0)
+        self._busy = ctx.Value("i", 0)
+        self._stop = ctx.Event()
+        self._metrics: mp.Queue = ctx.Queue()
+        self._ctx = ctx
+        self._procs: list[Any] = []
+        self.updates = 0
+
+    @property
+    def step(self) -> int:
+        return int(self._step.value)
+
+    def _start(self) -> None:
+        for rank in range(self.cfg.workers):
+            args = (
+                rank,
+                self.game,
+                self.cfg,
+                self.model,
+                self.optimizer,
+                self._step,
+                self._target,
+                self._stop,
+                self._busy,
+                self._metrics,
+            )
+            proc = self._ctx.Process(target=_worker, args=args, daemon=True)
+            proc.start()
+            self._procs.append(proc)
+
+    def train(self, until_step: int, on_update: UpdateHook | None = None) -> None:
+        if not self._procs:
+            self._start()
+        self._target.value = min(until_step, self.cfg.total_steps)
+        while True:
+            self._drain(on_update, timeout=0.05)
+            dead = [p for p in self._procs if not p.is_alive()]
+            if dead:
+                raise RuntimeError(f"async worker exited with code {dead[0].exitcode}")
+            with self._busy.get_lock():
+                done = self._step.value >= self._target.value and self._busy.value == 0
+            if done:
+                break
+        self._drain(on_update, timeout=0.0)
+
+    def _drain(self, on_update: UpdateHook | None, timeout: float) -> None:
+        try:
+            while True:
+                now, record = self._metrics.get(timeout=timeout) if timeout else self._metrics.get_nowait()
+                self.updates += 1
+                if on_update is not None:
+                    on_update(now, record)
+                timeout = 0.0
+        except queue.Empty:
+            return
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "model": self.model.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "step": self.step,
+            "updates": self.updates,
+            "rng": {"torch": torch.get_rng_state()},
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Continue from a checkpoint: weights and RMSProp statistics copied into shared memory."""
+        with torch.no_grad():
+            for name, tensor in self.model.state_dict().items():
+                tensor.copy_(state["model"][name])
+        saved = state["optimizer"]["state"]
+        for index, p in enumerate(self.optimizer.param_groups[0]["params"]):
+            for key, value in self.optimizer.state[p].items():
+                value.copy_(saved[index][key])
+        self._step.value = int(state["step"])
+        self.updates = int(state["updates"])
+
+    def close(self) -> None:
+        self._stop.set()
+        for proc in self._procs:
+            proc.join(timeout=10)
+            if proc.is_alive():
+                proc.terminate()
+        self._procs = []

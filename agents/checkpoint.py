@@ -1,0 +1,96 @@
+"""Checkpoints: save atomically, load safely, refuse what does not fit.
+
+A checkpoint holds what resuming needs to continue exactly: the model, the optimiser
+state, the step and update counts, every random state (torch's, the games' generators,
+the frame stacks) and the configs. It is written to a temporary file and renamed, so a
+crash never leaves half a checkpoint, and read with ``torch.load(weights_only=True)``,
+which unpickles no code. numpy arrays are stored as tensors (the safe loader refuses
+numpy objects) behind a ``{"__numpy__": tensor}`` marker and turned back on load.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+FORMAT_VERSION = 1
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that is missing, corrupt, or does not match the config it is used with."""
+
+
+def _to_safe(tree: Any) -> Any:
+    if isinstance(tree, np.ndarray):
+        return {"__numpy__": torch.from_numpy(np.ascontiguousarray(tree)).clone()}
+    if isinstance(tree, np.generic):
+        return tree.item()
+    if isinstance(tree, dict):
+        return {k: _to_safe(v) for k, v in tree.items()}
+    if isinstance(tree, list | tuple):
+        return [_to_safe(v) for v in tree]
+    return tree
+
+
+def _from_safe(tree: Any) -> Any:
+    if isinstance(tree, dict):
+        if set(tree) == {"__numpy__"}:
+            return tree["__numpy__"].numpy()
+        return {k: _from_safe(v) for k, v in tree.items()}
+    if isinstance(tree, list):
+        return [_from_safe(v) for v in tree]
+    return tree
+
+
+def save_checkpoint(path: str | Path, payload: dict[str, Any]) -> Path:
+    """Write ``payload`` to ``path`` atomically (temporary file in the same folder, then rename)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            torch.save({"format": FORMAT_VERSION, **_to_safe(payload)}, f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:
+    """Read a checkpoint with the safe loader; a missing or corrupt file is a CheckpointError."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"missing checkpoint {path}: no such file")
+    try:
+        raw = torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as exc:  # torch raises many kinds for a damaged zip or pickle
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise CheckpointError(f"corrupt checkpoint {path}: {first[:200]}") from None
+    if not isinstance(raw, dict) or raw.get("format") != FORMAT_VERSION or "model" not in raw:
+        raise CheckpointError(f"corrupt checkpoint {path}: not a vmap checkpoint (format {FORMAT_VERSION})")
+    return _from_safe(raw)
+
+
+def check_compatible(checkpoint: dict[str, Any], game: dict[str, Any], path: str | Path) -> None:
+    """Refuse a checkpoint whose game (layout, map, observation) differs from the one asked for.
+
+    The error rate and the episode length may differ: evaluating a policy at another ER is
+    the paper's robustness experiment.
+    """
+    free = {"error_rate", "max_steps"}
+    saved = checkpoint.get("game_config", {})
+    diffs = [k for k in sorted(set(saved) | set(game)) if k not in free and saved.get(k) != game.get(k)]
+    if diffs:
+        k = diffs[0]
+        raise CheckpointError(
+            f"checkpoint {path} does not match the config: {k}={saved.get(k)!r} in the checkpoint, "
+            f"{game.get(k)!r} asked for"
+        )

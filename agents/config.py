@@ -1,0 +1,94 @@
+"""The learner's settings: one dataclass, the paper's values (its section IV-A) as defaults."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+MODES = ("sync", "async")
+REDUCTIONS = ("sum", "mean")
+
+
+@dataclass(frozen=True)
+class LearnerConfig:
+    """How VMA3C / A3C learns. A3C and VMA3C differ only in the game's ``comm_map``."""
+
+    lr: float = 1e-3
+    """RMSProp learning rate at the start of training."""
+    lr_anneal: bool = True
+    """Anneal the learning rate linearly to 0 over ``total_steps`` (the paper)."""
+    gamma: float = 0.99
+    """Discount factor."""
+    t_max: int = 5
+    """Rollout length: steps per game between updates (n of the n-step returns)."""
+    entropy_beta: float = 0.01
+    """Weight of the summed policy entropy (maximised)."""
+    value_alpha: float = 1.0
+    """Weight of the critic loss 1/2 (R - V)^2 (SPEC: alpha >= 1; 1 is the natural choice)."""
+    max_grad_norm: float = 40.0
+    """Clip gradients to this global norm."""
+    rms_decay: float = 0.99
+    """RMSProp decay (PyTorch's ``alpha``)."""
+    rms_eps: float = 0.1
+    """RMSProp epsilon (large, as in the paper and GA3C)."""
+    reward_clip: float | None = 1.0
+    """Clip the team reward of a step to [-c, c] (the authors' release: 1); None: no clipping."""
+    loss_reduction: str = "sum"
+    """'sum' the loss over the batch (GA3C, what the paper's lr and eps were tuned for) or 'mean'."""
+    num_envs: int = 16
+    """Games stepped together (sync) or per worker (async: ``num_envs // workers`` each)."""
+    total_steps: int = 4_000_000
+    """Training budget in environment steps (summed over games)."""
+    checkpoints: int = 40
+    """Checkpoints evenly spread over the budget (the paper's 40)."""
+    mode: str = "sync"
+    """'sync': one process, batched, bit-reproducible on the CPU; 'async': Hogwild A3C processes."""
+    workers: int = 2
+    """Actor-learner processes in async mode."""
+    seed: int = 1
+    """Seed of the games, the action sampling and the network's initial weights."""
+    device: str = "cpu"
+    """Torch device: 'cpu', 'cuda', 'cuda:1', ... (async mode runs on the CPU)."""
+    stagger: bool = True
+    """Start the games at staggered steps so that a batch is not one episode copied."""
+
+    def __post_init__(self) -> None:
+        _validate(self)
+
+    def replace(self, **changes: Any) -> LearnerConfig:
+        return dataclasses.replace(self, **changes)
+
+    @property
+    def steps_per_update(self) -> int:
+        return self.t_max * self.num_envs
+
+
+def _fail(name: str, value: Any, allowed: str) -> None:
+    raise ValueError(f"invalid {name}={value!r}: {allowed}")
+
+
+def _validate(c: LearnerConfig) -> None:
+    for name in ("lr", "gamma", "rms_decay", "rms_eps", "max_grad_norm"):
+        if not isinstance(getattr(c, name), int | float) or getattr(c, name) <= 0:
+            _fail(name, getattr(c, name), "must be a positive number")
+    if not c.gamma <= 1:
+        _fail("gamma", c.gamma, "must be in (0, 1]")
+    if c.entropy_beta < 0 or c.value_alpha < 0:
+        _fail("entropy_beta" if c.entropy_beta < 0 else "value_alpha", min(c.entropy_beta, c.value_alpha), ">= 0")
+    for name in ("t_max", "num_envs", "checkpoints", "workers"):
+        value = getattr(c, name)
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            _fail(name, value, "must be an integer >= 1")
+    if isinstance(c.total_steps, bool) or not isinstance(c.total_steps, int) or c.total_steps < 1:
+        _fail("total_steps", c.total_steps, "must be an integer >= 1")
+    if c.reward_clip is not None and c.reward_clip <= 0:
+        _fail("reward_clip", c.reward_clip, "must be > 0, or None for no clipping")
+    if c.loss_reduction not in REDUCTIONS:
+        _fail("loss_reduction", c.loss_reduction, f"allowed: {', '.join(REDUCTIONS)}")
+    if c.mode not in MODES:
+        _fail("mode", c.mode, f"allowed: {', '.join(MODES)}")
+    if c.mode == "async" and c.num_envs < c.workers:
+        _fail("num_envs", c.num_envs, f"must be >= workers ({c.workers}) in async mode")
+    if not isinstance(c.device, str) or not (c.device == "cpu" or c.device.startswith("cuda") or c.device == "mps"):
+        _fail("device", c.device, "allowed: cpu, cuda, cuda:N, mps")

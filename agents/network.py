@@ -1,0 +1,69 @@
+"""The shared network: a ConvNet torso, one linear critic and one softmax actor head per robot.
+
+Torsos by observation (SPEC section 3, the paper's Fig. 6 and Lemma 2):
+
+* pixels (``none`` / ``holder``), input (S, 84, 84): conv 16@8x8/4, conv 32@4x4/2, fc 256, ReLU.
+* pixels ``separate``, input (V, S, 84, 84): V = 1 + M towers of that ConvNet, one for the
+  grid and one per map picture, each with its own weights, their features concatenated
+  before the fc layer. The towers run as one grouped convolution (``groups=V``), which is
+  exactly V independent ConvNets, in one kernel call.
+* grid, input (S, C, H, W): two 3x3 convs (32, 64) at grid resolution, fc 256 (beyond the
+  paper, for quick checks).
+
+All parameters are shared between the robots; actor head i is robot i's policy.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+N_ACTIONS = 5
+
+
+def _conv_out(size: int) -> int:
+    return ((size - 8) // 4 + 1 - 4) // 2 + 1
+
+
+class ActorCritic(nn.Module):
+    """``forward(obs uint8) -> (logits (B, N, 5), value (B,))``."""
+
+    def __init__(self, obs_shape: tuple[int, ...], n_robots: int, observation: str = "pixels") -> None:
+        super().__init__()
+        self.obs_shape = tuple(obs_shape)
+        self.n_robots = n_robots
+        if observation == "grid":
+            stack, planes, h, w = obs_shape
+            self.torso = nn.Sequential(
+                nn.Flatten(1, 2),
+                nn.Conv2d(stack * planes, 32, 3, padding=1),
+                nn.ReLU(),
+                nn.Conv2d(32, 64, 3, padding=1),
+                nn.ReLU(),
+                nn.Flatten(),
+                nn.Linear(64 * h * w, 256),
+                nn.ReLU(),
+            )
+            self.scale = 1.0
+        else:
+            views = obs_shape[0] if len(obs_shape) == 4 else 1
+            stack, size = obs_shape[-3], obs_shape[-1]
+            side = _conv_out(size)
+            self.torso = nn.Sequential(
+                nn.Flatten(1, -3) if views > 1 else nn.Identity(),
+                nn.Conv2d(views * stack, views * 16, 8, stride=4, groups=views),
+                nn.ReLU(),
+                nn.Conv2d(views * 16, views * 32, 4, stride=2, groups=views),
+                nn.ReLU(),
+                nn.Flatten(),
+                nn.Linear(views * 32 * side * side, 256),
+                nn.ReLU(),
+            )
+            self.scale = 1.0 / 255.0
+        self.critic = nn.Linear(256, 1)
+        self.actors = nn.Linear(256, n_robots * N_ACTIONS)  # N heads of 5 logits, one matmul
+
+    def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        features = self.torso(obs.float() * self.scale)
+        logits = self.actors(features).view(-1, self.n_robots, N_ACTIONS)
+        return logits, self.critic(features).squeeze(-1)
