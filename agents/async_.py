@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import queue
+import signal
 import time
 from typing import Any
 
@@ -55,6 +56,7 @@ def _worker(
     metrics: Any,
 ) -> None:
     """One actor-learner: pull the weights, play, push the gradients, until told to stop."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle: it checkpoints
     torch.set_num_threads(1)
     local = make_model(game)
     games = cfg.num_envs // cfg.workers
@@ -152,16 +154,28 @@ class AsyncTrainer:
         if not self._procs:
             self._start()
         self._target.value = min(until_step, self.cfg.total_steps)
+        try:
+            while True:
+                self._drain(on_update, timeout=0.05)
+                dead = [p for p in self._procs if not p.is_alive()]
+                if dead:
+                    raise RuntimeError(f"async worker exited with code {dead[0].exitcode}")
+                with self._busy.get_lock():
+                    done = self._step.value >= self._target.value and self._busy.value == 0
+                if done:
+                    break
+            self._drain(on_update, timeout=0.0)
+        except BaseException:
+            self._pause()  # the hook asked to stop: let the updates in flight land, start none
+            raise
+
+    def _pause(self) -> None:
+        self._target.value = 0
         while True:
-            self._drain(on_update, timeout=0.05)
-            dead = [p for p in self._procs if not p.is_alive()]
-            if dead:
-                raise RuntimeError(f"async worker exited with code {dead[0].exitcode}")
             with self._busy.get_lock():
-                done = self._step.value >= self._target.value and self._busy.value == 0
-            if done:
-                break
-        self._drain(on_update, timeout=0.0)
+                if self._busy.value == 0:
+                    return
+            time.sleep(_POLL_SECONDS)
 
     def _drain(self, on_update: UpdateHook | None, timeout: float) -> None:
         try:

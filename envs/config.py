@@ -12,6 +12,8 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 COMM_MAPS = ("none", "holder", "separate")
 OBSERVATIONS = ("pixels", "grid")
 
@@ -52,7 +54,16 @@ class GameConfig:
     """How many of the latest pictures are stacked into one observation."""
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "boxes", tuple(tuple(int(v) for v in box) for box in self.boxes))
+        # numpy scalars (np.int64 widths, np.float32 error rates) count as the Python numbers they hold
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, np.generic):
+                object.__setattr__(self, f.name, value.item())
+        try:
+            boxes = tuple(tuple(int(v) for v in box) for box in self.boxes)
+        except (TypeError, ValueError):
+            _fail("boxes", self.boxes, "must be a list of (row, col) pairs")
+        object.__setattr__(self, "boxes", boxes)
         _validate(self)
 
     @property
@@ -78,7 +89,11 @@ class GameConfig:
         )
 
     def replace(self, **changes: Any) -> GameConfig:
-        """A copy with some fields changed, validated again."""
+        """A copy with some fields changed, validated again; an unknown field is a ValueError."""
+        fields = {f.name for f in dataclasses.fields(self)}
+        unknown = sorted(set(changes) - fields)
+        if unknown:
+            _fail("option", unknown[0], f"allowed: {', '.join(sorted(fields))}")
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict[str, Any]:
@@ -140,7 +155,7 @@ def _validate(cfg: GameConfig) -> None:
         _fail("boxes", cfg.boxes, "box positions must be distinct")
     if cfg.milk_period < 1:
         _fail("milk_period", cfg.milk_period, "must be >= 1")
-    if not isinstance(cfg.error_rate, int | float) or not 0.0 <= float(cfg.error_rate) <= 1.0:
+    if isinstance(cfg.error_rate, bool) or not isinstance(cfg.error_rate, int | float) or not 0 <= cfg.error_rate <= 1:
         _fail("error_rate", cfg.error_rate, "must be a probability in [0, 1]")
     if cfg.max_steps < 1:
         _fail("max_steps", cfg.max_steps, "must be >= 1")

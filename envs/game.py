@@ -14,7 +14,9 @@ from envs.config import GameConfig
 from envs.engine import STATUS_NAMES, MilkFactoryEngine
 from envs.observe import Observer
 
-_STATUS_NAMES = np.array(STATUS_NAMES)
+# object dtype: the checkers of Gymnasium and PettingZoo compare infos with np.allclose,
+# which refuses numpy string arrays but compares object arrays entry by entry.
+_STATUS_NAMES = np.array(STATUS_NAMES, dtype=object)
 
 
 class BatchedMilkFactory:

@@ -82,7 +82,8 @@ class MilkFactoryVectorEnv(VectorEnv):
         games = np.flatnonzero(mask)
         self.game.reset_games(games, self._rngs(seed, games))
         self._needs_reset[games] = False
-        return self._obs(), self._info()
+        obs = self.game.observe(fresh_only=True)  # the other games' stacks stay as they are
+        return (obs.copy() if self.copy else obs), self._info()
 
     def _rngs(self, seed: int | list[int | None] | None, games: np.ndarray) -> list[np.random.Generator | None]:
         if seed is None and self._seeded:
@@ -129,10 +130,6 @@ class MilkFactoryVectorEnv(VectorEnv):
         for g in games:
             obs[g] = final_obs[g].copy()
         return {"final_obs": obs, "_final_obs": mask, "final_info": dict(final_info), "_final_info": mask}
-
-    def _obs(self) -> np.ndarray:
-        obs = self.game.observe()
-        return obs.copy() if self.copy else obs
 
     def _info(self) -> dict[str, Any]:
         info = self.game.info()

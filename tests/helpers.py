@@ -1,0 +1,49 @@
+"""Shared test helpers: engines with hand-built states, and the action codes."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from envs.config import make_config
+from envs.engine import MilkFactoryEngine
+
+LEFT, RIGHT, UP, DOWN, ACT = range(5)
+
+
+def make_engine(preset: str | None = "two-agent", num_games: int = 1, **overrides) -> MilkFactoryEngine:
+    """A seeded, reset engine; ``error_rate`` is 0 unless asked, so a hand-built state stays put."""
+    overrides.setdefault("error_rate", 0.0)
+    engine = MilkFactoryEngine(make_config(preset, **overrides), num_games=num_games)
+    for game in range(num_games):
+        engine.seed_game(game, np.random.default_rng(game))
+        engine.reset_game(game)
+    return engine
+
+
+def set_state(
+    engine: MilkFactoryEngine,
+    pos,
+    carrying=None,
+    failed=None,
+    bottles=None,
+    t: int = 0,
+    game: int = 0,
+) -> None:
+    """Overwrite one game's state (positions as (row, col) per robot, in robot order)."""
+    c = engine.config
+    engine.pos[game] = np.asarray(pos, dtype=np.int64).reshape(c.n_robots, 2)
+    engine.carrying[game] = False if carrying is None else np.asarray(carrying, dtype=bool)
+    engine.failed[game] = False if failed is None else np.asarray(failed, dtype=bool)
+    if bottles is not None:
+        engine.bottles[game] = np.asarray(bottles, dtype=np.int64)
+    engine.t[game] = t
+
+
+def step(engine: MilkFactoryEngine, *actions: int):
+    """Step a one-game engine with one action per robot; return (rewards (N,), truncated)."""
+    rewards, truncated = engine.step(np.array([actions], dtype=np.int64))
+    return rewards[0], bool(truncated[0])
+
+
+def positions(engine: MilkFactoryEngine, game: int = 0) -> list[tuple[int, int]]:
+    return [tuple(int(v) for v in p) for p in engine.pos[game]]

@@ -1,0 +1,193 @@
+"""The run registry: folders, run.json, the SQLite index, concurrency, stale runs and checkpoints."""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from vmap_cli import registry as registry_module
+from vmap_cli.registry import Registry, RegistryError, code_version, pid_alive
+
+CONFIG = {"game": {"preset": "two-agent", "error_rate": 0.01}, "learner": {"lr": 7e-4}}
+
+
+def make_run(reg: Registry, seed: int = 1, **kwargs):
+    args = {"preset": "two-agent", "algo": "vma3c", "error_rate": 0.01, "seed": seed} | kwargs
+    return reg.create_run(CONFIG, **args)
+
+
+def visible(root: Path) -> set[str]:
+    """Entries of the registry root other than the index files."""
+    return {p.name for p in root.iterdir() if not p.name.startswith("index.sqlite")}
+
+
+def test_create_get_list_update_remove(tmp_path: Path) -> None:
+    reg = Registry(tmp_path)
+    run = make_run(reg)
+    assert run.id.endswith("-two-agent-vma3c-er0.01-s1") and run.path == tmp_path / run.id
+    assert (run.path / "checkpoints").is_dir()
+    stored = json.loads((run.path / "run.json").read_text())
+    assert stored["config"] == CONFIG and stored["status"] == "running" and stored["pid"] == os.getpid()
+    assert set(stored["versions"]) == {"python", "torch", "numpy", "gymnasium"}
+    assert set(stored["code"]) == {"commit", "dirty"}
+    assert reg.get(run.id) == run
+
+    other = make_run(reg, algo="a3c", error_rate=0.02, seed=2)
+    twin = make_run(reg)
+    assert twin.id != run.id and twin.id.startswith(run.id[:15])
+    assert [r.id for r in reg.list()] == sorted([run.id, other.id, twin.id], key=lambda i: (reg.get(i).created, i))
+    assert {r.id for r in reg.list(algo="vma3c")} == {run.id, twin.id}
+    assert [r.id for r in reg.list(error_rate=0.02)] == [other.id]
+
+    updated = reg.update(run.id, steps=5000, best_mean=321.5)
+    assert (updated.steps, updated.best_mean, updated.status) == (5000, 321.5, "running")
+    done = reg.update(run.id, status="finished")
+    assert done.ended is not None and done.wall_time is not None and done.wall_time >= 0
+    row = reg.list(status="finished")[0]
+    assert (row.id, row.steps, row.best_mean, row.path) == (run.id, 5000, 321.5, run.path)
+    assert reg.get(run.id).status == "finished"
+    with pytest.raises(RegistryError, match="unknown status"):
+        reg.update(run.id, status="done")
+
+    reg.remove(run.id)
+    assert not run.path.exists()
+    assert {r.id for r in reg.list()} == {other.id, twin.id}
+    with pytest.raises(RegistryError, match=r"unknown run .*vmap runs list"):
+        reg.get(run.id)
+    with pytest.raises(RegistryError, match="unknown run"):
+        reg.remove(run.id)
+    with pytest.raises(RegistryError, match="invalid run id"):
+        reg.get("../etc")
+    shutil.rmtree(other.path)  # a folder deleted by hand: remove() still drops its row
+    reg.remove(other.id)
+    assert [r.id for r in reg.list()] == [twin.id]
+
+
+def test_failed_creation_leaves_nothing(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    reg = Registry(tmp_path)
+    with pytest.raises(RegistryError, match="plain JSON"):
+        reg.create_run({"f": object()}, "two-agent", "vma3c", 0.01, 1)
+    assert visible(tmp_path) == set() and reg.list() == []
+
+    def broken_rename(src, dst):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(registry_module.os, "rename", broken_rename)
+    with pytest.raises(OSError, match="disk full"):
+        make_run(reg)
+    assert visible(tmp_path) == set() and reg.list() == []
+
+
+def _worker(root: str, worker: int, count: int) -> None:
+    reg = Registry(root)
+    for i in range(count):
+        run = reg.create_run({"worker": worker, "i": i}, "two-agent", "vma3c", 0.01, seed=i % 3)
+        reg.update(run.id, steps=1000 * (i + 1))
+        reg.update(run.id, status="finished", best_mean=float(worker * 100 + i))
+
+
+def test_concurrent_writers_lose_nothing(tmp_path: Path) -> None:
+    workers, count = 4, 20
+    ctx = multiprocessing.get_context("spawn")
+    procs = [ctx.Process(target=_worker, args=(str(tmp_path), w, count)) for w in range(workers)]
+    for p in procs:
+        p.start()
+    for p in procs:
+        p.join(120)
+    assert [p.exitcode for p in procs] == [0] * workers
+    reg = Registry(tmp_path)
+    rows = reg.list()
+    assert len(rows) == workers * count == len({r.id for r in rows})
+    assert {r.status for r in rows} == {"finished"}
+    assert sorted(r.best_mean for r in rows) == sorted(float(w * 100 + i) for w in range(workers) for i in range(count))
+    for row in rows:
+        record = reg.get(row.id)
+        assert record.steps == row.steps == 1000 * (record.config["i"] + 1)
+    assert reg.reindex() == workers * count
+
+
+def test_stale_running_run_becomes_failed(tmp_path: Path) -> None:
+    reg = Registry(tmp_path)
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    killed = make_run(reg, pid=dead.pid)  # its process was SIGKILLed: it never marked the run
+    alive = make_run(reg, seed=2)
+    finished = make_run(reg, seed=3, pid=dead.pid)
+    reg.update(finished.id, status="finished")
+    assert reg.mark_stale() == [killed.id]
+    assert reg.get(killed.id).status == "failed" and reg.get(killed.id).ended is not None
+    assert reg.get(alive.id).status == "running" and reg.get(finished.id).status == "finished"
+    assert reg.list(status="failed")[0].id == killed.id
+    assert reg.mark_stale() == []
+    assert reg.reopen(killed.id).status == "running"
+
+
+def test_pid_reuse_is_detected() -> None:
+    start = registry_module._process_start(os.getpid())
+    assert pid_alive(os.getpid(), start)
+    if start is not None:  # /proc available
+        assert not pid_alive(os.getpid(), start + 1)
+
+
+def test_checkpoint_hash_catches_a_flipped_byte(tmp_path: Path) -> None:
+    reg = Registry(tmp_path)
+    run = make_run(reg)
+    ckpt = run.path / "checkpoints" / "step-1000.pt"
+    ckpt.write_bytes(bytes(range(256)) * 40)
+    entry = reg.add_checkpoint(run.id, ckpt, step=1000)
+    assert entry["path"] == "checkpoints/step-1000.pt" and len(entry["sha256"]) == 64
+    assert reg.get(run.id).checkpoints == [entry]
+    assert reg.verify_checkpoint(run.id, "checkpoints/step-1000.pt") == entry
+
+    data = bytearray(ckpt.read_bytes())
+    data[5000] ^= 0x01
+    ckpt.write_bytes(bytes(data))
+    with pytest.raises(RegistryError, match="corrupt checkpoint"):
+        reg.verify_checkpoint(run.id, ckpt)
+    stray = run.path / "checkpoints" / "other.pt"
+    stray.write_bytes(b"x")
+    with pytest.raises(RegistryError, match="not registered"):
+        reg.verify_checkpoint(run.id, stray)
+
+
+def test_corrupt_run_json_is_reported(tmp_path: Path) -> None:
+    reg = Registry(tmp_path)
+    run = make_run(reg)
+    (run.path / "run.json").write_text('{"id": "half a rec')
+    with pytest.raises(RegistryError, match="corrupt run record"):
+        reg.get(run.id)
+    with pytest.raises(RegistryError, match="corrupt run record"):
+        reg.update(run.id, steps=10)
+    assert [r.id for r in reg.list()] == [run.id]  # the index still lists it
+    (run.path / "run.json").write_text('["not", "a", "record"]')
+    with pytest.raises(RegistryError, match="corrupt run record"):
+        reg.get(run.id)
+
+
+def test_sweeps_group_runs(tmp_path: Path) -> None:
+    reg = Registry(tmp_path)
+    spec = {"preset": ["two-agent"], "algo": ["a3c", "vma3c"], "error_rate": [0.01, 0.02]}
+    sweep = reg.create_sweep(spec, name="e3")
+    assert sweep != reg.create_sweep(spec, name="e3")
+    assert reg.get_sweep(sweep)["spec"] == spec
+    assert json.loads((tmp_path / "sweeps" / f"{sweep}.json").read_text())["spec"] == spec
+    in_sweep = make_run(reg, sweep=sweep)
+    make_run(reg, seed=2)
+    assert [r.id for r in reg.list(sweep=sweep)] == [in_sweep.id]
+    assert reg.get(in_sweep.id).sweep == sweep
+    with pytest.raises(RegistryError, match="unknown sweep"):
+        make_run(reg, sweep="sweep-nope")
+
+
+def test_code_version(tmp_path: Path) -> None:
+    assert code_version(tmp_path) == {"commit": None, "dirty": None}
+    version = code_version()
+    if version["commit"] is not None:  # the project is a git checkout with git installed
+        assert len(version["commit"]) == 40 and isinstance(version["dirty"], bool)

@@ -1,0 +1,116 @@
+"""ScriptedPolicy, the ceiling, and larger factories expressed by parameters alone."""
+
+from __future__ import annotations
+
+import gymnasium
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import envs
+
+BIG = dict(width=7, height=6, n_pickup=3, n_mechanic=2, n_bottles=3, boxes=((5, 0), (5, 3), (5, 6)))
+
+
+def play(env, policy, seed: int) -> float:
+    _, info = env.reset(seed=seed)
+    total, truncated = 0.0, False
+    while not truncated:
+        _, reward, terminated, truncated, info = env.step(policy.act(info))
+        assert not terminated
+        total += reward
+    return total
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_scripted_two_agent_reaches_the_ceiling_at_er_0(seed):
+    env = gymnasium.make("MilkFactory-v0", preset="two-agent", error_rate=0.0, observation="grid")
+    score = play(env, envs.ScriptedPolicy(env), seed)
+    assert score in (440.0, 450.0), score
+
+
+def test_scripted_two_agent_scores_450_when_it_starts_under_the_bottle():
+    env = gymnasium.make("MilkFactory-v0", preset="two-agent", error_rate=0.0, observation="grid")
+    policy = envs.ScriptedPolicy(env)
+    for seed in range(200):
+        _, info = env.reset(seed=seed)
+        if tuple(info["robots"][0]) == (1, 0):
+            break
+    else:
+        pytest.skip("no seed below 200 starts the pick-up robot under the bottle")
+    assert play(env, policy, seed) == 450.0
+
+
+def test_scripted_two_agent_at_er_001_never_below_400():
+    env = gymnasium.make("MilkFactory-v0", preset="two-agent", error_rate=0.01, observation="grid")
+    policy = envs.ScriptedPolicy(env)
+    scores = [play(env, policy, seed) for seed in range(5)]
+    assert min(scores) >= 400.0, scores
+
+
+def test_scripted_three_agent_scores_well():
+    env = gymnasium.make("MilkFactory-v0", preset="three-agent", error_rate=0.01, observation="grid")
+    score = play(env, envs.ScriptedPolicy(env), 0)
+    assert score >= 600.0, score
+
+
+def test_scripted_policy_needs_a_milk_factory_env():
+    with pytest.raises(ValueError, match="env="):
+        envs.ScriptedPolicy(gymnasium.make("CartPole-v1"))
+
+
+def test_scripted_policy_works_on_the_parallel_env():
+    env = envs.parallel_env(preset="two-agent", error_rate=0.0)
+    policy = envs.ScriptedPolicy(env)
+    _, infos = env.reset(seed=0)
+    total = 0.0
+    while env.agents:
+        actions = policy.act(infos["pickup_0"]["state"])
+        _, rewards, _, _, infos = env.step(dict(zip(env.agents, actions.tolist(), strict=True)))
+        total += sum(rewards.values())
+    assert total in (440.0, 450.0)
+
+
+# -- a larger factory ------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("comm_map", "observation"), [("holder", "pixels"), ("separate", "pixels"), ("holder", "grid")]
+)
+def test_big_factory_passes_check_env(comm_map, observation):
+    env = gymnasium.make("MilkFactory-v0", preset=None, comm_map=comm_map, observation=observation, **BIG)
+    check_env(env.unwrapped, skip_render_check=True)
+
+
+def test_big_factory_shapes_and_rendering():
+    env = gymnasium.make("MilkFactory-v0", preset=None, comm_map="separate", render_mode="rgb_array", **BIG)
+    obs, info = env.reset(seed=0)
+    assert obs.shape == (1 + 3, 4, 84, 84)
+    assert env.action_space.nvec.tolist() == [5] * 5
+    assert info["robots"].shape == (5, 2) and info["bottles"].tolist() == [0, 1, 2]
+    assert env.render().shape[1] == 7 * 60
+    par = envs.parallel_env(preset=None, **BIG)
+    assert par.possible_agents == ["pickup_0", "pickup_1", "pickup_2", "mechanic_0", "mechanic_1"]
+
+
+def test_big_factory_scripted_policy_scores():
+    env = gymnasium.make("MilkFactory-v0", preset=None, observation="grid", error_rate=0.02, **BIG)
+    info_rewards = np.zeros(5)
+    policy = envs.ScriptedPolicy(env)
+    _, info = env.reset(seed=0)
+    truncated = False
+    while not truncated:
+        _, _, _, truncated, info = env.step(policy.act(info))
+        info_rewards += info["agent_rewards"]
+    assert info_rewards.sum() > 0
+    assert info_rewards[:3].sum() > 0  # the pick-up robots delivered
+
+
+def test_big_factory_vector_env_runs():
+    vec = envs.make_vec(4, preset=None, autoreset_mode="same_step", error_rate=0.05, **BIG)
+    vec.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(210):
+        obs, reward, _, truncated, info = vec.step(rng.integers(0, 5, size=(4, 5)))
+    assert obs.shape == (4, 4, 84, 84)
+    assert (info["step"] == 10).all()

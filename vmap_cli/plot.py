@@ -1,0 +1,171 @@
+"""The paper's figure kinds (SPEC section 4), drawn with matplotlib from MCAP logs alone.
+
+* ``distribution-<run>``: every evaluation episode's total reward per checkpoint (Figs. 8, 10).
+* ``mean``: mean total reward and standard error per checkpoint, one line per run (Figs. 9, 11).
+* ``sweep-<preset>``: one panel per error rate, one line per algorithm, mean over seeds (Figs. 12, 13).
+
+Each figure is written as PNG and SVG. The scripted policy's ceiling, which every run
+logs on ``/ceiling`` at its start, is drawn as a dashed line.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from dataclasses import dataclass
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from vmap_cli.log import read_log  # noqa: E402
+
+COLOURS = {"a3c": "tab:red", "vma3c": "tab:blue"}
+
+
+@dataclass
+class RunCurve:
+    """What the figures need of one run, read from its log."""
+
+    label: str
+    preset: str
+    algo: str
+    error_rate: float
+    steps: list[int]
+    means: list[float]
+    stderrs: list[float]
+    episodes: list[list[float]]
+    ceiling: float | None
+
+
+def read_curve(run_dir: Path, label: str, preset: str, algo: str, error_rate: float) -> RunCurve:
+    data = read_log(run_dir)
+    evals = sorted(data.metrics.get("/eval", []), key=lambda m: m["step"])
+    ceiling = data.metrics.get("/ceiling", [])
+    return RunCurve(
+        label,
+        preset,
+        algo,
+        error_rate,
+        [int(m["step"]) for m in evals],
+        [float(m["mean"]) for m in evals],
+        [float(m["stderr"]) for m in evals],
+        [list(m["episode_rewards"]) for m in evals],
+        float(ceiling[0]["mean"]) if ceiling else None,
+    )
+
+
+def _save(fig: plt.Figure, out: Path, name: str) -> list[Path]:
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [out / f"{name}.png", out / f"{name}.svg"]
+    for path in paths:
+        fig.savefig(path, dpi=120, bbox_inches="tight")
+    plt.close(fig)
+    return paths
+
+
+def _ceiling(ax: plt.Axes, curves: list[RunCurve]) -> None:
+    values = sorted({round(c.ceiling, 1) for c in curves if c.ceiling is not None})
+    for i, value in enumerate(values):
+        ax.axhline(value, linestyle="--", color="grey", linewidth=1, label="scripted ceiling" if i == 0 else None)
+
+
+def _millions(ax: plt.Axes) -> None:
+    ax.set_xlabel("training steps (millions)")
+    ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda x, _: f"{x / 1e6:g}"))
+
+
+def plot_distribution(curve: RunCurve, out: Path, name: str) -> list[Path]:
+    """Figs. 8 and 10: every evaluation episode's total reward at each checkpoint."""
+    fig, ax = plt.subplots(figsize=(8, 4))
+    if curve.steps:
+        width = (curve.steps[-1] / max(len(curve.steps), 1)) * 0.6
+        ax.boxplot(
+            curve.episodes,
+            positions=curve.steps,
+            widths=width,
+            manage_ticks=False,
+            showfliers=True,
+            flierprops={"markersize": 2},
+        )
+        ax.set_xlim(0, curve.steps[-1] * 1.03)
+    _ceiling(ax, [curve])
+    _millions(ax)
+    ax.set_ylabel("total reward per episode")
+    ax.set_title(f"Reward distribution per checkpoint: {curve.label}")
+    if curve.ceiling is not None:
+        ax.legend(loc="lower right")
+    return _save(fig, out, name)
+
+
+def plot_means(curves: list[RunCurve], out: Path, name: str = "mean", title: str | None = None) -> list[Path]:
+    """Figs. 9 and 11: mean total reward and its standard error per checkpoint, one line per run."""
+    fig, ax = plt.subplots(figsize=(8, 4))
+    for curve in curves:
+        _line(
+            ax,
+            curve.steps,
+            curve.means,
+            curve.stderrs,
+            curve.label,
+            COLOURS.get(curve.algo) if len({c.algo for c in curves}) == len(curves) else None,
+        )
+    _ceiling(ax, curves)
+    _millions(ax)
+    ax.set_ylabel("mean total reward")
+    ax.set_title(title or "Mean total reward per checkpoint")
+    ax.legend(loc="best")
+    return _save(fig, out, name)
+
+
+def _line(
+    ax: plt.Axes, steps: list[int], means: list[float], errs: list[float], label: str, colour: str | None
+) -> None:
+    m, e = np.asarray(means), np.asarray(errs)
+    lines = ax.plot(steps, m, marker="o", markersize=3, label=label, color=colour)
+    ax.fill_between(steps, m - e, m + e, alpha=0.25, color=lines[0].get_color())
+
+
+def plot_sweep(curves: list[RunCurve], out: Path) -> list[Path]:
+    """Figs. 12 and 13: per preset, one panel per ER; per algorithm the mean over seeds."""
+    paths: list[Path] = []
+    for preset in sorted({c.preset for c in curves}):
+        mine = [c for c in curves if c.preset == preset]
+        ers = sorted({c.error_rate for c in mine})
+        fig, axes = plt.subplots(1, len(ers), figsize=(4 * len(ers), 3.6), sharey=True, squeeze=False)
+        for ax, er in zip(axes[0], ers, strict=True):
+            groups: dict[str, list[RunCurve]] = defaultdict(list)
+            for c in mine:
+                if c.error_rate == er:
+                    groups[c.algo].append(c)
+            for algo, runs in sorted(groups.items()):
+                steps, means, errs = _seed_mean(runs)
+                _line(
+                    ax,
+                    steps,
+                    means,
+                    errs,
+                    f"{algo.upper()} ({len(runs)} seed{'s' if len(runs) > 1 else ''})",
+                    COLOURS.get(algo),
+                )
+            _ceiling(ax, [c for c in mine if c.error_rate == er])
+            _millions(ax)
+            ax.set_title(f"ER = {er:g}")
+        axes[0][0].set_ylabel("mean total reward")
+        axes[0][-1].legend(loc="best", fontsize=8)
+        fig.suptitle(f"Robustness to the error rate: {preset}")
+        paths += _save(fig, out, f"sweep-{preset}")
+    return paths
+
+
+def _seed_mean(runs: list[RunCurve]) -> tuple[list[int], list[float], list[float]]:
+    """Mean over seeds at the checkpoints all seeds reached; error: the pooled standard error."""
+    common = sorted(set.intersection(*(set(r.steps) for r in runs)))
+    means, errs = [], []
+    for step in common:
+        episodes = np.concatenate([r.episodes[r.steps.index(step)] for r in runs])
+        means.append(float(episodes.mean()))
+        errs.append(float(episodes.std(ddof=1) / np.sqrt(episodes.size)) if episodes.size > 1 else 0.0)
+    return common, means, errs
