@@ -257,7 +257,7 @@ class Registry:
     """Run folders and their index under ``root``; safe to use from several processes at once."""
 
     def __init__(self, root: str | Path = "runs") -> None:
-        self.root = Path(root)
+        self.root = Path(root).absolute()  # run paths stay valid if the cwd changes
         self.root.mkdir(parents=True, exist_ok=True)
         self.index_path = self.root / "index.sqlite"
         with self._connect() as conn:

@@ -1,0 +1,38 @@
+"""``make run``: the embedded default job, a short two-agent VMA3C training, its evaluation and plots.
+
+It is the same as typing::
+
+    vmap train --preset two-agent --algo vma3c --error-rate 0.01 --steps 300000 --checkpoints 10
+    vmap eval --checkpoint RUN --video runs/RUN/episode.mp4
+    vmap eval --policy scripted
+    vmap plot RUN --out runs/RUN/figures
+
+and takes a few minutes on two CPU cores. ``DEMO_STEPS`` in the environment changes the budget.
+"""
+
+from __future__ import annotations
+
+import os
+
+from vmap_cli.main import cli
+from vmap_cli.registry import Registry
+
+
+def run(args: list[str]) -> None:
+    print(f"\n$ vmap {' '.join(args)}", flush=True)
+    cli.main(args, prog_name="vmap", standalone_mode=False)
+
+
+def main() -> None:
+    steps = os.environ.get("DEMO_STEPS", "300000")
+    runs_dir = os.environ.get("DEMO_RUNS_DIR", "runs")
+    run(["train", "--preset", "two-agent", "--algo", "vma3c", "--error-rate", "0.01", "--steps", steps,
+         "--checkpoints", "10", "--runs-dir", runs_dir])
+    run_id = Registry(runs_dir).list(algo="vma3c")[-1].id
+    run(["eval", "--checkpoint", run_id, "--video", f"{runs_dir}/{run_id}/episode.mp4", "--runs-dir", runs_dir])
+    run(["eval", "--policy", "scripted"])
+    run(["plot", run_id, "--out", f"{runs_dir}/{run_id}/figures", "--runs-dir", runs_dir])
+
+
+if __name__ == "__main__":
+    main()
