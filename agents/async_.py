@@ -202,10 +202,11 @@ class AsyncTrainer:
         with torch.no_grad():
             for name, tensor in self.model.state_dict().items():
                 tensor.copy_(state["model"][name])
-        saved = state["optimizer"]["state"]
+        saved = state["optimizer"]["state"]  # empty for a checkpoint taken before any update
         for index, p in enumerate(self.optimizer.param_groups[0]["params"]):
             for key, value in self.optimizer.state[p].items():
-                value.copy_(saved[index][key])
+                if index in saved:
+                    value.copy_(saved[index][key])
         self._step.value = int(state["step"])
         self.updates = int(state["updates"])
 

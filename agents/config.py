@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
+import math
+import re
 from dataclasses import dataclass
 from typing import Any
 
@@ -17,7 +19,7 @@ class LearnerConfig:
     lr: float = 1e-3
     """RMSProp learning rate at the start of training."""
     lr_anneal: bool = True
-    """Anneal the learning rate linearly to 0 over ``total_steps`` (the paper)."""
+    """Anneal the learning rate linearly to 0 over the training budget (the paper)."""
     gamma: float = 0.99
     """Discount factor."""
     t_max: int = 5
@@ -68,27 +70,33 @@ def _fail(name: str, value: Any, allowed: str) -> None:
     raise ValueError(f"invalid {name}={value!r}: {allowed}")
 
 
+def _number(c: LearnerConfig, name: str, positive: bool) -> None:
+    """A real number (not a bool, not NaN), > 0 or >= 0."""
+    v = getattr(c, name)
+    if isinstance(v, bool) or not isinstance(v, int | float) or math.isnan(v) or (v <= 0 if positive else v < 0):
+        _fail(name, v, "must be a positive number" if positive else "must be a number >= 0")
+
+
 def _validate(c: LearnerConfig) -> None:
     for name in ("lr", "gamma", "rms_decay", "rms_eps", "max_grad_norm"):
-        if not isinstance(getattr(c, name), int | float) or getattr(c, name) <= 0:
-            _fail(name, getattr(c, name), "must be a positive number")
+        _number(c, name, positive=True)
+    for name in ("entropy_beta", "value_alpha"):
+        _number(c, name, positive=False)
+    if c.reward_clip is not None:
+        _number(c, "reward_clip", positive=True)
     if not c.gamma <= 1:
         _fail("gamma", c.gamma, "must be in (0, 1]")
-    if c.entropy_beta < 0 or c.value_alpha < 0:
-        _fail("entropy_beta" if c.entropy_beta < 0 else "value_alpha", min(c.entropy_beta, c.value_alpha), ">= 0")
     for name in ("t_max", "num_envs", "checkpoints", "workers"):
         value = getattr(c, name)
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             _fail(name, value, "must be an integer >= 1")
     if isinstance(c.total_steps, bool) or not isinstance(c.total_steps, int) or c.total_steps < 1:
         _fail("total_steps", c.total_steps, "must be an integer >= 1")
-    if c.reward_clip is not None and c.reward_clip <= 0:
-        _fail("reward_clip", c.reward_clip, "must be > 0, or None for no clipping")
     if c.loss_reduction not in REDUCTIONS:
         _fail("loss_reduction", c.loss_reduction, f"allowed: {', '.join(REDUCTIONS)}")
     if c.mode not in MODES:
         _fail("mode", c.mode, f"allowed: {', '.join(MODES)}")
     if c.mode == "async" and c.num_envs < c.workers:
         _fail("num_envs", c.num_envs, f"must be >= workers ({c.workers}) in async mode")
-    if not isinstance(c.device, str) or not (c.device == "cpu" or c.device.startswith("cuda") or c.device == "mps"):
+    if not isinstance(c.device, str) or not re.fullmatch(r"cpu|mps|cuda(:\d+)?", c.device):
         _fail("device", c.device, "allowed: cpu, cuda, cuda:N, mps")

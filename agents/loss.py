@@ -57,6 +57,8 @@ def a3c_loss(
     entropy = -(log_probs.exp() * log_probs).sum(dim=-1).sum(dim=1)
 
     per_sample = policy_loss + value_alpha * value_loss - entropy_beta * entropy
+    if reduction not in ("sum", "mean"):
+        raise ValueError(f"invalid reduction={reduction!r}: allowed: sum, mean")
     reduce = torch.sum if reduction == "sum" else torch.mean
     terms = {
         "loss/policy": policy_loss.mean().detach(),

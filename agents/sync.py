@@ -83,8 +83,8 @@ class SyncTrainer:
         self.model.load_state_dict(state["model"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.step, self.updates = int(state["step"]), int(state["updates"])
-        torch.set_rng_state(state["rng"]["torch"])
-        self.actor.generator.set_state(state["rng"]["actions"])
+        torch.set_rng_state(state["rng"]["torch"].cpu())  # RNG states are CPU tensors whatever the device
+        self.actor.generator.set_state(state["rng"]["actions"].cpu())
         self.actor.env.load_state_dict(state["env"])
 
     def close(self) -> None:

@@ -70,7 +70,8 @@ def _config_option(section: str, f: dataclasses.Field, cls: type) -> Any:
     hints = typing.get_type_hints(cls)
     kind = hints[f.name]
     default = f.default
-    help_text = f"{cfgmod.field_docs(cls).get(f.name, '')} [default: {default}]"
+    shown = " ".join(f"{r},{c}" for r, c in default) if f.name == "boxes" else default
+    help_text = f"{cfgmod.field_docs(cls).get(f.name, '')} [default: {shown}]"
     dest = f"{section}__{f.name}"
     if f.name in CHOICES:
         return click.option(f"--{name}", dest, type=click.Choice(CHOICES[f.name]), default=None, help=help_text)

@@ -26,8 +26,23 @@ def run(args: list[str]) -> None:
 def main() -> None:
     steps = os.environ.get("DEMO_STEPS", "300000")
     runs_dir = os.environ.get("DEMO_RUNS_DIR", "runs")
-    run(["train", "--preset", "two-agent", "--algo", "vma3c", "--error-rate", "0.01", "--steps", steps,
-         "--checkpoints", "10", "--runs-dir", runs_dir])
+    run(
+        [
+            "train",
+            "--preset",
+            "two-agent",
+            "--algo",
+            "vma3c",
+            "--error-rate",
+            "0.01",
+            "--steps",
+            steps,
+            "--checkpoints",
+            "10",
+            "--runs-dir",
+            runs_dir,
+        ]
+    )
     run_id = Registry(runs_dir).list(algo="vma3c")[-1].id
     run(["eval", "--checkpoint", run_id, "--video", f"{runs_dir}/{run_id}/episode.mp4", "--runs-dir", runs_dir])
     run(["eval", "--policy", "scripted"])

@@ -162,7 +162,7 @@ def run_training(
         if resume:
             entry = latest_checkpoint(registry, record)
             if entry is not None:
-                state = load_checkpoint(run_dir / entry["path"], map_location=trainer.device)
+                state = load_checkpoint(run_dir / entry["path"], map_location="cpu")
                 trainer.load_state_dict(state)
             log = RunLog.append(run_dir, resume_step=trainer.step)
         else:

@@ -1,0 +1,106 @@
+"""Fixtures of the CLI tests (tests/test_cli_*.py): the click runner, real ``vmap`` processes, a trained run.
+
+Every budget is tiny (a run is a few seconds) and every command gets ``--runs-dir`` under a
+temporary folder. Torch uses one thread (``VMAP_THREADS=1``), in-process and in subprocesses.
+Nothing here is autouse: the other test files do not see these fixtures unless they ask.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner, Result
+
+from vmap_cli.main import cli
+
+VMAP_BIN = Path(sys.executable).with_name("vmap")
+THREADS_ENV = {"VMAP_THREADS": "1", "OMP_NUM_THREADS": "1"}
+TINY = ("--steps", "800", "--checkpoints", "2", "--eval-steps", "200", "--num-envs", "4")
+"""The shared run's budget: 40 updates of 4 games, 2 checkpoints, one 200-step episode per evaluation."""
+
+
+def run_cli(*args: str) -> Result:
+    """``vmap ARGS`` in this process, through click's runner (stdout and stderr kept apart)."""
+    return CliRunner().invoke(cli, [str(a) for a in args], env=THREADS_ENV, prog_name="vmap")
+
+
+def subprocess_env() -> dict[str, str]:
+    return {**os.environ, **THREADS_ENV}
+
+
+def vmap_process(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
+    """``.venv/bin/vmap ARGS`` as a real process."""
+    return subprocess.run(
+        [str(VMAP_BIN), *map(str, args)], env=subprocess_env(), capture_output=True, text=True, timeout=timeout
+    )
+
+
+def spawn_vmap(*args: str, log: Path) -> subprocess.Popen[bytes]:
+    """Start ``.venv/bin/vmap ARGS`` in the background, its stdout and stderr into ``log``."""
+    stream = open(log, "wb")  # noqa: SIM115  (closed by the child's exit; the parent's copy right below)
+    try:
+        return subprocess.Popen([str(VMAP_BIN), *map(str, args)], env=subprocess_env(), stdout=stream, stderr=stream)
+    finally:
+        stream.close()
+
+
+def run_dirs(runs_dir: Path) -> list[Path]:
+    """The run folders of a registry (no index files, no hidden temporary folders, no sweeps/)."""
+    if not runs_dir.exists():
+        return []
+    return sorted(p for p in runs_dir.iterdir() if p.is_dir() and not p.name.startswith(".") and p.name != "sweeps")
+
+
+def read_record(run_dir: Path) -> dict:
+    return json.loads((run_dir / "run.json").read_text())
+
+
+def wait_for(predicate: Callable[[], bool], timeout: float, what: str, proc: subprocess.Popen | None = None) -> None:
+    """Poll ``predicate`` every 10 ms; fail if it stays false for ``timeout`` s (or ``proc`` exits first)."""
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if proc is not None and proc.poll() is not None:
+            pytest.fail(f"the process exited ({proc.returncode}) before {what}")
+        if time.monotonic() > deadline:
+            pytest.fail(f"timed out after {timeout} s waiting for {what}")
+        time.sleep(0.01)
+
+
+@dataclass(frozen=True)
+class Trained:
+    """A finished tiny run: ``runs_dir`` is its registry, ``run_id`` the run. Read-only: copy it to change it."""
+
+    runs_dir: Path
+    run_id: str
+    output: str
+
+    @property
+    def run_dir(self) -> Path:
+        return self.runs_dir / self.run_id
+
+
+@pytest.fixture(scope="session")
+def cli_trained(tmp_path_factory: pytest.TempPathFactory) -> Trained:
+    """One ``vmap train`` (pixels, the default) with the progress display on, shared by the CLI tests."""
+    runs_dir = tmp_path_factory.mktemp("shared") / "runs"
+    result = run_cli("train", *TINY, "--runs-dir", runs_dir)
+    assert result.exit_code == 0, result.output
+    (run_dir,) = run_dirs(runs_dir)
+    return Trained(runs_dir, run_dir.name, result.output)
+
+
+@pytest.fixture
+def cli_trained_copy(cli_trained: Trained, tmp_path: Path) -> Trained:
+    """A private copy of the shared run's registry, to damage or change."""
+    runs_dir = tmp_path / "runs"
+    shutil.copytree(cli_trained.runs_dir, runs_dir)
+    return Trained(runs_dir, cli_trained.run_id, cli_trained.output)

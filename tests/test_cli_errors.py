@@ -1,0 +1,184 @@
+"""Bad input: exit status 2, one ``Error:`` line naming the problem, no traceback, nothing left behind."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import pytest
+from conftest import Trained, run_cli, run_dirs
+
+
+def assert_user_error(result, *needles: str) -> str:
+    """Exit 2, no traceback, exactly one ``Error: ...`` line, which holds every needle; returns that line."""
+    assert result.exit_code == 2, f"exit {result.exit_code}: {result.output}"
+    assert result.exception is None or isinstance(result.exception, SystemExit), repr(result.exception)
+    assert "Traceback" not in result.output
+    errors = [line for line in result.output.splitlines() if line.startswith("Error")]
+    assert len(errors) == 1, result.output
+    for needle in needles:
+        assert needle in errors[0], f"{needle!r} not in {errors[0]!r}"
+    return errors[0]
+
+
+def assert_nothing_registered(runs_dir: Path) -> None:
+    assert run_dirs(runs_dir) == []
+    if runs_dir.exists():
+        assert not [p for p in runs_dir.iterdir() if p.name.startswith(".new-")]
+    listed = run_cli("runs", "list", "--json", "--runs-dir", runs_dir)
+    assert listed.exit_code == 0 and json.loads(listed.stdout) == []
+
+
+def cases(*rows: tuple[tuple[str, ...], tuple[str, ...]]) -> list:
+    """(args, needles) rows as pytest params named by their args."""
+    return [pytest.param(args, needles, id=" ".join(args)) for args, needles in rows]
+
+
+TRAIN = ("--steps", "80", "--checkpoints", "1", "--eval-steps", "200", "--num-envs", "4", "--observation", "grid")
+
+
+@pytest.mark.parametrize(
+    ("args", "needles"),
+    cases(
+        (("--error-rate", "1.5"), ("error_rate=1.5", "[0, 1]")),
+        (("--error-rate", "abc"), ("--error-rate",)),
+        (("--preset", "nope"), ("--preset", "nope")),
+        (("--algo", "nope"), ("--algo", "nope")),
+        (("--algo", "a3c", "--comm-map", "holder"), ("comm_map='holder'", "a3c")),
+        (("--algo", "vma3c", "--comm-map", "none"), ("comm_map='none'", "vma3c")),
+        (("--steps", "0"), ("total_steps=0",)),
+        (("--checkpoints", "0"), ("checkpoints=0",)),
+        (("--eval-steps", "0"), ("eval_steps=0",)),
+        (("--lr", "-1"), ("lr=-1",)),
+        (("--device", "tpu"), ("device='tpu'",)),
+        (("--boxes", "9,9"), ("box",)),
+        (("--sweep", "sweep-nope"), ("unknown sweep",)),  # fails inside create_run: its temporary folder goes
+    ),
+)
+def test_train_rejects_bad_options_and_leaves_nothing(tmp_path: Path, args: tuple[str, ...], needles) -> None:
+    runs_dir = tmp_path / "runs"
+    result = run_cli("train", *TRAIN, *args, "--runs-dir", runs_dir)
+    assert_user_error(result, *needles)
+    assert_nothing_registered(runs_dir)
+
+
+@pytest.mark.parametrize(
+    ("text", "needles"),
+    [
+        (None, ("missing.toml", "no such file")),
+        ("[learner\nlr = 1", ("bad.toml", "not valid TOML")),
+        ("[learner]\nlearning_rate = 0.1\n", ("bad.toml", "learner.learning_rate", "allowed")),
+        ("[optimiser]\nlr = 0.1\n", ("bad.toml", "[optimiser]")),
+        ("[learner]\nlr = -0.5\n", ("lr=-0.5",)),
+        ("[game]\nerror_rate = 2.0\n", ("error_rate=2.0",)),
+        (b"\xff\xfe[learner]", ("bad.toml", "not valid TOML")),
+    ],
+    ids=["missing", "invalid-toml", "unknown-key", "unknown-section", "bad-value", "bad-er", "not-utf8"],
+)
+def test_train_rejects_bad_config_files(tmp_path: Path, text, needles) -> None:
+    """A file that cannot be read names the file; a bad value in it names the value."""
+    runs_dir, path = tmp_path / "runs", tmp_path / ("missing.toml" if text is None else "bad.toml")
+    if isinstance(text, bytes):
+        path.write_bytes(text)
+    elif text is not None:
+        path.write_text(text)
+    result = run_cli("train", "--config", path, *TRAIN, "--runs-dir", runs_dir)
+    assert_user_error(result, *needles)
+    assert_nothing_registered(runs_dir)
+
+
+def test_resume_errors(cli_trained_copy: Trained) -> None:
+    runs = ("--runs-dir", cli_trained_copy.runs_dir)
+    assert_user_error(run_cli("train", "--resume", "nope", *runs), "unknown run", "nope")
+    assert_user_error(run_cli("train", "--resume", cli_trained_copy.run_id, *runs), "finished", "nothing to resume")
+    with_options = run_cli("train", "--resume", cli_trained_copy.run_id, "--seed", "4", *runs)
+    assert_user_error(with_options, "--resume with other settings")
+    assert [p.name for p in run_dirs(cli_trained_copy.runs_dir)] == [cli_trained_copy.run_id]
+
+
+@pytest.mark.parametrize(
+    ("args", "needles"),
+    cases(
+        (("--er", "0.05..0.02"), ("0.05..0.02", "start <= end")),
+        (("--er", "abc"), ("--er", "abc")),
+        (("--er", "0.01..abc"), ("--er",)),
+        (("--er", ","), ("--er",)),  # no error rate at all: not an empty sweep
+        (("--er", "1.5"), ("1.5", "[0, 1]")),
+        (("--er", "0.01..0.02", "--step", "0"), ("--step",)),
+        (("--er", "0.01", "--algo", "x"), ("--algo", "'x'")),
+        (("--er", "0.01", "--algo", ","), ("--algo",)),
+        (("--er", "0.01", "--preset", "two-agent,nope"), ("--preset", "nope")),
+        (("--er", "0.01", "--seeds", "0"), ("--seeds",)),
+        (("--er", "0.01", "--workers", "0"), ("--workers",)),
+        (("--er", "0.01", "--steps", "0"), ("total_steps=0",)),
+    ),
+)
+def test_sweep_rejects_bad_options_before_starting(tmp_path: Path, args, needles) -> None:
+    runs_dir = tmp_path / "runs"
+    result = run_cli("sweep", *args, "--runs-dir", runs_dir)
+    assert_user_error(result, *needles)
+    assert not (runs_dir / "sweeps").exists()
+    assert_nothing_registered(runs_dir)
+
+
+def test_eval_errors(cli_trained_copy: Trained, tmp_path: Path) -> None:
+    runs = ("--runs-dir", cli_trained_copy.runs_dir, "--steps", "200")
+    run_id = cli_trained_copy.run_id
+    assert_user_error(run_cli("eval", "--checkpoint", "missing-run", *runs), "unknown run", "missing-run")
+    assert_user_error(run_cli("eval", "--checkpoint", "../etc", *runs), "invalid run id")
+    assert_user_error(run_cli("eval", "--checkpoint", f"{run_id}:123456", *runs), "no checkpoint at step 123456")
+    assert_user_error(run_cli("eval", "--checkpoint", f"{run_id}:last", *runs), "invalid checkpoint step")
+    assert_user_error(run_cli("eval", "--checkpoint", tmp_path / "nope.pt", *runs), "missing checkpoint", "nope.pt")
+    assert_user_error(run_cli("eval", *runs), "missing --checkpoint")
+    assert_user_error(run_cli("eval", "--checkpoint", run_id, "--steps", "0"), "--steps 0")
+    assert_user_error(run_cli("eval", "--checkpoint", run_id, *runs, "--steps", "100"), "steps=100")
+    assert_user_error(run_cli("eval", "--checkpoint", run_id, *runs, "--error-rate", "2"), "--error-rate 2")
+    assert_user_error(run_cli("eval", "--policy", "scripted", "--checkpoint", run_id, *runs), "--policy scripted")
+
+    corrupt = tmp_path / "corrupt.pt"
+    corrupt.write_bytes(os.urandom(4096))
+    assert_user_error(run_cli("eval", "--checkpoint", corrupt, *runs), "corrupt checkpoint", "corrupt.pt")
+
+    video = tmp_path / "out.gif"
+    assert_user_error(run_cli("eval", "--policy", "scripted", "--video", video, *runs), "--video", ".mp4")
+    assert not video.exists()
+
+
+def test_eval_refuses_a_checkpoint_whose_bytes_changed(cli_trained_copy: Trained) -> None:
+    runs = ("--runs-dir", cli_trained_copy.runs_dir, "--steps", "200")
+    file = cli_trained_copy.run_dir / "checkpoints" / "step-000000800.pt"
+    data = bytearray(file.read_bytes())
+    data[len(data) // 2] ^= 0xFF  # one byte, inside the tensors: torch would still load it
+    file.write_bytes(bytes(data))
+    line = assert_user_error(run_cli("eval", "--checkpoint", cli_trained_copy.run_id, *runs), "corrupt checkpoint")
+    assert "step-000000800.pt" in line and "SHA-256" in line
+    assert_user_error(run_cli("eval", "--checkpoint", f"{cli_trained_copy.run_id}:800", *runs), "corrupt checkpoint")
+    intact = run_cli("eval", "--checkpoint", f"{cli_trained_copy.run_id}:400", *runs)  # the other one is fine
+    assert intact.exit_code == 0, intact.output
+
+    file.unlink()
+    assert_user_error(run_cli("eval", "--checkpoint", cli_trained_copy.run_id, *runs), "missing checkpoint")
+
+
+def test_runs_and_plot_errors(cli_trained_copy: Trained, tmp_path: Path) -> None:
+    runs = ("--runs-dir", cli_trained_copy.runs_dir)
+    assert_user_error(run_cli("runs", "show", "nope", *runs), "unknown run", "nope")
+    assert_user_error(run_cli("runs", "rm", "nope", "--yes", *runs), "unknown run", "nope")
+    assert_user_error(run_cli("plot", "nope", "--out", tmp_path / "figures", *runs), "unknown run", "nope")
+    assert not (tmp_path / "figures").exists()
+    assert_user_error(run_cli("runs", "list", "--status", "done", *runs), "--status")
+
+    (cli_trained_copy.run_dir / "run.json").write_text("{not json")
+    assert_user_error(run_cli("runs", "show", cli_trained_copy.run_id, *runs), "corrupt run record")
+    assert_user_error(run_cli("plot", cli_trained_copy.run_id, "--out", tmp_path / "f", *runs), "corrupt run record")
+
+
+def test_plot_of_a_run_without_a_log(cli_trained_copy: Trained, tmp_path: Path) -> None:
+    for log in cli_trained_copy.run_dir.glob("log*.mcap"):
+        log.unlink()
+    result = run_cli("plot", cli_trained_copy.run_id, "--out", tmp_path / "f", "--runs-dir", cli_trained_copy.runs_dir)
+    assert_user_error(result, "no log")
+    (cli_trained_copy.run_dir / "log.mcap").write_bytes(b"not an mcap file at all")
+    result = run_cli("plot", cli_trained_copy.run_id, "--out", tmp_path / "f", "--runs-dir", cli_trained_copy.runs_dir)
+    assert_user_error(result, "corrupt log", "not an MCAP file")

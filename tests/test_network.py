@@ -1,0 +1,168 @@
+"""The shared ActorCritic: shapes for every observation mode, the paper's layers, independent towers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from agents.learner import make_model
+from agents.network import N_ACTIONS, ActorCritic
+from envs.config import make_config
+from envs.observe import observation_shape
+from envs.vector import MilkFactoryVectorEnv
+
+torch.set_num_threads(1)
+
+
+def random_obs(shape: tuple[int, ...], batch: int, seed: int = 0, high: int = 256) -> torch.Tensor:
+    rng = np.random.default_rng(seed)
+    return torch.from_numpy(rng.integers(0, high, size=(batch, *shape), dtype=np.uint8))
+
+
+def layers(model: ActorCritic, kind: type) -> list[nn.Module]:
+    return [m for m in model.torso if isinstance(m, kind)]
+
+
+@pytest.mark.parametrize(
+    ("obs_shape", "n_robots", "observation"),
+    [
+        ((4, 84, 84), 2, "pixels"),  # none / holder
+        ((4, 84, 84), 3, "pixels"),
+        ((2, 4, 84, 84), 2, "pixels"),  # separate, M = 1 (two-agent)
+        ((3, 4, 84, 84), 3, "pixels"),  # separate, M = 2 (three-agent)
+        ((4, 7, 5, 5), 2, "grid"),
+        ((4, 5, 3, 3), 1, "grid"),
+    ],
+)
+def test_output_shapes(obs_shape, n_robots, observation):
+    model = ActorCritic(obs_shape, n_robots, observation)
+    high = 2 if observation == "grid" else 256
+    for batch in (1, 3):
+        logits, value = model(random_obs(obs_shape, batch, high=high))
+        assert logits.shape == (batch, n_robots, N_ACTIONS)
+        assert value.shape == (batch,)
+        assert logits.dtype == value.dtype == torch.float32
+        assert torch.isfinite(logits).all() and torch.isfinite(value).all()
+
+
+@pytest.mark.parametrize(
+    ("preset", "comm_map", "observation"),
+    [
+        ("two-agent", "none", "pixels"),
+        ("two-agent", "holder", "pixels"),
+        ("two-agent", "separate", "pixels"),
+        ("three-agent", "separate", "pixels"),
+        ("three-agent", "holder", "grid"),
+    ],
+)
+def test_make_model_fits_the_envs_observations(preset, comm_map, observation):
+    game = make_config(preset, comm_map=comm_map, observation=observation)
+    env = MilkFactoryVectorEnv(2, config=game)
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (2, *observation_shape(game))
+    model = make_model(game)
+    logits, value = model(torch.from_numpy(obs))
+    assert logits.shape == (2, game.n_robots, N_ACTIONS)
+    assert value.shape == (2,)
+
+
+@pytest.mark.parametrize("views", [1, 2, 3])
+def test_the_papers_layer_sizes(views):
+    """conv 16@8x8/4, conv 32@4x4/2, fc 256 (per tower: V towers as one grouped conv), ReLU after each."""
+    shape = (4, 84, 84) if views == 1 else (views, 4, 84, 84)
+    model = ActorCritic(shape, 2, "pixels")
+    conv1, conv2 = layers(model, nn.Conv2d)
+    assert (conv1.in_channels, conv1.out_channels) == (views * 4, views * 16)
+    assert conv1.kernel_size == (8, 8) and conv1.stride == (4, 4) and conv1.groups == views
+    assert (conv2.in_channels, conv2.out_channels) == (views * 16, views * 32)
+    assert conv2.kernel_size == (4, 4) and conv2.stride == (2, 2) and conv2.groups == views
+    assert conv1.padding == conv2.padding == (0, 0)
+    (fc,) = layers(model, nn.Linear)
+    assert fc.in_features == views * 32 * 9 * 9  # 84 -> 20 -> 9
+    assert fc.out_features == 256
+    assert len(layers(model, nn.ReLU)) == 3
+    assert isinstance(model.torso[-1], nn.ReLU)
+    assert (model.critic.in_features, model.critic.out_features) == (256, 1)
+    assert (model.actors.in_features, model.actors.out_features) == (256, 2 * N_ACTIONS)
+
+
+def test_pixels_are_scaled_to_unit_range():
+    model = ActorCritic((4, 84, 84), 2, "pixels")
+    obs = random_obs((4, 84, 84), 2)
+    with torch.no_grad():
+        direct = model(obs)
+        features = model.torso(obs.float() / 255.0)
+    torch.testing.assert_close(direct[1], model.critic(features).squeeze(-1))
+
+
+def tower_features(model: ActorCritic, obs: torch.Tensor) -> torch.Tensor:
+    """The conv features before the fc layer, (B, V, 32 * 9 * 9): tower k's block is [:, k]."""
+    with torch.no_grad():
+        flat = model.torso[:6](obs.float() * model.scale)
+    return flat.view(obs.shape[0], obs.shape[1], -1)
+
+
+def test_separate_towers_are_independent():
+    """Changing map picture k changes only tower k's features (one grouped conv = V ConvNets)."""
+    views = 3
+    torch.manual_seed(0)
+    model = ActorCritic((views, 4, 84, 84), 3, "pixels")
+    assert isinstance(model.torso[5], nn.Flatten) and isinstance(model.torso[6], nn.Linear)
+    obs = random_obs((views, 4, 84, 84), 2, seed=1)
+    base = tower_features(model, obs)
+    for k in range(views):
+        changed = obs.clone()
+        changed[:, k] = random_obs((4, 84, 84), 2, seed=10 + k)
+        feats = tower_features(model, changed)
+        for j in range(views):
+            same = torch.equal(feats[:, j], base[:, j])
+            assert same == (j != k), (k, j)
+
+
+def test_a_zeroed_tower_makes_the_output_blind_to_its_view():
+    views = 2
+    torch.manual_seed(0)
+    model = ActorCritic((views, 4, 84, 84), 2, "pixels")
+    conv1 = layers(model, nn.Conv2d)[0]
+    with torch.no_grad():
+        conv1.weight[:16] = 0.0  # tower 0's first conv: output channels 0..15
+    obs = random_obs((views, 4, 84, 84), 2, seed=2)
+    other = obs.clone()
+    other[:, 0] = random_obs((4, 84, 84), 2, seed=3)
+    with torch.no_grad():
+        a, b = model(obs), model(other)
+    assert torch.equal(a[0], b[0]) and torch.equal(a[1], b[1])
+    other[:, 1] = random_obs((4, 84, 84), 2, seed=4)  # tower 1 still sees its view
+    with torch.no_grad():
+        assert not torch.equal(model(other)[0], a[0])
+
+
+def test_towers_have_their_own_weights():
+    model = ActorCritic((2, 4, 84, 84), 2, "pixels")
+    conv1, conv2 = layers(model, nn.Conv2d)
+    assert not torch.equal(conv1.weight[:16], conv1.weight[16:])
+    assert not torch.equal(conv2.weight[:32], conv2.weight[32:])
+
+
+def test_actor_heads_share_the_torso_and_differ_by_robot():
+    """Head i is rows 5i..5i+4 of one linear layer over the shared features."""
+    torch.manual_seed(0)
+    model = ActorCritic((4, 84, 84), 3, "pixels")
+    obs = random_obs((4, 84, 84), 2, seed=5)
+    with torch.no_grad():
+        logits, _ = model(obs)
+        features = model.torso(obs.float() / 255.0)
+        for i in range(3):
+            head = features @ model.actors.weight[5 * i : 5 * i + 5].T + model.actors.bias[5 * i : 5 * i + 5]
+            torch.testing.assert_close(logits[:, i], head)
+    assert not torch.equal(logits[:, 0], logits[:, 1])
+
+
+def test_all_parameters_get_gradients():
+    model = ActorCritic((2, 4, 84, 84), 2, "pixels")
+    logits, value = model(random_obs((2, 4, 84, 84), 2))
+    (logits.sum() + value.sum()).backward()
+    for name, p in model.named_parameters():
+        assert p.grad is not None, name
