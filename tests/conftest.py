@@ -46,11 +46,8 @@ def vmap_process(*args: str, timeout: float = 120) -> subprocess.CompletedProces
 
 def spawn_vmap(*args: str, log: Path) -> subprocess.Popen[bytes]:
     """Start ``.venv/bin/vmap ARGS`` in the background, its stdout and stderr into ``log``."""
-    stream = open(log, "wb")  # noqa: SIM115  (closed by the child's exit; the parent's copy right below)
-    try:
+    with open(log, "wb") as stream:  # the child keeps its own copy of the descriptor
         return subprocess.Popen([str(VMAP_BIN), *map(str, args)], env=subprocess_env(), stdout=stream, stderr=stream)
-    finally:
-        stream.close()
 
 
 def run_dirs(runs_dir: Path) -> list[Path]:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import torch
 
 from envs.config import make_config
 from envs.engine import MilkFactoryEngine
@@ -47,3 +48,21 @@ def step(engine: MilkFactoryEngine, *actions: int):
 
 def positions(engine: MilkFactoryEngine, game: int = 0) -> list[tuple[int, int]]:
     return [tuple(int(v) for v in p) for p in engine.pos[game]]
+
+
+def assert_same_tree(a, b, where: str = "") -> None:
+    """Bit-identical nested dicts / lists of arrays, tensors and scalars (tuples and lists alike)."""
+    if isinstance(a, dict):
+        assert isinstance(b, dict) and set(a) == set(b), (where, set(a) ^ set(b))
+        for k in a:
+            assert_same_tree(a[k], b[k], f"{where}/{k}")
+    elif isinstance(a, list | tuple):
+        assert isinstance(b, list | tuple) and len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            assert_same_tree(x, y, f"{where}/{i}")
+    elif isinstance(a, torch.Tensor):
+        assert isinstance(b, torch.Tensor) and a.dtype == b.dtype and torch.equal(a, b), where
+    elif isinstance(a, np.ndarray):
+        assert isinstance(b, np.ndarray) and a.dtype == b.dtype and np.array_equal(a, b), where
+    else:
+        assert a == b, where

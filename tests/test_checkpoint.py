@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from helpers import assert_same_tree
 
 from agents.checkpoint import CheckpointError, check_compatible, load_checkpoint, save_checkpoint
 from agents.config import LearnerConfig
@@ -18,24 +19,6 @@ from envs.config import make_config
 torch.set_num_threads(1)
 
 GRID = make_config("two-agent", observation="grid", error_rate=0.05, max_steps=30)
-
-
-def assert_same_tree(a, b, where: str = "") -> None:
-    """Bit-identical nested dicts / lists of arrays, tensors and scalars (tuples and lists alike)."""
-    if isinstance(a, dict):
-        assert isinstance(b, dict) and set(a) == set(b), (where, set(a) ^ set(b))
-        for k in a:
-            assert_same_tree(a[k], b[k], f"{where}/{k}")
-    elif isinstance(a, list | tuple):
-        assert isinstance(b, list | tuple) and len(a) == len(b), where
-        for i, (x, y) in enumerate(zip(a, b, strict=True)):
-            assert_same_tree(x, y, f"{where}/{i}")
-    elif isinstance(a, torch.Tensor):
-        assert isinstance(b, torch.Tensor) and a.dtype == b.dtype and torch.equal(a, b), where
-    elif isinstance(a, np.ndarray):
-        assert isinstance(b, np.ndarray) and a.dtype == b.dtype and np.array_equal(a, b), where
-    else:
-        assert a == b, where
 
 
 def payload(trainer: SyncTrainer) -> dict:

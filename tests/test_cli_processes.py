@@ -6,6 +6,7 @@ import json
 import os
 import signal
 import subprocess
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -41,15 +42,30 @@ def resume_steps(run_dir: Path) -> dict[str, str | None]:
     return out
 
 
-def start_and_wait_for_a_checkpoint(runs_dir: Path, log: Path, *extra: str) -> subprocess.Popen[bytes]:
+def start_and_wait_for_a_checkpoint(
+    runs_dir: Path, log: Path, *extra: str, while_running: Callable[[Path], None] | None = None
+) -> subprocess.Popen[bytes]:
+    """Start a training process; return once its first checkpoint is registered (``while_running`` before)."""
     proc = spawn_vmap("train", *BUDGET, *extra, "--runs-dir", runs_dir, log=log)
     try:
+        if while_running is not None:
+            wait_for(lambda: bool(run_dirs(runs_dir)), 120, "the run folder", proc)
+            while_running(run_dirs(runs_dir)[0])
         wait_for(lambda: registered_checkpoints(runs_dir) >= 1, 120, "the first checkpoint", proc)
     except BaseException:
         proc.kill()
         proc.wait()
         raise
     return proc
+
+
+def refuse_to_touch_a_running_run(run_dir: Path) -> None:
+    runs_dir = run_dir.parent
+    refused = run_cli("runs", "rm", run_dir.name, "--yes", "--runs-dir", runs_dir)
+    assert refused.exit_code == 2 and "is running" in refused.stderr and run_dir.is_dir()
+    refused = run_cli("train", "--resume", run_dir.name, "--runs-dir", runs_dir)
+    assert refused.exit_code == 2 and "is running" in refused.stderr
+    assert read_record(run_dir)["status"] == "running"  # the next command's stale check leaves a live run alone
 
 
 def assert_resumes_to_the_end(runs_dir: Path, run_dir: Path) -> dict:
@@ -67,14 +83,9 @@ def assert_resumes_to_the_end(runs_dir: Path, run_dir: Path) -> dict:
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_a_signal_stops_training_with_a_checkpoint_and_resume_finishes(tmp_path: Path, signum: int) -> None:
     runs_dir, output = tmp_path / "runs", tmp_path / "train.out"
-    proc = start_and_wait_for_a_checkpoint(runs_dir, output)
-    if signum == signal.SIGINT:  # while it runs, the registry protects it
-        (run_dir,) = run_dirs(runs_dir)
-        refused = run_cli("runs", "rm", run_dir.name, "--yes", "--runs-dir", runs_dir)
-        assert refused.exit_code == 2 and "is running" in refused.stderr and run_dir.is_dir()
-        refused = run_cli("train", "--resume", run_dir.name, "--runs-dir", runs_dir)
-        assert refused.exit_code == 2 and "is running" in refused.stderr
-    proc.send_signal(signum)
+    check = refuse_to_touch_a_running_run if signum == signal.SIGINT else None
+    proc = start_and_wait_for_a_checkpoint(runs_dir, output, while_running=check)
+    proc.send_signal(signum)  # at once: it lands in the evaluation of checkpoint 800 or the update after it
     assert proc.wait(timeout=120) == 130
     text = output.read_text()
     assert "Traceback" not in text and "interrupted" in text and "vmap train --resume" in text
