@@ -14,7 +14,7 @@ from conftest import read_record, run_cli, run_dirs, spawn_vmap, vmap_process, w
 from mcap.records import Metadata
 from mcap.stream_reader import StreamReader
 
-from vmap_cli import commands
+from vmap_cli import train as train_module
 from vmap_cli.log import read_log
 from vmap_cli.registry import Registry, sha256_file
 
@@ -66,6 +66,21 @@ def refuse_to_touch_a_running_run(run_dir: Path) -> None:
     refused = run_cli("train", "--resume", run_dir.name, "--runs-dir", runs_dir)
     assert refused.exit_code == 2 and "is running" in refused.stderr
     assert read_record(run_dir)["status"] == "running"  # the next command's stale check leaves a live run alone
+
+
+def after_every_update(monkeypatch: pytest.MonkeyPatch, hook: Callable[[int], None]) -> None:
+    """Call ``hook(step)`` after every update of a ``vmap train`` run in this process (after its own display)."""
+    real = train_module.run_training
+
+    def run_training(*args, progress=None, **kwargs):
+        def on_update(step: int, metrics: dict) -> None:
+            if progress is not None:
+                progress(step, metrics)
+            hook(step)
+
+        return real(*args, progress=on_update, **kwargs)
+
+    monkeypatch.setattr(train_module, "run_training", run_training)
 
 
 def assert_resumes_to_the_end(runs_dir: Path, run_dir: Path) -> dict:
@@ -152,15 +167,13 @@ def test_sigkill_then_the_next_command_marks_it_failed_and_resume_finishes(tmp_p
 def test_the_ceiling_is_on_disk_before_training_starts(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """What a SIGKILL during the first stretch of training finds in the log: the /ceiling, computed once."""
     runs_dir, seen = tmp_path / "runs", []
-    original = commands._progress.on_update
 
-    def on_update(self, step: int, metrics: dict) -> None:
-        original(self, step, metrics)
+    def after_update(step: int) -> None:
         if not seen:
             (run_dir,) = run_dirs(runs_dir)
             seen.append(read_log(run_dir).metrics.get("/ceiling", []))
 
-    monkeypatch.setattr(commands._progress, "on_update", on_update)
+    after_every_update(monkeypatch, after_update)
     budget = ("--observation", "grid", "--num-envs", "4", "--steps", "40", "--checkpoints", "1", "--eval-steps", "200")
     result = run_cli("train", *budget, "--runs-dir", runs_dir)
     assert result.exit_code == 0, result.output
@@ -171,16 +184,14 @@ def test_a_stop_right_at_a_checkpoint_step_still_gets_that_checkpoint_evaluated(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """Deterministic twin of the race above: SIGINT arrives in the update that reaches checkpoint 400."""
-    runs_dir = tmp_path / "runs"
-    original, sent = commands._progress.on_update, []
+    runs_dir, sent = tmp_path / "runs", []
 
-    def on_update(self, step: int, metrics: dict) -> None:
-        original(self, step, metrics)
+    def after_update(step: int) -> None:
         if step == 400 and not sent:
             sent.append(step)
             os.kill(os.getpid(), signal.SIGINT)
 
-    monkeypatch.setattr(commands._progress, "on_update", on_update)
+    after_every_update(monkeypatch, after_update)
     budget = ("--observation", "grid", "--num-envs", "4", "--steps", "800", "--checkpoints", "2", "--eval-steps", "200")
     stopped = run_cli("train", *budget, "--runs-dir", runs_dir)
     assert stopped.exit_code == 130 and sent == [400], stopped.output

@@ -170,7 +170,7 @@ def train(
             f"run {record.id}: {config.run.algo} {config.run.preset} ER {config.game.error_rate:g} "
             f"seed {config.learner.seed}, {config.learner.total_steps:,} steps, {config.learner.mode}"
         )
-    with _progress(config, quiet) as (on_update, on_eval):
+    with TrainingProgress(config, quiet) as (on_update, on_eval):
         final = run_training(
             registry, record, config, resume=resume_id is not None, progress=on_update, on_evaluation=on_eval
         )
@@ -183,7 +183,7 @@ def train(
         raise SystemExit(130)
 
 
-class _progress:
+class TrainingProgress:
     """A rich progress bar fed by the training hooks: steps, steps/s, latest evaluation, time left."""
 
     def __init__(self, config: cfgmod.ResolvedConfig, quiet: bool) -> None:
@@ -454,13 +454,13 @@ def sweep(
     registry = _registry(runs_dir)
     spec = {"er": ers, "algo": algos, "preset": presets, "seeds": seeds, "extra": extra}
     sweep_id = registry.create_sweep(spec)
-    click.echo(f"sweep {sweep_id}: {len(jobs)} runs, {workers} at a time")
+    click.echo(f"sweep {sweep_id}: {len(jobs)} runs, {workers} at a time", err=as_json)
     done = [0]
 
     def on_done(job: Any, code: int) -> None:
         done[0] += 1
         state = "ok" if code == 0 else f"exit {code}"
-        click.echo(f"[{done[0]}/{len(jobs)}] {job.label}: {state}")
+        click.echo(f"[{done[0]}/{len(jobs)}] {job.label}: {state}", err=as_json)
 
     codes = LocalBackend(workers, runs_dir, sweep_id).run(jobs, on_done)
     rows = registry.list(sweep=sweep_id)
@@ -531,7 +531,14 @@ def plot(ids: tuple[str, ...], out: str, runs_dir: str) -> None:
 
 @click.group("runs")
 def runs() -> None:
-    """What the registry holds: list, show and remove runs."""
+    """What the registry holds: list, show and remove runs.
+
+    \b
+    Examples:
+      vmap runs list --status finished
+      vmap runs show RUN --json
+      vmap runs rm RUN OTHER_RUN --yes
+    """
 
 
 def _row_json(row: Any) -> dict[str, Any]:
@@ -605,7 +612,13 @@ def runs_list(
 @click.option("--runs-dir", default="runs", show_default=True)
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 def runs_show(run_id: str, runs_dir: str, as_json: bool) -> None:
-    """One run: its record, config, checkpoints and evaluations (from its log)."""
+    """One run: its record, config, checkpoints and evaluations (from its log).
+
+    \b
+    Examples:
+      vmap runs show RUN
+      vmap runs show RUN --json
+    """
     record = _registry(runs_dir).get(run_id)
     data = record.to_json()
     data["path"] = str(record.path)
@@ -639,7 +652,13 @@ def runs_show(run_id: str, runs_dir: str, as_json: bool) -> None:
 @click.option("--runs-dir", default="runs", show_default=True)
 @click.option("--yes", "-y", is_flag=True, help="Do not ask for confirmation.")
 def runs_rm(run_ids: tuple[str, ...], runs_dir: str, yes: bool) -> None:
-    """Remove runs: their folders (checkpoints, logs) and index rows."""
+    """Remove runs: their folders (checkpoints, logs) and index rows.
+
+    \b
+    Examples:
+      vmap runs rm RUN
+      vmap runs rm RUN OTHER_RUN --yes
+    """
     registry = _registry(runs_dir)
     records = [registry.get(r) for r in run_ids]
     for record in records:

@@ -68,7 +68,7 @@ CHUNK_SIZE = 64 * 1024
 """Bytes of messages per chunk: what a killed process can lose at most, besides the flush interval."""
 FLUSH_INTERVAL_S = 30.0
 """Longest time between two flushes while messages arrive."""
-FLUSH_TOPICS = frozenset({"/eval"})
+FLUSH_TOPICS = frozenset({"/eval", "/ceiling"})
 """Topics whose every message is flushed at once: an evaluation is expensive, never lose one."""
 DEFAULT_STEM = "log"
 SEGMENT_METADATA = "vmap.segment"

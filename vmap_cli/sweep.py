@@ -33,7 +33,10 @@ def parse_float_list(text: str, step: float | None, name: str = "--er") -> list[
                 raise ValueError(f"invalid --step {step!r}: must be > 0")
             count = int((end - start) / inc + Decimal("1e-9")) + 1
             return [float(start + i * inc) for i in range(count)]
-        return [float(Decimal(v)) for v in text.split(",") if v.strip()]
+        values = [float(Decimal(v)) for v in text.split(",") if v.strip()]
+        if not values:
+            raise ValueError(f"invalid {name} {text!r}: give at least one value, e.g. 0.01 or 0.01,0.03")
+        return values
     except InvalidOperation:
         raise ValueError(
             f"invalid {name} {text!r}: expected a number, a list (0.01,0.03) or a range (0.02..0.05)"

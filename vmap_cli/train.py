@@ -26,7 +26,7 @@ from agents.checkpoint import load_checkpoint, save_checkpoint
 from agents.evaluate import EvalResult, evaluate, model_policy, scripted_policy
 from agents.sync import SyncTrainer
 from vmap_cli.config import ResolvedConfig, from_dict
-from vmap_cli.log import RunLog
+from vmap_cli.log import RunLog, read_log, segment_paths
 from vmap_cli.registry import Registry, RunRecord
 
 TRAIN_LOG_EVERY = 20
@@ -137,7 +137,7 @@ def log_evaluation(log: RunLog, step: int, result: EvalResult) -> None:
 
 
 def latest_checkpoint(registry: Registry, record: RunRecord) -> dict[str, Any] | None:
-    """The registered checkpoint with the highest step whose file matches its SHA-256."""
+    """The registered checkpoint with the highest step; a corrupt one (SHA-256 mismatch) is an error, not skipped."""
     for entry in sorted(record.checkpoints, key=lambda e: e["step"], reverse=True):
         registry.verify_checkpoint(record.id, entry["path"])
         return entry
@@ -155,49 +155,72 @@ def run_training(
     """Train the run to its budget; returns its final record (status finished or interrupted)."""
     set_threads()
     trainer = make_trainer(config)
-    run_dir = record.path
     started = time.time()
     best = record.best_mean
     try:
-        if resume:
-            entry = latest_checkpoint(registry, record)
-            if entry is not None:
-                state = load_checkpoint(run_dir / entry["path"], map_location="cpu")
-                trainer.load_state_dict(state)
-            log = RunLog.append(run_dir, resume_step=trainer.step)
-        else:
-            log = RunLog.open(run_dir)
-            ceiling = evaluate(config.game, scripted_policy, steps=config.run.eval_steps, seed=0)
-            log.metrics("/ceiling", 0, {"mean": ceiling.mean, "stderr": ceiling.stderr, "policy": "scripted"})
-        with log, stop_on_signals() as stop_asked:
-            recorder = _TrainRecorder(log, progress, stop_asked)
-            targets = checkpoint_steps(config.learner.total_steps, config.learner.checkpoints)
-            try:
-                for index, target in enumerate(targets):
-                    if target <= trainer.step:
-                        continue
-                    trainer.train(target, recorder)
+        with stop_on_signals() as stop_asked:
+            log, evaluated = _open_log(registry, record, trainer, config, resume)
+            with log:
+                recorder = _TrainRecorder(log, progress, stop_asked)
+                targets = checkpoint_steps(config.learner.total_steps, config.learner.checkpoints)
+                try:
+                    if stop_asked():  # asked during the ceiling's evaluation
+                        raise Interrupted
+                    for index, target in enumerate(targets):
+                        if target < trainer.step or target in evaluated:
+                            continue
+                        if target > trainer.step:  # == : resumed at a checkpoint never evaluated
+                            trainer.train(target, recorder)
+                            recorder.flush(trainer.step)
+                            _save(registry, record, trainer, config)
+                        record_frames = index % config.run.frames_every == 0 or index == len(targets) - 1
+                        result = evaluate_model(trainer.model, trainer.device, config, record_frames)
+                        log_evaluation(log, trainer.step, result)
+                        best = result.mean if best is None else max(best, result.mean)
+                        registry.update(record.id, steps=trainer.step, best_mean=best)
+                        if on_evaluation is not None:
+                            on_evaluation(trainer.step, result)
+                except Interrupted:
                     recorder.flush(trainer.step)
-                    _save(registry, record, trainer, config)
-                    record_frames = index % config.run.frames_every == 0 or index == len(targets) - 1
-                    result = evaluate_model(trainer.model, trainer.device, config, record_frames)
-                    log_evaluation(log, trainer.step, result)
-                    best = result.mean if best is None else max(best, result.mean)
-                    registry.update(record.id, steps=trainer.step, best_mean=best)
-                    if on_evaluation is not None:
-                        on_evaluation(trainer.step, result)
-            except Interrupted:
-                recorder.flush(trainer.step)
-                _save(registry, record, trainer, config)
-                return registry.update(
-                    record.id, status="interrupted", steps=trainer.step, wall_time=_wall(record, started)
-                )
+                    if trainer.step > 0:
+                        _save(registry, record, trainer, config)
+                    return registry.update(
+                        record.id, status="interrupted", steps=trainer.step, wall_time=_wall(record, started)
+                    )
         return registry.update(record.id, status="finished", steps=trainer.step, wall_time=_wall(record, started))
     except BaseException:
         registry.update(record.id, status="failed", steps=trainer.step, wall_time=_wall(record, started))
         raise
     finally:
         trainer.close()
+
+
+def _open_log(
+    registry: Registry, record: RunRecord, trainer: Any, config: ResolvedConfig, resume: bool
+) -> tuple[RunLog, set[int]]:
+    """A new log (with the scripted ceiling), or, resuming, the trainer restored and a new segment.
+
+    Also returns the checkpoint steps whose evaluation is already logged: a run stopped
+    between saving a checkpoint and logging its evaluation evaluates it when resumed.
+    """
+    if not resume:
+        log = RunLog.open(record.path)
+        _log_ceiling(log, config)
+        return log, set()
+    entry = latest_checkpoint(registry, record)
+    if entry is not None:
+        trainer.load_state_dict(load_checkpoint(record.path / entry["path"], map_location="cpu"))
+    logged = read_log(record.path).metrics if segment_paths(record.path) else {}
+    evaluated = {int(m["step"]) for m in logged.get("/eval", []) if int(m["step"]) <= trainer.step}
+    log = RunLog.append(record.path, resume_step=trainer.step)
+    if not logged.get("/ceiling"):
+        _log_ceiling(log, config)
+    return log, evaluated
+
+
+def _log_ceiling(log: RunLog, config: ResolvedConfig) -> None:
+    ceiling = evaluate(config.game, scripted_policy, steps=config.run.eval_steps, seed=0)
+    log.metrics("/ceiling", 0, {"mean": ceiling.mean, "stderr": ceiling.stderr, "policy": "scripted"})
 
 
 def _wall(record: RunRecord, started: float) -> float:
