@@ -24,8 +24,7 @@ import torch
 import torch.multiprocessing as tmp
 
 from agents.config import LearnerConfig
-from agents.learner import ActorLearner, annealed_lr, make_model, make_optimizer
-from agents.sync import UpdateHook
+from agents.learner import ActorLearner, UpdateHook, annealed_lr, make_model, make_optimizer, update_record
 from envs.config import GameConfig
 
 _POLL_SECONDS = 0.005
@@ -43,6 +42,11 @@ def share_optimizer_state(optimizer: torch.optim.RMSprop) -> None:
                 value.share_memory_()
 
 
+def worker_games(num_envs: int, workers: int) -> list[int]:
+    """Games per worker: ``num_envs`` shared out, the first workers taking one more if it does not divide."""
+    return [num_envs // workers + (1 if rank < num_envs % workers else 0) for rank in range(workers)]
+
+
 def _worker(
     rank: int,
     game: GameConfig,
@@ -56,10 +60,12 @@ def _worker(
     metrics: Any,
 ) -> None:
     """One actor-learner: pull the weights, play, push the gradients, until told to stop."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle: it checkpoints
+    # Ctrl-C and a SIGTERM to the process group are the parent's to handle: it checkpoints.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     torch.set_num_threads(1)
     local = make_model(game)
-    games = cfg.num_envs // cfg.workers
+    games = worker_games(cfg.num_envs, cfg.workers)[rank]
     actor = ActorLearner(game, cfg, games, cfg.seed + 1000 * (rank + 1), torch.device("cpu"))
     while not stop.is_set():
         with busy.get_lock():  # claim work under the lock the parent checks "all idle" with
@@ -86,19 +92,8 @@ def _worker(
             with step.get_lock():
                 step.value += cfg.t_max * games
                 now = step.value
-            record = {k: float(v) for k, v in terms.items()}
-            record.update(
-                {
-                    "loss/total": float(loss.detach()),
-                    "train/grad_norm": float(norm),
-                    "train/lr": lr,
-                    "train/update_seconds": time.perf_counter() - started,
-                    "train/worker": rank,
-                }
-            )
-            episodes = actor.take_episode_rewards()
-            if episodes:
-                record["train/episode_reward"] = sum(episodes) / len(episodes)
+            record = update_record(terms, float(norm), lr, time.perf_counter() - started, actor.take_episode_rewards())
+            record["train/worker"] = rank
             metrics.put((now, record))
         finally:
             with busy.get_lock():
@@ -126,6 +121,7 @@ class AsyncTrainer:
         self._metrics: mp.Queue = ctx.Queue()
         self._ctx = ctx
         self._procs: list[Any] = []
+        self._on_update: UpdateHook | None = None
         self.updates = 0
 
     @property
@@ -153,6 +149,7 @@ class AsyncTrainer:
     def train(self, until_step: int, on_update: UpdateHook | None = None) -> None:
         if not self._procs:
             self._start()
+        self._on_update = on_update
         self._target.value = min(until_step, self.cfg.total_steps)
         try:
             while True:
@@ -170,12 +167,14 @@ class AsyncTrainer:
             raise
 
     def _pause(self) -> None:
+        """Start no new update, wait for those in flight (not for a dead worker), keep their metrics."""
         self._target.value = 0
-        while True:
+        while any(p.is_alive() for p in self._procs):
             with self._busy.get_lock():
                 if self._busy.value == 0:
-                    return
+                    break
             time.sleep(_POLL_SECONDS)
+        self._drain(self._on_update, timeout=0.0)
 
     def _drain(self, on_update: UpdateHook | None, timeout: float) -> None:
         try:

@@ -20,6 +20,8 @@ import numpy as np
 import torch
 
 FORMAT_VERSION = 1
+REQUIRED_KEYS = ("model", "optimizer", "step", "updates", "game_config")
+"""What every checkpoint holds; the CLI's also hold ``config``, the sync runner's ``env`` and ``rng``."""
 
 
 class CheckpointError(ValueError):
@@ -83,8 +85,11 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
     except Exception as exc:  # torch raises many kinds for a damaged zip or pickle
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise CheckpointError(f"corrupt checkpoint {path}: {first[:200]}") from None
-    if not isinstance(raw, dict) or raw.get("format") != FORMAT_VERSION or "model" not in raw:
+    if not isinstance(raw, dict) or raw.get("format") != FORMAT_VERSION:
         raise CheckpointError(f"corrupt checkpoint {path}: not a vmap checkpoint (format {FORMAT_VERSION})")
+    missing = [key for key in REQUIRED_KEYS if key not in raw]
+    if missing:
+        raise CheckpointError(f"corrupt checkpoint {path}: not a vmap checkpoint (no {missing[0]!r} in it)")
     return _from_safe(raw)
 
 

@@ -71,9 +71,9 @@ def _fail(name: str, value: Any, allowed: str) -> None:
 
 
 def _number(c: LearnerConfig, name: str, positive: bool) -> None:
-    """A real number (not a bool, not NaN), > 0 or >= 0."""
+    """A finite real number (not a bool, NaN or infinity), > 0 or >= 0."""
     v = getattr(c, name)
-    if isinstance(v, bool) or not isinstance(v, int | float) or math.isnan(v) or (v <= 0 if positive else v < 0):
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or (v <= 0 if positive else v < 0):
         _fail(name, v, "must be a positive number" if positive else "must be a number >= 0")
 
 

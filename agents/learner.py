@@ -7,6 +7,7 @@ runner has one of them on the shared model; the async runner has one per process
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -19,6 +20,22 @@ from agents.rollout import Rollout
 from envs.config import GameConfig
 from envs.observe import observation_shape
 from envs.vector import MilkFactoryVectorEnv
+
+UpdateHook = Callable[[int, dict[str, Any]], None]
+"""Called after each update with the step count and that update's metrics."""
+
+
+def resolve_device(name: str) -> torch.device:
+    """The torch device, with a clear error where it does not exist here."""
+    try:
+        device = torch.device(name)
+    except RuntimeError:
+        raise ValueError(f"invalid device={name!r}: allowed: cpu, cuda, cuda:N, mps") from None
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"invalid device={name!r}: no CUDA GPU is available here (use cpu)")
+    if device.type == "mps" and not torch.backends.mps.is_available():
+        raise ValueError(f"invalid device={name!r}: MPS is not available here (use cpu)")
+    return device
 
 
 def make_model(game: GameConfig) -> ActorCritic:
@@ -51,6 +68,17 @@ def apply_gradients(
     norm = torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.max_grad_norm)
     optimizer.step()
     return float(norm)
+
+
+def update_record(
+    terms: dict[str, torch.Tensor], grad_norm: float, lr: float, seconds: float, episodes: list[float]
+) -> dict[str, float]:
+    """The metrics of one update, as both runners report them (per-sample means, see ``a3c_loss``)."""
+    record = {k: float(v) for k, v in terms.items()}
+    record.update({"train/grad_norm": grad_norm, "train/lr": lr, "train/update_seconds": seconds})
+    if episodes:
+        record["train/episode_reward"] = sum(episodes) / len(episodes)
+    return record
 
 
 class ActorLearner:

@@ -60,7 +60,10 @@ def a3c_loss(
     if reduction not in ("sum", "mean"):
         raise ValueError(f"invalid reduction={reduction!r}: allowed: sum, mean")
     reduce = torch.sum if reduction == "sum" else torch.mean
+    # Logged terms are per-sample means whatever the reduction, so that they add up:
+    # loss/total = loss/policy + alpha * loss/value - beta * train/entropy.
     terms = {
+        "loss/total": per_sample.mean().detach(),
         "loss/policy": policy_loss.mean().detach(),
         "loss/value": value_loss.mean().detach(),
         "train/entropy": entropy.mean().detach(),

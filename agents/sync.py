@@ -8,25 +8,22 @@ after run, and a run resumed from a checkpoint equals an uninterrupted one.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from typing import Any
 
 import torch
 
 from agents.config import LearnerConfig
-from agents.learner import ActorLearner, annealed_lr, apply_gradients, make_model, make_optimizer
+from agents.learner import (
+    ActorLearner,
+    UpdateHook,
+    annealed_lr,
+    apply_gradients,
+    make_model,
+    make_optimizer,
+    resolve_device,
+    update_record,
+)
 from envs.config import GameConfig
-
-UpdateHook = Callable[[int, dict[str, Any]], None]
-
-
-def resolve_device(name: str) -> torch.device:
-    """The torch device, with a clear error where it does not exist here."""
-    if name.startswith("cuda") and not torch.cuda.is_available():
-        raise ValueError(f"invalid device={name!r}: no CUDA GPU is available here (use cpu)")
-    if name == "mps" and not torch.backends.mps.is_available():
-        raise ValueError(f"invalid device={name!r}: MPS is not available here (use cpu)")
-    return torch.device(name)
 
 
 class SyncTrainer:
@@ -54,20 +51,10 @@ class SyncTrainer:
             norm = apply_gradients(self.model, self.optimizer, loss, self.cfg)
             self.step += self.cfg.steps_per_update
             self.updates += 1
+            episodes = self.actor.take_episode_rewards()  # taken every update: the list stays short
             if on_update is not None:
-                metrics = {k: float(v) for k, v in terms.items()}
-                metrics.update(
-                    {
-                        "loss/total": float(loss.detach()),
-                        "train/grad_norm": norm,
-                        "train/lr": lr,
-                        "train/update_seconds": time.perf_counter() - started,
-                    }
-                )
-                episodes = self.actor.take_episode_rewards()
-                if episodes:
-                    metrics["train/episode_reward"] = sum(episodes) / len(episodes)
-                on_update(self.step, metrics)
+                seconds = time.perf_counter() - started
+                on_update(self.step, update_record(terms, norm, lr, seconds, episodes))
 
     def state_dict(self) -> dict[str, Any]:
         return {

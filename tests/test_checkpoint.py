@@ -87,16 +87,23 @@ def test_a_checkpoint_round_trips_every_state(saved):
 
 def test_save_is_atomic_and_overwrites(tmp_path):
     path = tmp_path / "x.pt"
-    save_checkpoint(path, {"model": {"w": torch.ones(2)}, "step": 1})
-    save_checkpoint(path, {"model": {"w": torch.zeros(2)}, "step": 2})
+    rest = {"optimizer": {}, "updates": 0, "game_config": {}}  # the keys every checkpoint must hold
+    save_checkpoint(path, {"model": {"w": torch.ones(2)}, "step": 1, **rest})
+    save_checkpoint(path, {"model": {"w": torch.zeros(2)}, "step": 2, **rest})
     assert load_checkpoint(path)["step"] == 2
     with pytest.raises(Exception):  # noqa: B017  (whatever pickle raises for a lambda)
-        save_checkpoint(path, {"model": {}, "step": 3, "bad": lambda: 0})
+        save_checkpoint(path, {"model": {}, "step": 3, **rest, "bad": lambda: 0})
     assert [p.name for p in tmp_path.iterdir()] == ["x.pt"]  # no temporary file left behind
     assert load_checkpoint(path)["step"] == 2  # the old checkpoint is intact
 
 
 # -- refusals ---------------------------------------------------------------------------------
+
+
+def test_a_checkpoint_without_its_parts_is_refused(tmp_path):
+    path = save_checkpoint(tmp_path / "thin.pt", {"model": {}, "step": 1})
+    with pytest.raises(CheckpointError, match=r"corrupt checkpoint .*thin.pt: not a vmap checkpoint \(no 'optimizer'"):
+        load_checkpoint(path)
 
 
 def expect_refusal(path: Path, *words: str) -> str:

@@ -220,3 +220,15 @@ def test_two_episode_ends_in_one_rollout_and_a_batch_of_games():
         running = rewards[t, 2] + g * running
         expected[t, 2] = running
     np.testing.assert_allclose(out, expected, rtol=1e-12)
+
+
+def test_logged_terms_add_up_to_the_logged_total():
+    """The logged terms are per-sample means, whatever the reduction, so they add up."""
+    torch.manual_seed(0)
+    logits, values = torch.randn(6, 2, 5), torch.randn(6)
+    actions, returns = torch.randint(0, 5, (6, 2)), torch.randn(6)
+    for reduction in ("sum", "mean"):
+        total, terms = a3c_loss(logits, values, actions, returns, 2.0, 0.01, reduction)
+        combined = terms["loss/policy"] + 2.0 * terms["loss/value"] - 0.01 * terms["train/entropy"]
+        torch.testing.assert_close(terms["loss/total"], combined)
+        torch.testing.assert_close(terms["loss/total"] * (6 if reduction == "sum" else 1), total.detach())

@@ -169,7 +169,7 @@ def test_collect_bootstraps_truncations_from_the_final_observations_value():
     logits, values = model(ro.obs.flatten(0, 1))
     expected, _ = a3c_loss(logits, values, ro.actions.flatten(0, 1), expected_returns.flatten(), 1.0, 0.01, "sum")
     torch.testing.assert_close(loss, expected)
-    assert set(terms) == {"loss/policy", "loss/value", "train/entropy", "train/advantage"}
+    assert set(terms) == {"loss/total", "loss/policy", "loss/value", "train/entropy", "train/advantage"}
 
 
 @pytest.mark.parametrize("clip", [1.0, None])

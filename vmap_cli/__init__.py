@@ -1,1 +1,1 @@
-"""placeholder"""
+"""The ``vmap`` command line: train, eval, sweep, plot and runs, over a registry of runs in ``runs/``."""

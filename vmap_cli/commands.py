@@ -15,22 +15,22 @@ from typing import Any
 
 import click
 
-from agents.checkpoint import CheckpointError, check_compatible, load_checkpoint
-from agents.evaluate import EvalResult, evaluate, model_policy, random_policy, scripted_policy
-from agents.learner import make_model
-from agents.sync import resolve_device
+from agents.checkpoint import CheckpointError, load_checkpoint
+from agents.config import MODES, REDUCTIONS, LearnerConfig
+from agents.evaluate import POLICIES, EvalResult, evaluate, model_policy, random_policy, scripted_policy
+from agents.learner import make_model, resolve_device
 from envs.config import COMM_MAPS, OBSERVATIONS, PRESETS, GameConfig, make_config
 from vmap_cli import config as cfgmod
 from vmap_cli.log import read_log
-from vmap_cli.registry import Registry, RegistryError, RunRecord
+from vmap_cli.registry import STATUSES, Registry, RegistryError, RunRecord
 
 CHOICES = {
     "comm_map": COMM_MAPS,
     "observation": OBSERVATIONS,
     "preset": tuple(PRESETS),
     "algo": tuple(cfgmod.ALGOS),
-    "mode": ("sync", "async"),
-    "loss_reduction": ("sum", "mean"),
+    "mode": MODES,
+    "loss_reduction": REDUCTIONS,
 }
 
 
@@ -144,13 +144,8 @@ def train(
     if resume_id is not None:
         if config_file or any(cli_values.values()):
             raise ValueError("invalid --resume with other settings: a resumed run keeps its recorded config")
-        record = registry.get(resume_id)
-        if record.status == "running":
-            raise RegistryError(f"run {resume_id} is running (pid {record.pid}); stop it before resuming")
-        if record.status == "finished":
-            raise RegistryError(f"run {resume_id} is finished: nothing to resume")
-        config = config_of(record)
-        record = registry.reopen(record.id)
+        config = config_of(registry.get(resume_id))
+        record = registry.reopen(resume_id)
     else:
         file_values = cfgmod.read_toml(Path(config_file)) if config_file else {}
         config = cfgmod.resolve(file_values, cli_values)
@@ -163,8 +158,8 @@ def train(
             config.learner.seed,
             sweep=sweep_id,
             device=config.learner.device,
+            files={"config.toml": config.to_toml()},
         )
-        (record.path / "config.toml").write_text(config.to_toml())
     if not quiet:
         click.echo(
             f"run {record.id}: {config.run.algo} {config.run.preset} ER {config.game.error_rate:g} "
@@ -265,7 +260,7 @@ def _find_checkpoint(registry: Registry, spec: str) -> tuple[Path, RunRecord | N
 @click.option("--checkpoint", "checkpoint_spec", default=None, help="RUN, RUN:STEP or a checkpoint file.")
 @click.option(
     "--policy",
-    type=click.Choice(("model", "scripted", "random")),
+    type=click.Choice(POLICIES),
     default="model",
     show_default=True,
     help="The checkpoint's network, or a reference policy (no checkpoint needed).",
@@ -318,12 +313,11 @@ def evaluate_command(
     if policy == "model":
         if checkpoint_spec is None:
             raise ValueError("missing --checkpoint: give RUN, RUN:STEP or a file (or --policy scripted/random)")
+        torch_device = resolve_device(device)  # before any file is read: a bad device is a usage error
         path, record = _find_checkpoint(_registry(runs_dir), checkpoint_spec)
         state = load_checkpoint(path)
         config = cfgmod.from_dict(state["config"])
         game = config.game.replace(**overrides)
-        check_compatible(state, game.to_dict(), path)
-        torch_device = resolve_device(device)
         model = make_model(game).to(torch_device)
         try:
             model.load_state_dict(state["model"])
@@ -390,10 +384,19 @@ def _write_video(path: Path, frames: list) -> None:
 @click.option("--preset", "preset_text", default="two-agent", show_default=True, help="Presets, comma-separated.")
 @click.option("--seeds", type=int, default=1, show_default=True, help="Seeds 1..N per combination.")
 @click.option("--workers", type=int, default=1, show_default=True, help="Runs in parallel.")
-@click.option("--steps", type=int, default=None, help="Training steps per run [default: 4,000,000].")
-@click.option("--checkpoints", type=int, default=None, help="Checkpoints per run [default: 40].")
-@click.option("--eval-steps", type=int, default=None, help="Evaluation steps per checkpoint [default: 10,000].")
-@click.option("--mode", type=click.Choice(("sync", "async")), default=None, help="Learner mode of each run.")
+@click.option(
+    "--steps", type=int, default=None, help=f"Training steps per run [default: {LearnerConfig().total_steps:,}]."
+)
+@click.option(
+    "--checkpoints", type=int, default=None, help=f"Checkpoints per run [default: {LearnerConfig().checkpoints}]."
+)
+@click.option(
+    "--eval-steps",
+    type=int,
+    default=None,
+    help=f"Evaluation steps per checkpoint [default: {cfgmod.RunConfig().eval_steps:,}].",
+)
+@click.option("--mode", type=click.Choice(MODES), default=None, help="Learner mode of each run.")
 @click.option(
     "--backend",
     type=click.Choice(("local",)),
@@ -462,7 +465,15 @@ def sweep(
         state = "ok" if code == 0 else f"exit {code}"
         click.echo(f"[{done[0]}/{len(jobs)}] {job.label}: {state}", err=as_json)
 
-    codes = LocalBackend(workers, runs_dir, sweep_id).run(jobs, on_done)
+    try:
+        codes = LocalBackend(workers, runs_dir, sweep_id).run(jobs, on_done)
+    except KeyboardInterrupt:
+        click.echo(
+            f"sweep {sweep_id} interrupted: runs not started were dropped; continue an interrupted run "
+            f"with vmap train --resume RUN (vmap runs list --sweep {sweep_id})",
+            err=True,
+        )
+        raise SystemExit(130) from None
     rows = registry.list(sweep=sweep_id)
     if as_json:
         _echo_json([_row_json(r) for r in rows])
@@ -509,12 +520,23 @@ def plot(ids: tuple[str, ...], out: str, runs_dir: str) -> None:
             records += [registry.get(r.id) for r in rows]
         else:
             records.append(registry.get(ident))
-    curves = []
+    curves, plotted, skipped = [], [], []
     for record in records:
+        if not any(record.path.glob("log*.mcap")):
+            skipped.append(f"{record.id} has no log ({record.status})")
+            continue
         label = f"{record.algo.upper()} er={record.error_rate:g} s{record.seed}"
-        curves.append(read_curve(record.path, label, record.preset, record.algo, record.error_rate))
-    if not any(c.steps for c in curves):
-        raise ValueError(f"nothing to plot: no evaluation in the logs of {', '.join(ids)}")
+        curve = read_curve(record.path, label, record.preset, record.algo, record.error_rate)
+        if not curve.steps:
+            skipped.append(f"{record.id} has no evaluation in its log yet ({record.status})")
+            continue
+        curves.append(curve)
+        plotted.append(record)
+    if not curves:
+        raise ValueError(f"nothing to plot: {'; '.join(skipped)}")
+    for reason in skipped:  # a sweep still running: plot what is there
+        click.echo(f"skipped: {reason}", err=True)
+    records = plotted
     out_dir = Path(out)
     written = []
     for record, curve in zip(records, curves, strict=True):
@@ -579,7 +601,7 @@ def _print_runs(rows: list) -> None:
 @runs.command("list")
 @click.option("--preset", type=click.Choice(tuple(PRESETS)), default=None)
 @click.option("--algo", type=click.Choice(tuple(cfgmod.ALGOS)), default=None)
-@click.option("--status", type=click.Choice(("running", "finished", "failed", "interrupted")), default=None)
+@click.option("--status", type=click.Choice(STATUSES), default=None)
 @click.option("--sweep", "sweep_id", default=None, help="Only the runs of this sweep.")
 @click.option("--er", "error_rate", type=float, default=None, help="Only runs at this error rate.")
 @click.option("--runs-dir", default="runs", show_default=True)

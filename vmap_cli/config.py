@@ -44,13 +44,16 @@ class RunConfig:
     """Log the frames of one evaluation episode at every n-th checkpoint (and the last)."""
 
     def __post_init__(self) -> None:
+        for name, kind in (("preset", str), ("algo", str), ("eval_greedy", bool)):
+            if not isinstance(getattr(self, name), kind):
+                raise ValueError(f"invalid {name}={getattr(self, name)!r}: must be a {kind.__name__}")
         if self.preset not in PRESETS:
             raise ValueError(f"invalid preset={self.preset!r}: allowed: {', '.join(PRESETS)}")
         if self.algo not in ALGOS:
             raise ValueError(f"invalid algo={self.algo!r}: allowed: {', '.join(ALGOS)}")
         if isinstance(self.eval_steps, bool) or not isinstance(self.eval_steps, int) or self.eval_steps < 1:
             raise ValueError(f"invalid eval_steps={self.eval_steps!r}: must be an integer >= 1")
-        if self.frames_every < 1:
+        if isinstance(self.frames_every, bool) or not isinstance(self.frames_every, int) or self.frames_every < 1:
             raise ValueError(f"invalid frames_every={self.frames_every!r}: must be >= 1")
 
 
@@ -129,7 +132,19 @@ def _none(value: Any) -> Any:
 def resolve(
     file_values: dict[str, dict[str, Any]] | None = None, cli_values: dict[str, dict[str, Any]] | None = None
 ) -> ResolvedConfig:
-    """Merge defaults < preset < algo < file < command line into validated configs."""
+    """Merge defaults < preset < algo < file < command line into validated configs.
+
+    A value of the wrong type (e.g. from a TOML file) is a ValueError naming it, like a bad value.
+    """
+    try:
+        return _resolve(file_values, cli_values)
+    except TypeError as exc:
+        raise ValueError(f"invalid config value: {exc}") from None
+
+
+def _resolve(
+    file_values: dict[str, dict[str, Any]] | None, cli_values: dict[str, dict[str, Any]] | None
+) -> ResolvedConfig:
     merged: dict[str, dict[str, Any]] = {s: {} for s in SECTIONS}
     for layer in (file_values or {}, cli_values or {}):
         for section, values in layer.items():
@@ -145,10 +160,17 @@ def resolve(
     elif run.algo == "vma3c" and game_values["comm_map"] == "none":
         raise ValueError("invalid comm_map='none' for algo vma3c: VMA3C needs a map (holder or separate)")
     if "boxes" in game_values:
-        game_values["boxes"] = tuple(tuple(b) for b in game_values["boxes"])
+        boxes = game_values["boxes"]
+        if not isinstance(boxes, list | tuple) or not all(isinstance(b, list | tuple) for b in boxes):
+            raise ValueError(f"invalid boxes={boxes!r}: a list of [row, col] pairs, e.g. [[4, 0], [4, 4]]")
+        game_values["boxes"] = tuple(tuple(b) for b in boxes)
     game = make_config(run.preset, **game_values)
     learner_values = {k: _none(v) for k, v in merged["learner"].items()}
     learner = LearnerConfig(**learner_values)
+    if run.eval_steps < game.max_steps:
+        raise ValueError(f"invalid eval_steps={run.eval_steps!r}: at least one episode ({game.max_steps} steps)")
+    if learner.mode == "async" and learner.device != "cpu":
+        raise ValueError(f"invalid device={learner.device!r} for mode async: Hogwild workers run on the cpu")
     return ResolvedConfig(run, game, learner)
 
 

@@ -19,13 +19,17 @@ from vmap_cli.registry import Registry
 
 
 def run(args: list[str]) -> None:
+    """One ``vmap`` command, as typed; a failure stops the demo with its exit status."""
     print(f"\n$ vmap {' '.join(args)}", flush=True)
-    cli.main(args, prog_name="vmap", standalone_mode=False)
+    code = cli.main(args, prog_name="vmap", standalone_mode=False)
+    if code:
+        raise SystemExit(code)
 
 
 def main() -> None:
     steps = os.environ.get("DEMO_STEPS", "300000")
     runs_dir = os.environ.get("DEMO_RUNS_DIR", "runs")
+    before = {row.id for row in Registry(runs_dir).list()}
     run(
         [
             "train",
@@ -43,7 +47,7 @@ def main() -> None:
             runs_dir,
         ]
     )
-    run_id = Registry(runs_dir).list(algo="vma3c")[-1].id
+    (run_id,) = {row.id for row in Registry(runs_dir).list()} - before  # the run this demo made
     run(["eval", "--checkpoint", run_id, "--video", f"{runs_dir}/{run_id}/episode.mp4", "--runs-dir", runs_dir])
     run(["eval", "--policy", "scripted"])
     run(["plot", run_id, "--out", f"{runs_dir}/{run_id}/figures", "--runs-dir", runs_dir])

@@ -42,7 +42,8 @@ class RunCurve:
 
 def read_curve(run_dir: Path, label: str, preset: str, algo: str, error_rate: float) -> RunCurve:
     data = read_log(run_dir)
-    evals = sorted(data.metrics.get("/eval", []), key=lambda m: m["step"])
+    # an evaluation whose mean is null (non-finite when logged) has nothing to draw
+    evals = sorted((m for m in data.metrics.get("/eval", []) if m.get("mean") is not None), key=lambda m: m["step"])
     ceiling = data.metrics.get("/ceiling", [])
     return RunCurve(
         label,
@@ -51,7 +52,7 @@ def read_curve(run_dir: Path, label: str, preset: str, algo: str, error_rate: fl
         error_rate,
         [int(m["step"]) for m in evals],
         [float(m["mean"]) for m in evals],
-        [float(m["stderr"]) for m in evals],
+        [float(m["stderr"]) if m["stderr"] is not None else 0.0 for m in evals],
         [list(m["episode_rewards"]) for m in evals],
         float(ceiling[0]["mean"]) if ceiling else None,
     )

@@ -293,8 +293,13 @@ class Registry:
         sweep: str | None = None,
         device: str = "cpu",
         pid: int | None = None,
+        files: dict[str, str] | None = None,
     ) -> RunRecord:
-        """Register a new ``running`` run of this process (or ``pid``) and create its folder."""
+        """Register a new ``running`` run of this process (or ``pid``) and create its folder.
+
+        ``files`` (name -> text, e.g. the run's ``config.toml``) are written into the folder
+        before it appears, so a run folder is never seen half made.
+        """
         now = _now()
         pid = os.getpid() if pid is None else pid
         record = RunRecord(
@@ -323,6 +328,8 @@ class Registry:
         renamed = False
         try:
             (tmp / "checkpoints").mkdir()
+            for name, text in (files or {}).items():
+                (tmp / name).write_text(text)
             with self._write() as conn:
                 if sweep is not None and conn.execute("SELECT 1 FROM sweeps WHERE id=?", (sweep,)).fetchone() is None:
                     raise RegistryError(f"unknown sweep {sweep!r}")
@@ -431,9 +438,17 @@ class Registry:
         return record
 
     def reopen(self, run_id: str, pid: int | None = None) -> RunRecord:
-        """Mark a run ``running`` again in this process (or ``pid``), for a resumption."""
+        """Mark a run ``running`` again in this process (or ``pid``), for a resumption.
+
+        Checked inside the write transaction, so that of two processes resuming one run at
+        once only the first gets it; a running or finished run is refused.
+        """
         with self._write() as conn:
             record = self._load(run_id)
+            if record.status == "running":
+                raise RegistryError(f"run {run_id} is running (pid {record.pid}); stop it before resuming")
+            if record.status == "finished":
+                raise RegistryError(f"run {run_id} is finished: nothing to resume")
             record.status, record.ended = "running", None
             record.pid = os.getpid() if pid is None else pid
             record.pid_start = _process_start(record.pid)

@@ -118,5 +118,14 @@ class LocalBackend:
             on_done(job, proc.returncode)
             return proc.returncode
 
-        with ThreadPoolExecutor(max_workers=self.workers) as pool:
-            return list(pool.map(one, jobs))
+        pool = ThreadPoolExecutor(max_workers=self.workers)
+        futures = [pool.submit(one, job) for job in jobs]
+        try:
+            return [f.result() for f in futures]
+        except KeyboardInterrupt:
+            # Ctrl-C reached the running children too (same process group): they checkpoint and
+            # stop. Start none of the queued runs, and wait for the running ones to finish stopping.
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
+        finally:
+            pool.shutdown(wait=True)

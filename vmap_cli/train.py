@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from agents.checkpoint import load_checkpoint, save_checkpoint
+from agents.checkpoint import check_compatible, load_checkpoint, save_checkpoint
 from agents.evaluate import EvalResult, evaluate, model_policy, scripted_policy
 from agents.sync import SyncTrainer
 from vmap_cli.config import ResolvedConfig, from_dict
@@ -62,16 +62,15 @@ def checkpoint_payload(trainer: Any, config: ResolvedConfig) -> dict[str, Any]:
     return {**trainer.state_dict(), "config": data, "game_config": data["game"]}
 
 
-def evaluate_model(
-    model: torch.nn.Module, device: torch.device, config: ResolvedConfig, record: bool, seed: int = 0, game=None
-) -> EvalResult:
+def evaluate_model(model: torch.nn.Module, device: torch.device, config: ResolvedConfig, record: bool) -> EvalResult:
+    """A checkpoint's evaluation: the run's protocol (steps, greedy or not) on fixed games (seed 0)."""
     model.eval()
     try:
         return evaluate(
-            game or config.game,
-            lambda env: model_policy(model, device, config.run.eval_greedy, seed),
+            config.game,
+            lambda env: model_policy(model, device, config.run.eval_greedy, 0),
             steps=config.run.eval_steps,
-            seed=seed,
+            seed=0,
             record=record,
         )
     finally:
@@ -138,10 +137,10 @@ def log_evaluation(log: RunLog, step: int, result: EvalResult) -> None:
 
 def latest_checkpoint(registry: Registry, record: RunRecord) -> dict[str, Any] | None:
     """The registered checkpoint with the highest step; a corrupt one (SHA-256 mismatch) is an error, not skipped."""
-    for entry in sorted(record.checkpoints, key=lambda e: e["step"], reverse=True):
+    entry = max(record.checkpoints, key=lambda e: e["step"], default=None)
+    if entry is not None:
         registry.verify_checkpoint(record.id, entry["path"])
-        return entry
-    return None
+    return entry
 
 
 def run_training(
@@ -154,17 +153,18 @@ def run_training(
 ) -> RunRecord:
     """Train the run to its budget; returns its final record (status finished or interrupted)."""
     set_threads()
-    trainer = make_trainer(config)
     started = time.time()
     best = record.best_mean
-    try:
-        with stop_on_signals() as stop_asked:
+    trainer = None
+    with stop_on_signals() as stop_asked:  # from the start: Ctrl-C during set-up is an interruption too
+        try:
+            trainer = make_trainer(config)
             log, evaluated = _open_log(registry, record, trainer, config, resume)
             with log:
                 recorder = _TrainRecorder(log, progress, stop_asked)
                 targets = checkpoint_steps(config.learner.total_steps, config.learner.checkpoints)
                 try:
-                    if stop_asked():  # asked during the ceiling's evaluation
+                    if stop_asked():  # asked during the set-up or the ceiling's evaluation
                         raise Interrupted
                     for index, target in enumerate(targets):
                         if target < trainer.step or target in evaluated:
@@ -182,17 +182,19 @@ def run_training(
                             on_evaluation(trainer.step, result)
                 except Interrupted:
                     recorder.flush(trainer.step)
-                    if trainer.step > 0:
+                    if trainer.step > record.steps:  # a checkpoint of this moment, unless one exists
                         _save(registry, record, trainer, config)
                     return registry.update(
                         record.id, status="interrupted", steps=trainer.step, wall_time=_wall(record, started)
                     )
-        return registry.update(record.id, status="finished", steps=trainer.step, wall_time=_wall(record, started))
-    except BaseException:
-        registry.update(record.id, status="failed", steps=trainer.step, wall_time=_wall(record, started))
-        raise
-    finally:
-        trainer.close()
+            return registry.update(record.id, status="finished", steps=trainer.step, wall_time=_wall(record, started))
+        except BaseException:
+            steps = trainer.step if trainer is not None else record.steps
+            registry.update(record.id, status="failed", steps=steps, wall_time=_wall(record, started))
+            raise
+        finally:
+            if trainer is not None:
+                trainer.close()
 
 
 def _open_log(
@@ -209,7 +211,10 @@ def _open_log(
         return log, set()
     entry = latest_checkpoint(registry, record)
     if entry is not None:
-        trainer.load_state_dict(load_checkpoint(record.path / entry["path"], map_location="cpu"))
+        path = record.path / entry["path"]
+        state = load_checkpoint(path, map_location="cpu")
+        check_compatible(state, config.game.to_dict(), path)  # e.g. a checkpoint copied from another run
+        trainer.load_state_dict(state)
     logged = read_log(record.path).metrics if segment_paths(record.path) else {}
     evaluated = {int(m["step"]) for m in logged.get("/eval", []) if int(m["step"]) <= trainer.step}
     log = RunLog.append(record.path, resume_step=trainer.step)
@@ -219,8 +224,13 @@ def _open_log(
 
 
 def _log_ceiling(log: RunLog, config: ResolvedConfig) -> None:
-    ceiling = evaluate(config.game, scripted_policy, steps=config.run.eval_steps, seed=0)
-    log.metrics("/ceiling", 0, {"mean": ceiling.mean, "stderr": ceiling.stderr, "policy": "scripted"})
+    """The scripted policy's evaluation, logged at the start so that plots need nothing else."""
+    try:
+        ceiling = evaluate(config.game, scripted_policy, steps=config.run.eval_steps, seed=0)
+        log.metrics("/ceiling", 0, {"mean": ceiling.mean, "stderr": ceiling.stderr, "policy": "scripted"})
+    except BaseException:
+        log.close()  # a complete file, footer included, whatever stopped us
+        raise
 
 
 def _wall(record: RunRecord, started: float) -> float:
