@@ -10,7 +10,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
-from conftest import read_record, run_cli, run_dirs, spawn_vmap, vmap_process, wait_for
+from conftest import VMAP_BIN, read_record, run_cli, run_dirs, spawn_vmap, subprocess_env, vmap_process, wait_for
 from mcap.records import Metadata
 from mcap.stream_reader import StreamReader
 
@@ -240,3 +240,49 @@ def test_two_processes_writing_one_registry_lose_nothing(tmp_path: Path) -> None
     assert {r["id"]: (r["status"], r["steps"], r["best_mean"]) for r in relisted} == {
         i: (r["status"], r["steps"], r["best_mean"]) for i, r in rows.items()
     }
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_stopping_a_sweep_stops_its_runs_and_starts_no_more(tmp_path: Path, signum: int) -> None:
+    """Ctrl-C (to the whole process group, as a terminal sends it) or SIGTERM (to the sweep alone)."""
+    runs_dir = tmp_path / "runs"
+    args = [
+        "sweep",
+        "--er",
+        "0.01,0.02,0.03",
+        "--algo",
+        "vma3c",
+        "--workers",
+        "1",
+        "--steps",
+        "3200",
+        "--checkpoints",
+        "4",
+        "--eval-steps",
+        "200",
+        "--runs-dir",
+        str(runs_dir),
+    ]
+    # A new session with the default SIGINT action: a background process of a shell ignores it.
+    with open(tmp_path / "sweep.log", "wb") as stream:
+        proc = subprocess.Popen(
+            [str(VMAP_BIN), *args],
+            env=subprocess_env(),
+            stdout=stream,
+            stderr=stream,
+            start_new_session=True,
+            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+        )
+    try:
+        wait_for(lambda: registered_checkpoints(runs_dir) >= 1, 120, "the first run's first checkpoint", proc)
+        if signum == signal.SIGINT:
+            os.killpg(proc.pid, signal.SIGINT)
+        else:
+            proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=120) == 130, (tmp_path / "sweep.log").read_text()
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    rows = json.loads(vmap_process("runs", "list", "--json", "--runs-dir", runs_dir).stdout)
+    assert [r["status"] for r in rows] == ["interrupted"]  # the queued two never started
+    assert "vmap train --resume" in (tmp_path / "sweep.log").read_text()

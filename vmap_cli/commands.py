@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import signal
 import time
 import typing
 from pathlib import Path
@@ -465,6 +466,8 @@ def sweep(
         state = "ok" if code == 0 else f"exit {code}"
         click.echo(f"[{done[0]}/{len(jobs)}] {job.label}: {state}", err=as_json)
 
+    # SIGTERM (a scheduler stopping the sweep) is handled like Ctrl-C: the runs checkpoint.
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
     try:
         codes = LocalBackend(workers, runs_dir, sweep_id).run(jobs, on_done)
     except KeyboardInterrupt:

@@ -11,8 +11,10 @@ from __future__ import annotations
 
 import itertools
 import os
+import signal
 import subprocess
 import sys
+import threading
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -108,13 +110,23 @@ class LocalBackend:
     def run(self, jobs: Sequence[Job], on_done: Callable[[Job, int], None]) -> list[int]:
         threads = max(1, (os.cpu_count() or 1) // self.workers)
         env = {**os.environ, "OMP_NUM_THREADS": str(threads), "VMAP_THREADS": str(threads)}
+        running: set[subprocess.Popen] = set()
+        stopping = threading.Event()
+        lock = threading.Lock()
 
         def one(job: Job) -> int:
-            proc = subprocess.run(
-                self._command(job), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
-            )
-            if proc.returncode != 0 and proc.stderr:
-                print(f"{job.label}: {proc.stderr.strip().splitlines()[-1]}", file=sys.stderr)
+            with lock:
+                if stopping.is_set():  # interrupted while queued: never started
+                    return 130
+                proc = subprocess.Popen(
+                    self._command(job), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
+                )
+                running.add(proc)
+            _, err = proc.communicate()
+            with lock:
+                running.discard(proc)
+            if proc.returncode != 0 and err:
+                print(f"{job.label}: {err.strip().splitlines()[-1]}", file=sys.stderr)
             on_done(job, proc.returncode)
             return proc.returncode
 
@@ -123,8 +135,12 @@ class LocalBackend:
         try:
             return [f.result() for f in futures]
         except KeyboardInterrupt:
-            # Ctrl-C reached the running children too (same process group): they checkpoint and
-            # stop. Start none of the queued runs, and wait for the running ones to finish stopping.
+            # Start none of the queued runs; ask the running ones to checkpoint and stop, as
+            # Ctrl-C in their own terminal would (a terminal's Ctrl-C reached them already).
+            with lock:
+                stopping.set()
+                for proc in running:
+                    proc.send_signal(signal.SIGINT)
             pool.shutdown(wait=True, cancel_futures=True)
             raise
         finally:
