@@ -24,7 +24,15 @@ import torch
 import torch.multiprocessing as tmp
 
 from agents.config import LearnerConfig
-from agents.learner import ActorLearner, UpdateHook, annealed_lr, make_model, make_optimizer, update_record
+from agents.learner import (
+    ActorLearner,
+    UpdateHook,
+    annealed_lr,
+    learner_state,
+    make_model,
+    make_optimizer,
+    update_record,
+)
 from envs.config import GameConfig
 
 _POLL_SECONDS = 0.005
@@ -188,13 +196,7 @@ class AsyncTrainer:
             return
 
     def state_dict(self) -> dict[str, Any]:
-        return {
-            "model": self.model.state_dict(),
-            "optimizer": self.optimizer.state_dict(),
-            "step": self.step,
-            "updates": self.updates,
-            "rng": {"torch": torch.get_rng_state()},
-        }
+        return learner_state(self.model, self.optimizer, self.step, self.updates)
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Continue from a checkpoint: weights and RMSProp statistics copied into shared memory."""

@@ -70,6 +70,17 @@ def apply_gradients(
     return float(norm)
 
 
+def learner_state(model: torch.nn.Module, optimizer: torch.optim.Optimizer, step: int, updates: int) -> dict[str, Any]:
+    """What every checkpoint of either runner holds; each runner adds its random states."""
+    return {
+        "model": model.state_dict(),
+        "optimizer": optimizer.state_dict(),
+        "step": step,
+        "updates": updates,
+        "rng": {"torch": torch.get_rng_state()},
+    }
+
+
 def update_record(
     terms: dict[str, torch.Tensor], grad_norm: float, lr: float, seconds: float, episodes: list[float]
 ) -> dict[str, float]:

@@ -18,6 +18,7 @@ from agents.learner import (
     UpdateHook,
     annealed_lr,
     apply_gradients,
+    learner_state,
     make_model,
     make_optimizer,
     resolve_device,
@@ -57,14 +58,10 @@ class SyncTrainer:
                 on_update(self.step, update_record(terms, norm, lr, seconds, episodes))
 
     def state_dict(self) -> dict[str, Any]:
-        return {
-            "model": self.model.state_dict(),
-            "optimizer": self.optimizer.state_dict(),
-            "step": self.step,
-            "updates": self.updates,
-            "rng": {"torch": torch.get_rng_state(), "actions": self.actor.generator.get_state()},
-            "env": self.actor.env.state_dict(),
-        }
+        state = learner_state(self.model, self.optimizer, self.step, self.updates)
+        state["rng"]["actions"] = self.actor.generator.get_state()
+        state["env"] = self.actor.env.state_dict()
+        return state
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.model.load_state_dict(state["model"])
