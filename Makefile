@@ -30,6 +30,7 @@ lint: install
 
 bench: install
 	$(BIN)/python bench/env_speed.py
+	$(BIN)/python bench/train_speed.py --async
 
 clean:
 	rm -rf $(VENV) build *.egg-info
