@@ -156,7 +156,7 @@ def plot_sweep(curves: list[RunCurve], out: Path) -> list[Path]:
             ax.set_title(f"ER = {er:g}")
         axes[0][0].set_ylabel("mean total reward")
         axes[0][-1].legend(loc="best", fontsize=8)
-        fig.suptitle(f"Robustness to the error rate: {preset}")
+        fig.suptitle(f"Robustness to the error rate: {preset}", y=1.04)
         paths += _save(fig, out, f"sweep-{preset}")
     return paths
 
