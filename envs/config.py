@@ -77,9 +77,14 @@ class GameConfig:
         return self.n_robots if self.map_all else self.n_pickup
 
     @property
+    def map_rows(self) -> int:
+        """Tile rows a band of one slot per mapped robot (row-major) needs, whatever the mode."""
+        return -(-self.n_mapped // self.width)
+
+    @property
     def band_rows(self) -> int:
-        """Tile rows of the holder band below the grid (one slot per mapped robot, row-major)."""
-        return -(-self.n_mapped // self.width) if self.comm_map == "holder" else 0
+        """Tile rows of the holder band below the grid in the agents' picture (0 unless ``holder``)."""
+        return self.map_rows if self.comm_map == "holder" else 0
 
     @property
     def agent_names(self) -> tuple[str, ...]:
@@ -90,10 +95,7 @@ class GameConfig:
 
     def replace(self, **changes: Any) -> GameConfig:
         """A copy with some fields changed, validated again; an unknown field is a ValueError."""
-        fields = {f.name for f in dataclasses.fields(self)}
-        unknown = sorted(set(changes) - fields)
-        if unknown:
-            _fail("option", unknown[0], f"allowed: {', '.join(sorted(fields))}")
+        _check_names(changes)
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict[str, Any]:
@@ -105,11 +107,16 @@ class GameConfig:
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> GameConfig:
         """The inverse of :meth:`to_dict`; unknown keys are a ValueError naming them."""
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(values) - known)
-        if unknown:
-            _fail("option", unknown[0], f"allowed: {', '.join(sorted(known))}")
+        _check_names(values)
         return cls(**values)
+
+
+def _check_names(values: dict[str, Any]) -> None:
+    """Every key must be a GameConfig field: the first unknown one is a ValueError naming it."""
+    fields = {f.name for f in dataclasses.fields(GameConfig)}
+    unknown = sorted(set(values) - fields)
+    if unknown:
+        _fail("option", unknown[0], f"allowed: {', '.join(sorted(fields))}")
 
 
 def _fail(name: str, value: Any, allowed: str) -> None:
@@ -180,10 +187,7 @@ def make_config(preset: str | None = "two-agent", **overrides: Any) -> GameConfi
     """The config of a named preset with some fields overridden (``preset=None``: the defaults)."""
     if preset is not None and preset not in PRESETS:
         _fail("preset", preset, f"allowed: {', '.join(PRESETS)}")
-    fields = {f.name for f in dataclasses.fields(GameConfig)}
-    unknown = sorted(set(overrides) - fields)
-    if unknown:
-        _fail("option", unknown[0], f"allowed: {', '.join(sorted(fields))}")
+    _check_names(overrides)
     values: dict[str, Any] = dict(PRESETS[preset]) if preset is not None else {}
     values.update(overrides)
     return GameConfig(**values)

@@ -66,8 +66,7 @@ class Observer:
         self.stack = np.zeros((num_games, *observation_shape(cfg)), dtype=np.uint8)
         self._fresh = np.ones(num_games, dtype=bool)
         if cfg.observation == "pixels":
-            band = cfg.band_rows if cfg.comm_map == "holder" else 0
-            self.layout = TileLayout(cfg, band_rows=band)
+            self.layout = TileLayout(cfg, band_rows=cfg.band_rows)
             self.renderer = MosaicRenderer(
                 self.layout,
                 grey_palette(cfg.n_pickup, cfg.n_mechanic),

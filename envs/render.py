@@ -317,8 +317,7 @@ def colour_frame(engine: MilkFactoryEngine, game: int, renderer: MosaicRenderer,
 
 def colour_renderer(cfg: GameConfig) -> MosaicRenderer:
     """A one-game colour renderer at the master tile size, with the status band always on."""
-    band = -(-cfg.n_mapped // cfg.width)
-    layout = TileLayout(cfg, band_rows=band)
+    layout = TileLayout(cfg, band_rows=cfg.map_rows)
     return MosaicRenderer(
         layout,
         colour_palette(cfg.n_pickup, cfg.n_mechanic),
