@@ -138,14 +138,14 @@ def train(
       vmap train --config runs/RUN/config.toml          # reproduce a run
       vmap train --resume RUN                           # continue an interrupted run
     """
-    from vmap_cli.train import config_of, run_training
+    from vmap_cli.train import run_training
 
     cli_values = _cli_values(kwargs)
     registry = _registry(runs_dir)
     if resume_id is not None:
         if config_file or any(cli_values.values()):
             raise ValueError("invalid --resume with other settings: a resumed run keeps its recorded config")
-        config = config_of(registry.get(resume_id))
+        config = cfgmod.from_dict(registry.get(resume_id).config)
         record = registry.reopen(resume_id)
     else:
         file_values = cfgmod.read_toml(Path(config_file)) if config_file else {}

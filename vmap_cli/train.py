@@ -25,7 +25,7 @@ import torch
 from agents.checkpoint import check_compatible, load_checkpoint, save_checkpoint
 from agents.evaluate import EvalResult, evaluate, model_policy, scripted_policy
 from agents.sync import SyncTrainer
-from vmap_cli.config import ResolvedConfig, from_dict
+from vmap_cli.config import ResolvedConfig
 from vmap_cli.log import RunLog, read_log, segment_paths
 from vmap_cli.registry import Registry, RunRecord
 
@@ -242,7 +242,3 @@ def _save(registry: Registry, record: RunRecord, trainer: Any, config: ResolvedC
     save_checkpoint(path, checkpoint_payload(trainer, config))
     registry.add_checkpoint(record.id, path, trainer.step)
     return path
-
-
-def config_of(record: RunRecord) -> ResolvedConfig:
-    return from_dict(record.config)
