@@ -2,8 +2,8 @@
 
 The model's parameters and the RMSProp statistics live in shared memory. Each worker
 process copies the shared weights into its own model, plays T_max steps of its own games,
-computes the same VMA3C loss as the sync runner (the parts come from ``agents.learner``),
-and applies its gradients to the shared parameters with no lock (Hogwild). The order in
+runs the same update step as the sync runner (``ActorLearner.update``), and applies its
+gradients to the shared parameters with no lock (Hogwild). The order in
 which workers interleave depends on the OS scheduler: async runs are NOT reproducible,
 by nature, even with a fixed seed.
 
@@ -24,15 +24,9 @@ import torch
 import torch.multiprocessing as tmp
 
 from agents.config import LearnerConfig
-from agents.learner import (
-    ActorLearner,
-    UpdateHook,
-    annealed_lr,
-    learner_state,
-    make_model,
-    make_optimizer,
-    update_record,
-)
+from agents.learner import ActorLearner, make_optimizer
+from agents.network import make_model
+from agents.trainer import StopCheck, UpdateHook, trainer_state
 from envs.config import GameConfig
 
 _POLL_SECONDS = 0.005
@@ -84,23 +78,11 @@ def _worker(
             time.sleep(_POLL_SECONDS)
             continue
         try:
-            started = time.perf_counter()
             local.load_state_dict(model.state_dict())
-            actor.collect(local)
-            loss, terms = actor.loss(local)
-            local.zero_grad(set_to_none=True)
-            loss.backward()
-            norm = torch.nn.utils.clip_grad_norm_(local.parameters(), cfg.max_grad_norm)
-            lr = annealed_lr(cfg, step.value)
-            for group in optimizer.param_groups:
-                group["lr"] = lr
-            for shared, own in zip(model.parameters(), local.parameters(), strict=True):
-                shared.grad = own.grad
-            optimizer.step()  # Hogwild: no lock around the shared parameters
+            record = actor.update(local, optimizer, step.value, shared=model)  # Hogwild: no lock
             with step.get_lock():
                 step.value += cfg.t_max * games
                 now = step.value
-            record = update_record(terms, float(norm), lr, time.perf_counter() - started, actor.take_episode_rewards())
             record["train/worker"] = rank
             metrics.put((now, record))
         finally:
@@ -154,7 +136,7 @@ class AsyncTrainer:
             proc.start()
             self._procs.append(proc)
 
-    def train(self, until_step: int, on_update: UpdateHook | None = None) -> None:
+    def train(self, until_step: int, on_update: UpdateHook | None = None, should_stop: StopCheck | None = None) -> None:
         if not self._procs:
             self._start()
         self._on_update = on_update
@@ -162,6 +144,9 @@ class AsyncTrainer:
         try:
             while True:
                 self._drain(on_update, timeout=0.05)
+                if should_stop is not None and should_stop():
+                    self._pause()  # let the updates in flight land, start none
+                    return
                 dead = [p for p in self._procs if not p.is_alive()]
                 if dead:
                     raise RuntimeError(f"async worker exited with code {dead[0].exitcode}")
@@ -171,7 +156,7 @@ class AsyncTrainer:
                     break
             self._drain(on_update, timeout=0.0)
         except BaseException:
-            self._pause()  # the hook asked to stop: let the updates in flight land, start none
+            self._pause()  # Ctrl-C or a failing hook: let the updates in flight land, start none
             raise
 
     def _pause(self) -> None:
@@ -196,7 +181,8 @@ class AsyncTrainer:
             return
 
     def state_dict(self) -> dict[str, Any]:
-        return learner_state(self.model, self.optimizer, self.step, self.updates)
+        """The shared model and RMSProp statistics; the workers' games are not kept (see the README)."""
+        return trainer_state(self.model, self.optimizer, self.step, self.updates, self.game, self.cfg)
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Continue from a checkpoint: weights and RMSProp statistics copied into shared memory."""

@@ -1,10 +1,11 @@
 """Checkpoints: save atomically, load safely, refuse what does not fit.
 
-A checkpoint holds what resuming needs to continue exactly: the model, the optimiser
-state, the step and update counts, every random state (torch's, the games' generators,
-the frame stacks) and the configs. It is written to a temporary file and renamed, so a
-crash never leaves half a checkpoint, and read with ``torch.load(weights_only=True)``,
-which unpickles no code. numpy arrays are stored as tensors (the safe loader refuses
+A checkpoint is a trainer's ``state_dict()`` (:func:`agents.trainer.trainer_state`): the
+model, the optimiser state, the step and update counts, the random states (``rng``: torch's,
+and in sync mode the action generator's, beside ``env``, the games with their generators
+and frame stacks) and ``config``, the game and learner configs that built it. It is
+written to a temporary file and renamed, so a crash never leaves half a checkpoint, and
+read with ``torch.load(weights_only=True)``, which unpickles no code. numpy arrays are stored as tensors (the safe loader refuses
 numpy objects) behind a ``{"__numpy__": tensor}`` marker and turned back on load.
 """
 
@@ -20,8 +21,8 @@ import numpy as np
 import torch
 
 FORMAT_VERSION = 1
-REQUIRED_KEYS = ("model", "optimizer", "step", "updates", "game_config")
-"""What every checkpoint holds; the CLI's also hold ``config``, the sync runner's ``env`` and ``rng``."""
+REQUIRED_KEYS = ("model", "optimizer", "step", "updates", "config")
+"""What every checkpoint holds; a sync runner's also holds ``env`` and ``rng.actions``."""
 
 
 class CheckpointError(ValueError):
@@ -90,6 +91,9 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
     missing = [key for key in REQUIRED_KEYS if key not in raw]
     if missing:
         raise CheckpointError(f"corrupt checkpoint {path}: not a vmap checkpoint (no {missing[0]!r} in it)")
+    config = raw["config"]
+    if not isinstance(config, dict) or not all(isinstance(config.get(k), dict) for k in ("game", "learner")):
+        raise CheckpointError(f"corrupt checkpoint {path}: its config has no game and learner sections")
     return _from_safe(raw)
 
 
@@ -100,7 +104,7 @@ def check_compatible(checkpoint: dict[str, Any], game: dict[str, Any], path: str
     the paper's robustness experiment.
     """
     free = {"error_rate", "max_steps"}
-    saved = checkpoint.get("game_config", {})
+    saved = checkpoint["config"]["game"]
     diffs = [k for k in sorted(set(saved) | set(game)) if k not in free and saved.get(k) != game.get(k)]
     if diffs:
         k = diffs[0]

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import dataclasses
-import math
 import re
 from dataclasses import dataclass
 from typing import Any
+
+from envs.validation import check_choice, check_number, check_types, fail
 
 MODES = ("sync", "async")
 REDUCTIONS = ("sum", "mean")
@@ -39,7 +40,7 @@ class LearnerConfig:
     loss_reduction: str = "sum"
     """'sum' the loss over the batch (GA3C, what the paper's lr and eps were tuned for) or 'mean'."""
     num_envs: int = 16
-    """Games stepped together (sync) or per worker (async: ``num_envs // workers`` each)."""
+    """Games stepped together (sync), or shared out between the workers (async; the first take one more)."""
     total_steps: int = 4_000_000
     """Training budget in environment steps (summed over games)."""
     checkpoints: int = 40
@@ -66,37 +67,21 @@ class LearnerConfig:
         return self.t_max * self.num_envs
 
 
-def _fail(name: str, value: Any, allowed: str) -> None:
-    raise ValueError(f"invalid {name}={value!r}: {allowed}")
-
-
-def _number(c: LearnerConfig, name: str, positive: bool) -> None:
-    """A finite real number (not a bool, NaN or infinity), > 0 or >= 0."""
-    v = getattr(c, name)
-    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or (v <= 0 if positive else v < 0):
-        _fail(name, v, "must be a positive number" if positive else "must be a number >= 0")
-
-
 def _validate(c: LearnerConfig) -> None:
-    for name in ("lr", "gamma", "rms_decay", "rms_eps", "max_grad_norm"):
-        _number(c, name, positive=True)
+    check_types(c)
+    for name in ("lr", "rms_decay", "rms_eps", "max_grad_norm"):
+        check_number(name, getattr(c, name), low=0, low_open=True)
+    check_number("gamma", c.gamma, low=0, high=1, low_open=True)
     for name in ("entropy_beta", "value_alpha"):
-        _number(c, name, positive=False)
+        check_number(name, getattr(c, name), low=0)
     if c.reward_clip is not None:
-        _number(c, "reward_clip", positive=True)
-    if not c.gamma <= 1:
-        _fail("gamma", c.gamma, "must be in (0, 1]")
-    for name in ("t_max", "num_envs", "checkpoints", "workers"):
-        value = getattr(c, name)
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-            _fail(name, value, "must be an integer >= 1")
-    if isinstance(c.total_steps, bool) or not isinstance(c.total_steps, int) or c.total_steps < 1:
-        _fail("total_steps", c.total_steps, "must be an integer >= 1")
-    if c.loss_reduction not in REDUCTIONS:
-        _fail("loss_reduction", c.loss_reduction, f"allowed: {', '.join(REDUCTIONS)}")
-    if c.mode not in MODES:
-        _fail("mode", c.mode, f"allowed: {', '.join(MODES)}")
+        check_number("reward_clip", c.reward_clip, low=0, low_open=True)
+    for name in ("t_max", "num_envs", "checkpoints", "workers", "total_steps"):
+        if getattr(c, name) < 1:
+            fail(name, getattr(c, name), "must be an integer >= 1")
+    check_choice("loss_reduction", c.loss_reduction, REDUCTIONS)
+    check_choice("mode", c.mode, MODES)
     if c.mode == "async" and c.num_envs < c.workers:
-        _fail("num_envs", c.num_envs, f"must be >= workers ({c.workers}) in async mode")
-    if not isinstance(c.device, str) or not re.fullmatch(r"cpu|mps|cuda(:\d+)?", c.device):
-        _fail("device", c.device, "allowed: cpu, cuda, cuda:N, mps")
+        fail("num_envs", c.num_envs, f"must be >= workers ({c.workers}) in async mode")
+    if not re.fullmatch(r"cpu|mps|cuda(:\d+)?", c.device):
+        fail("device", c.device, "allowed: cpu, cuda, cuda:N, mps")

@@ -18,6 +18,7 @@ import torch
 
 from agents.learner import sample_actions
 from envs.config import GameConfig
+from envs.engine import N_ACTIONS
 from envs.scripted import ScriptedPolicy
 from envs.vector import MilkFactoryVectorEnv
 
@@ -85,7 +86,7 @@ def scripted_policy(env: MilkFactoryVectorEnv) -> Policy:
 
 def random_policy(env: MilkFactoryVectorEnv, seed: int) -> Policy:
     rng = np.random.default_rng(seed)
-    return lambda obs, info: rng.integers(0, 5, size=(env.num_envs, env.config.n_robots))
+    return lambda obs, info: rng.integers(0, N_ACTIONS, size=(env.num_envs, env.config.n_robots))
 
 
 def evaluate(

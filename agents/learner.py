@@ -1,45 +1,26 @@
-"""The parts both runners are built from: model, optimiser, one actor-learner, one update.
+"""One A3C update, read top to bottom: play T_max steps, n-step returns, the loss, one RMSProp step.
 
-An :class:`ActorLearner` owns a batch of games and a rollout buffer: it plays T_max steps
-with a model (batched prediction, as GA3C) and turns them into the VMA3C loss. The sync
-runner has one of them on the shared model; the async runner has one per process.
+An :class:`ActorLearner` owns a batch of games, their rollout buffer and the action
+generator. :meth:`ActorLearner.update` is the whole algorithm's step; both runners call it:
+the sync runner on its one model, each async worker on a local copy whose gradients drive
+the shared model (``shared=``). Departures from the paper are said where they happen.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import time
 from typing import Any
 
 import numpy as np
 import torch
 
 from agents.config import LearnerConfig
-from agents.loss import a3c_loss
-from agents.network import N_ACTIONS, ActorCritic
+from agents.loss import a3c_loss, n_step_returns
 from agents.rollout import Rollout
 from envs.config import GameConfig
+from envs.engine import N_ACTIONS
 from envs.observe import observation_shape
 from envs.vector import MilkFactoryVectorEnv
-
-UpdateHook = Callable[[int, dict[str, Any]], None]
-"""Called after each update with the step count and that update's metrics."""
-
-
-def resolve_device(name: str) -> torch.device:
-    """The torch device, with a clear error where it does not exist here."""
-    try:
-        device = torch.device(name)
-    except RuntimeError:
-        raise ValueError(f"invalid device={name!r}: allowed: cpu, cuda, cuda:N, mps") from None
-    if device.type == "cuda" and not torch.cuda.is_available():
-        raise ValueError(f"invalid device={name!r}: no CUDA GPU is available here (use cpu)")
-    if device.type == "mps" and not torch.backends.mps.is_available():
-        raise ValueError(f"invalid device={name!r}: MPS is not available here (use cpu)")
-    return device
-
-
-def make_model(game: GameConfig) -> ActorCritic:
-    return ActorCritic(observation_shape(game), game.n_robots, game.observation)
 
 
 def make_optimizer(params: Any, cfg: LearnerConfig) -> torch.optim.RMSprop:
@@ -60,47 +41,40 @@ def sample_actions(logits: torch.Tensor, generator: torch.Generator) -> torch.Te
 
 
 def apply_gradients(
-    model: torch.nn.Module, optimizer: torch.optim.Optimizer, loss: torch.Tensor, cfg: LearnerConfig
+    model: torch.nn.Module,
+    optimizer: torch.optim.Optimizer,
+    loss: torch.Tensor,
+    cfg: LearnerConfig,
+    lr: float | None = None,
+    shared: torch.nn.Module | None = None,
 ) -> float:
-    """Backward, clip by global norm, one RMSProp step; returns the norm before clipping."""
-    optimizer.zero_grad(set_to_none=True)
+    """Backward, clip by global norm, one optimiser step at ``lr``; returns the norm before clipping.
+
+    With ``shared`` (Hogwild), the gradients computed on ``model`` are handed to the shared
+    model's parameters, which ``optimizer`` updates, with no lock.
+    """
+    model.zero_grad(set_to_none=True)
     loss.backward()
     norm = torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.max_grad_norm)
+    if shared is not None:
+        for target, own in zip(shared.parameters(), model.parameters(), strict=True):
+            target.grad = own.grad
+    if lr is not None:
+        for group in optimizer.param_groups:
+            group["lr"] = lr
     optimizer.step()
     return float(norm)
 
 
-def learner_state(model: torch.nn.Module, optimizer: torch.optim.Optimizer, step: int, updates: int) -> dict[str, Any]:
-    """What every checkpoint of either runner holds; each runner adds its random states."""
-    return {
-        "model": model.state_dict(),
-        "optimizer": optimizer.state_dict(),
-        "step": step,
-        "updates": updates,
-        "rng": {"torch": torch.get_rng_state()},
-    }
-
-
-def update_record(
-    terms: dict[str, torch.Tensor], grad_norm: float, lr: float, seconds: float, episodes: list[float]
-) -> dict[str, float]:
-    """The metrics of one update, as both runners report them (per-sample means, see ``a3c_loss``)."""
-    record = {k: float(v) for k, v in terms.items()}
-    record.update({"train/grad_norm": grad_norm, "train/lr": lr, "train/update_seconds": seconds})
-    if episodes:
-        record["train/episode_reward"] = sum(episodes) / len(episodes)
-    return record
-
-
 class ActorLearner:
-    """A batch of games with its rollout buffer and action generator."""
+    """A batch of games with its rollout buffer and action generator: the unit that plays and learns."""
 
     def __init__(self, game: GameConfig, cfg: LearnerConfig, num_envs: int, seed: int, device: torch.device) -> None:
         self.game, self.cfg, self.device = game, cfg, device
         self.env = MilkFactoryVectorEnv(num_envs, config=game, autoreset_mode="same_step", copy=False)
         self.rollout = Rollout(cfg.t_max, num_envs, observation_shape(game), game.n_robots, device)
         self.generator = torch.Generator().manual_seed(seed)
-        self.env.reset(seed=seed)
+        self.obs, _ = self.env.reset(seed=seed)
         if cfg.stagger:
             self._stagger(np.random.default_rng(seed))
         self.episode_rewards: list[float] = []
@@ -116,52 +90,76 @@ class ActorLearner:
         for s in range(horizon):
             restart = starts == s
             if restart.any():
-                self.env.reset(options={"reset_mask": restart})
-            self.env.step(rng.integers(0, N_ACTIONS, size=(self.env.num_envs, self.game.n_robots)))
+                self.obs, _ = self.env.reset(options={"reset_mask": restart})
+            self.obs, *_ = self.env.step(rng.integers(0, N_ACTIONS, size=(self.env.num_envs, self.game.n_robots)))
 
-    def _obs(self) -> torch.Tensor:
-        return torch.from_numpy(self.env.current_obs()).to(self.device, non_blocking=True)
+    def _obs_tensor(self) -> torch.Tensor:
+        return torch.from_numpy(self.obs).to(self.device, non_blocking=True)
 
+    # 1. the rollout ---------------------------------------------------------------------------
     @torch.no_grad()
     def collect(self, model: torch.nn.Module) -> None:
-        """Play T_max steps of every game with ``model``; fill the rollout buffer."""
+        """Play T_max steps of every game with ``model`` (one batched prediction a step); fill the rollout."""
         ro, clip = self.rollout, self.cfg.reward_clip
-        ro.bootstrap.fill_(float("nan"))
+        ro.clear_ends()
         for t in range(self.cfg.t_max):
-            obs = self._obs()
+            obs = self._obs_tensor()
             ro.obs[t].copy_(obs)
             logits, _ = model(obs)
             actions = sample_actions(logits, self.generator)
             ro.actions[t].copy_(actions)
-            _, reward, terminated, truncated, info = self.env.step(actions.numpy())
-            if clip is not None:
+            self.obs, reward, terminated, truncated, info = self.env.step(actions.numpy())
+            if clip is not None:  # the authors' release clips the team reward; the paper does not say
                 reward = np.clip(reward, -clip, clip)
             ro.rewards[t].copy_(torch.from_numpy(reward.astype(np.float32)))
-            if terminated.any():
-                ro.bootstrap[t, torch.from_numpy(terminated)] = 0.0
-            if truncated.any():
-                ended = np.flatnonzero(truncated)
-                final = torch.from_numpy(np.stack(info["final_obs"][ended])).to(self.device)
-                ro.bootstrap[t, torch.from_numpy(ended)] = model(final)[1].float()
-                self.episode_rewards.extend(float(v) for v in info["final_info"]["score"][ended])
+            ro.ended[t] = torch.from_numpy(terminated | truncated)
+            if truncated.any():  # a time limit is not a terminal state: continue from V(final obs)
+                games = np.flatnonzero(truncated)
+                final = torch.from_numpy(np.stack(info["final_obs"][games])).to(self.device)
+                ro.bootstrap[t, torch.from_numpy(games)] = model(final)[1].float()
+                self.episode_rewards.extend(float(v) for v in info["final_info"]["score"][games])
 
+    # 2. returns and 3. the loss ---------------------------------------------------------------
     def loss(self, model: torch.nn.Module) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        """The VMA3C loss of the collected rollout, bootstrapped from the current state."""
+        """The VMA3C loss of the collected rollout, its returns bootstrapped from V(s_T)."""
+        ro, cfg = self.rollout, self.cfg
         with torch.no_grad():
-            last_value = model(self._obs())[1].float()
-        returns = self.rollout.returns(last_value, self.cfg.gamma).flatten()
-        obs, actions = self.rollout.flat()
+            last_value = model(self._obs_tensor())[1].float()
+        returns = n_step_returns(ro.rewards, ro.ended, ro.bootstrap, last_value, cfg.gamma).flatten()
+        obs, actions = ro.flat()
         logits, values = model(obs)
         return a3c_loss(
-            logits.float(),
-            values.float(),
-            actions,
-            returns,
-            self.cfg.value_alpha,
-            self.cfg.entropy_beta,
-            self.cfg.loss_reduction,
+            logits.float(), values.float(), actions, returns, cfg.value_alpha, cfg.entropy_beta, cfg.loss_reduction
         )
 
+    # 4. the update ----------------------------------------------------------------------------
+    def update(
+        self,
+        model: torch.nn.Module,
+        optimizer: torch.optim.Optimizer,
+        step: int,
+        shared: torch.nn.Module | None = None,
+    ) -> dict[str, float]:
+        """One A3C update at training step ``step``; returns its metrics (grouped keys)."""
+        started = time.perf_counter()
+        lr = annealed_lr(self.cfg, step)
+        self.collect(model)
+        loss, terms = self.loss(model)
+        norm = apply_gradients(model, optimizer, loss, self.cfg, lr=lr, shared=shared)
+        record = {k: float(v) for k, v in terms.items()}
+        record.update({"train/grad_norm": norm, "train/lr": lr, "train/update_seconds": time.perf_counter() - started})
+        episodes = self.take_episode_rewards()  # taken every update: the list stays short
+        if episodes:
+            record["train/episode_reward"] = sum(episodes) / len(episodes)
+        return record
+
     def take_episode_rewards(self) -> list[float]:
+        """The scores of the episodes that ended since the last call."""
         out, self.episode_rewards = self.episode_rewards, []
         return out
+
+    def restore_games(self, env_state: dict[str, Any], generator_state: torch.Tensor) -> None:
+        """Continue the games and the action sampling of a checkpoint."""
+        self.env.load_state_dict(env_state)
+        self.generator.set_state(generator_state.cpu())  # RNG states are CPU tensors whatever the device
+        self.obs = self.env.current_obs()

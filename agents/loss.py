@@ -8,22 +8,22 @@ import torch.nn.functional as F
 
 def n_step_returns(
     rewards: torch.Tensor,
+    ended: torch.Tensor,
     bootstrap: torch.Tensor,
     last_value: torch.Tensor,
     gamma: float,
 ) -> torch.Tensor:
     """n-step returns R_t of a (T, B) rollout, computed backwards from its last state.
 
-    ``bootstrap`` (T, B): NaN where the episode goes on after step t; otherwise the value
-    to continue from: V(final observation) at a time-limit truncation, 0 at a terminal
-    state. ``last_value`` (B,) is V(s_T), the state after the rollout.
+    ``ended`` (T, B) marks the steps where an episode ended; there ``bootstrap`` holds the
+    value to continue from (V(final observation) at a time-limit truncation, 0 at a terminal
+    state). ``last_value`` (B,) is V(s_T), the state after the rollout.
     R_t = r_t + gamma * (bootstrap_t if the episode ended at t else R_{t+1}).
     """
     returns = torch.empty_like(rewards)
     running = last_value
     for t in range(rewards.shape[0] - 1, -1, -1):
-        ended = ~torch.isnan(bootstrap[t])
-        running = torch.where(ended, bootstrap[t], running)
+        running = torch.where(ended[t], bootstrap[t], running)
         running = rewards[t] + gamma * running
         returns[t] = running
     return returns

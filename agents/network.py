@@ -18,7 +18,9 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-N_ACTIONS = 5
+from envs.config import GameConfig
+from envs.engine import N_ACTIONS
+from envs.observe import observation_shape
 
 
 def _conv_out(size: int) -> int:
@@ -67,3 +69,8 @@ class ActorCritic(nn.Module):
         features = self.torso(obs.float() * self.scale)
         logits = self.actors(features).view(-1, self.n_robots, N_ACTIONS)
         return logits, self.critic(features).squeeze(-1)
+
+
+def make_model(game: GameConfig) -> ActorCritic:
+    """The network for ``game``'s observations and robots."""
+    return ActorCritic(observation_shape(game), game.n_robots, game.observation)

@@ -4,11 +4,9 @@ from __future__ import annotations
 
 import torch
 
-from agents.loss import n_step_returns
-
 
 class Rollout:
-    """What one update learns from: observations, joint actions, team rewards, bootstraps."""
+    """What one update learns from: observations, joint actions, team rewards and how episodes ended."""
 
     def __init__(
         self, t_max: int, num_envs: int, obs_shape: tuple[int, ...], n_robots: int, device: torch.device
@@ -17,12 +15,14 @@ class Rollout:
         self.obs = torch.zeros((t_max, num_envs, *obs_shape), dtype=torch.uint8, device=device)
         self.actions = torch.zeros((t_max, num_envs, n_robots), dtype=torch.int64, device=device)
         self.rewards = torch.zeros((t_max, num_envs), dtype=torch.float32, device=device)
-        # NaN: the episode goes on after this step; a number: the value to continue from.
-        self.bootstrap = torch.full((t_max, num_envs), float("nan"), dtype=torch.float32, device=device)
+        self.ended = torch.zeros((t_max, num_envs), dtype=torch.bool, device=device)
+        """The episode ended at this step (terminal or truncated): the return restarts from ``bootstrap``."""
+        self.bootstrap = torch.zeros((t_max, num_envs), dtype=torch.float32, device=device)
+        """Where ``ended``: the value to continue from, 0 at a terminal state, V(final obs) at a truncation."""
 
-    def returns(self, last_value: torch.Tensor, gamma: float) -> torch.Tensor:
-        """(T, B) n-step returns, bootstrapped from ``last_value`` = V(s_T)."""
-        return n_step_returns(self.rewards, self.bootstrap, last_value, gamma)
+    def clear_ends(self) -> None:
+        self.ended.zero_()
+        self.bootstrap.zero_()
 
     def flat(self) -> tuple[torch.Tensor, torch.Tensor]:
         """Observations (T*B, ...) and actions (T*B, N), time-major."""

@@ -7,23 +7,15 @@ after run, and a run resumed from a checkpoint equals an uninterrupted one.
 
 from __future__ import annotations
 
-import time
 from typing import Any
 
 import torch
 
 from agents.config import LearnerConfig
-from agents.learner import (
-    ActorLearner,
-    UpdateHook,
-    annealed_lr,
-    apply_gradients,
-    learner_state,
-    make_model,
-    make_optimizer,
-    resolve_device,
-    update_record,
-)
+from agents.devices import resolve_device
+from agents.learner import ActorLearner, make_optimizer
+from agents.network import make_model
+from agents.trainer import StopCheck, UpdateHook, trainer_state
 from envs.config import GameConfig
 
 
@@ -40,25 +32,19 @@ class SyncTrainer:
         self.step = 0
         self.updates = 0
 
-    def train(self, until_step: int, on_update: UpdateHook | None = None) -> None:
+    def train(self, until_step: int, on_update: UpdateHook | None = None, should_stop: StopCheck | None = None) -> None:
         until_step = min(until_step, self.cfg.total_steps)
         while self.step < until_step:
-            started = time.perf_counter()
-            lr = annealed_lr(self.cfg, self.step)
-            for group in self.optimizer.param_groups:
-                group["lr"] = lr
-            self.actor.collect(self.model)
-            loss, terms = self.actor.loss(self.model)
-            norm = apply_gradients(self.model, self.optimizer, loss, self.cfg)
+            record = self.actor.update(self.model, self.optimizer, self.step)
             self.step += self.cfg.steps_per_update
             self.updates += 1
-            episodes = self.actor.take_episode_rewards()  # taken every update: the list stays short
             if on_update is not None:
-                seconds = time.perf_counter() - started
-                on_update(self.step, update_record(terms, norm, lr, seconds, episodes))
+                on_update(self.step, record)
+            if should_stop is not None and should_stop():
+                return
 
     def state_dict(self) -> dict[str, Any]:
-        state = learner_state(self.model, self.optimizer, self.step, self.updates)
+        state = trainer_state(self.model, self.optimizer, self.step, self.updates, self.game, self.cfg)
         state["rng"]["actions"] = self.actor.generator.get_state()
         state["env"] = self.actor.env.state_dict()
         return state
@@ -68,8 +54,7 @@ class SyncTrainer:
         self.optimizer.load_state_dict(state["optimizer"])
         self.step, self.updates = int(state["step"]), int(state["updates"])
         torch.set_rng_state(state["rng"]["torch"].cpu())  # RNG states are CPU tensors whatever the device
-        self.actor.generator.set_state(state["rng"]["actions"].cpu())
-        self.actor.env.load_state_dict(state["env"])
+        self.actor.restore_games(state["env"], state["rng"]["actions"])
 
     def close(self) -> None:
         self.actor.env.close()

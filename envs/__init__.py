@@ -10,11 +10,12 @@
 
 from gymnasium.envs.registration import register, registry
 
-from envs.config import COMM_MAPS, PRESETS, GameConfig, make_config
+from envs.config import COMM_MAPS, OBSERVATIONS, PRESETS, GameConfig, make_config
 from envs.engine import ACTION_NAMES, STATUS_NAMES, MilkFactoryEngine
 from envs.gym_env import MilkFactoryEnv
 from envs.parallel import MilkFactoryParallelEnv, parallel_env
 from envs.scripted import ScriptedPolicy
+from envs.validation import ConfigError
 from envs.vector import MilkFactoryVectorEnv, make_vec
 
 ENV_ID = "MilkFactory-v0"
@@ -32,8 +33,10 @@ __all__ = [
     "ACTION_NAMES",
     "COMM_MAPS",
     "ENV_ID",
+    "OBSERVATIONS",
     "PRESETS",
     "STATUS_NAMES",
+    "ConfigError",
     "GameConfig",
     "MilkFactoryEngine",
     "MilkFactoryEnv",

@@ -2,7 +2,7 @@
 
 Every number of SPEC section 1 is a field of :class:`GameConfig`; the presets are just
 field values. Validation happens once, at construction, so that the engine, the renderer
-and the three env faces can trust the config and a user gets one clear ``ValueError``
+and the three env faces can trust the config and a user gets one clear ``ConfigError`` (a ValueError)
 naming the bad value and what is allowed.
 """
 
@@ -13,6 +13,8 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+
+from envs.validation import check_choice, check_names, check_number, check_types, fail
 
 COMM_MAPS = ("none", "holder", "separate")
 OBSERVATIONS = ("pixels", "grid")
@@ -54,16 +56,13 @@ class GameConfig:
     """How many of the latest pictures are stacked into one observation."""
 
     def __post_init__(self) -> None:
-        # numpy scalars (np.int64 widths, np.float32 error rates) count as the Python numbers they hold
-        for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, np.generic):
-                object.__setattr__(self, f.name, value.item())
-        try:
-            boxes = tuple(tuple(int(v) for v in box) for box in self.boxes)
-        except (TypeError, ValueError):
-            _fail("boxes", self.boxes, "must be a list of (row, col) pairs")
-        object.__setattr__(self, "boxes", boxes)
+        boxes = self.boxes
+        if not isinstance(boxes, list | tuple) or not all(isinstance(b, list | tuple) for b in boxes):
+            fail("boxes", boxes, "must be a list of (row, col) pairs, e.g. [[4, 0], [4, 4]]")
+        if not all(isinstance(v, int | np.integer) and not isinstance(v, bool) for b in boxes for v in b):
+            fail("boxes", boxes, "rows and columns must be integers")
+        object.__setattr__(self, "boxes", tuple(tuple(int(v) for v in box) for box in boxes))
+        check_types(self)
         _validate(self)
 
     @property
@@ -95,7 +94,7 @@ class GameConfig:
 
     def replace(self, **changes: Any) -> GameConfig:
         """A copy with some fields changed, validated again; an unknown field is a ValueError."""
-        _check_names(changes)
+        check_names(GameConfig, changes)
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict[str, Any]:
@@ -107,74 +106,45 @@ class GameConfig:
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> GameConfig:
         """The inverse of :meth:`to_dict`; unknown keys are a ValueError naming them."""
-        _check_names(values)
+        check_names(cls, values)
         return cls(**values)
 
 
-def _check_names(values: dict[str, Any]) -> None:
-    """Every key must be a GameConfig field: the first unknown one is a ValueError naming it."""
-    fields = {f.name for f in dataclasses.fields(GameConfig)}
-    unknown = sorted(set(values) - fields)
-    if unknown:
-        _fail("option", unknown[0], f"allowed: {', '.join(sorted(fields))}")
-
-
-def _fail(name: str, value: Any, allowed: str) -> None:
-    raise ValueError(f"invalid {name}={value!r}: {allowed}")
-
-
 def _validate(cfg: GameConfig) -> None:
-    for name in (
-        "width",
-        "height",
-        "n_pickup",
-        "n_mechanic",
-        "n_bottles",
-        "milk_period",
-        "max_steps",
-        "frame_size",
-        "frame_stack",
-    ):
-        value = getattr(cfg, name)
-        if isinstance(value, bool) or not isinstance(value, int):
-            _fail(name, value, "must be an integer")
     if cfg.width < 1:
-        _fail("width", cfg.width, "must be >= 1")
+        fail("width", cfg.width, "must be >= 1")
     if cfg.height < 2:
-        _fail("height", cfg.height, "must be >= 2 (row 0 is the belt, the floor needs a row)")
+        fail("height", cfg.height, "must be >= 2 (row 0 is the belt, the floor needs a row)")
     if cfg.n_pickup < 1:
-        _fail("n_pickup", cfg.n_pickup, "must be >= 1 (the game needs a pick-up robot)")
+        fail("n_pickup", cfg.n_pickup, "must be >= 1 (the game needs a pick-up robot)")
     if cfg.n_mechanic < 0:
-        _fail("n_mechanic", cfg.n_mechanic, "must be >= 0")
+        fail("n_mechanic", cfg.n_mechanic, "must be >= 0")
     floor_tiles = cfg.width * (cfg.height - 1)
     if cfg.n_robots > floor_tiles:
-        _fail("robots", cfg.n_robots, f"at most {floor_tiles} (the floor tiles of a {cfg.width}x{cfg.height} grid)")
+        fail("robots", cfg.n_robots, f"at most {floor_tiles} (the floor tiles of a {cfg.width}x{cfg.height} grid)")
     if not 1 <= cfg.n_bottles <= cfg.width:
-        _fail("n_bottles", cfg.n_bottles, f"must be in 1..{cfg.width} (bottle j starts at column j)")
+        fail("n_bottles", cfg.n_bottles, f"must be in 1..{cfg.width} (bottle j starts at column j)")
     if len(cfg.boxes) < 1:
-        _fail("boxes", cfg.boxes, "at least one box is needed")
+        fail("boxes", cfg.boxes, "at least one box is needed")
     for box in cfg.boxes:
         if len(box) != 2 or not (1 <= box[0] < cfg.height and 0 <= box[1] < cfg.width):
-            _fail(
+            fail(
                 "box", box, f"must be a (row, col) on the floor: row in 1..{cfg.height - 1}, col in 0..{cfg.width - 1}"
             )
     if len(set(cfg.boxes)) != len(cfg.boxes):
-        _fail("boxes", cfg.boxes, "box positions must be distinct")
+        fail("boxes", cfg.boxes, "box positions must be distinct")
     if cfg.milk_period < 1:
-        _fail("milk_period", cfg.milk_period, "must be >= 1")
-    if isinstance(cfg.error_rate, bool) or not isinstance(cfg.error_rate, int | float) or not 0 <= cfg.error_rate <= 1:
-        _fail("error_rate", cfg.error_rate, "must be a probability in [0, 1]")
+        fail("milk_period", cfg.milk_period, "must be >= 1")
+    check_number("error_rate", cfg.error_rate, low=0, high=1)
     if cfg.max_steps < 1:
-        _fail("max_steps", cfg.max_steps, "must be >= 1")
-    if cfg.comm_map not in COMM_MAPS:
-        _fail("comm_map", cfg.comm_map, f"allowed: {', '.join(COMM_MAPS)}")
-    if cfg.observation not in OBSERVATIONS:
-        _fail("observation", cfg.observation, f"allowed: {', '.join(OBSERVATIONS)}")
-    min_side = 4 * (cfg.height + cfg.band_rows)
-    if cfg.frame_size < max(min_side, 4 * cfg.width):
-        _fail("frame_size", cfg.frame_size, f"must be >= {max(min_side, 4 * cfg.width)} (4 px per tile)")
+        fail("max_steps", cfg.max_steps, "must be >= 1")
+    check_choice("comm_map", cfg.comm_map, COMM_MAPS)
+    check_choice("observation", cfg.observation, OBSERVATIONS)
+    min_side = max(4 * (cfg.height + cfg.band_rows), 4 * cfg.width)
+    if cfg.frame_size < min_side:
+        fail("frame_size", cfg.frame_size, f"must be >= {min_side} (4 px per tile)")
     if cfg.frame_stack < 1:
-        _fail("frame_stack", cfg.frame_stack, "must be >= 1")
+        fail("frame_stack", cfg.frame_stack, "must be >= 1")
 
 
 PRESETS: dict[str, dict[str, Any]] = {
@@ -186,8 +156,8 @@ PRESETS: dict[str, dict[str, Any]] = {
 def make_config(preset: str | None = "two-agent", **overrides: Any) -> GameConfig:
     """The config of a named preset with some fields overridden (``preset=None``: the defaults)."""
     if preset is not None and preset not in PRESETS:
-        _fail("preset", preset, f"allowed: {', '.join(PRESETS)}")
-    _check_names(overrides)
+        check_choice("preset", preset, tuple(PRESETS))
+    check_names(GameConfig, overrides)
     values: dict[str, Any] = dict(PRESETS[preset]) if preset is not None else {}
     values.update(overrides)
     return GameConfig(**values)

@@ -25,6 +25,7 @@ from envs.config import GameConfig
 
 LEFT, RIGHT, UP, DOWN, ACT = range(5)
 ACTION_NAMES = ("left", "right", "up", "down", "act")
+N_ACTIONS = len(ACTION_NAMES)
 ACTION_DELTAS = np.array([[0, -1], [0, 1], [-1, 0], [1, 0], [0, 0]], dtype=np.int64)
 
 IDLE, BUSY, FAILED = range(3)

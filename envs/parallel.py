@@ -14,13 +14,13 @@ the shared network is what tells robot i apart, as in the paper.
 
 from __future__ import annotations
 
-import functools
 from typing import Any
 
 import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
+from envs.engine import N_ACTIONS
 from envs.gym_env import MilkFactoryEnv
 
 
@@ -35,15 +35,15 @@ class MilkFactoryParallelEnv(ParallelEnv):
         self.render_mode = self._env.render_mode
         self.possible_agents = list(self.config.agent_names)
         self.agents: list[str] = []
-        self._action_space = spaces.Discrete(5)
+        # PettingZoo wants the same space object on every call: built once per agent here.
+        self.observation_spaces = {a: self._env.observation_space for a in self.possible_agents}
+        self.action_spaces = {a: spaces.Discrete(N_ACTIONS) for a in self.possible_agents}
 
-    @functools.cache  # noqa: B019 - PettingZoo wants the same object every call
     def observation_space(self, agent: str) -> spaces.Box:
-        return self._env.observation_space
+        return self.observation_spaces[agent]
 
-    @functools.cache  # noqa: B019
     def action_space(self, agent: str) -> spaces.Discrete:
-        return self._action_space
+        return self.action_spaces[agent]
 
     def reset(self, seed: int | None = None, options: dict[str, Any] | None = None):
         obs, info = self._env.reset(seed=seed, options=options)

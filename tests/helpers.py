@@ -6,9 +6,9 @@ import numpy as np
 import torch
 
 from envs.config import make_config
-from envs.engine import MilkFactoryEngine
+from envs.engine import ACT, DOWN, LEFT, RIGHT, UP, MilkFactoryEngine
 
-LEFT, RIGHT, UP, DOWN, ACT = range(5)
+__all__ = ["ACT", "DOWN", "LEFT", "RIGHT", "UP", "assert_same_tree", "make_engine", "positions", "set_state", "step"]
 
 
 def make_engine(preset: str | None = "two-agent", num_games: int = 1, **overrides) -> MilkFactoryEngine:

@@ -13,9 +13,10 @@ from pettingzoo.test import parallel_api_test, parallel_seed_test
 
 import envs
 
-PRESETS = ["two-agent", "three-agent"]
-COMM_MAPS = ["none", "holder", "separate"]
-OBSERVATIONS = ["pixels", "grid"]
+# The env's own lists, so that a new preset, map or observation mode meets the checkers too.
+PRESETS = list(envs.PRESETS)
+COMM_MAPS = list(envs.COMM_MAPS)
+OBSERVATIONS = list(envs.OBSERVATIONS)
 
 
 @pytest.mark.parametrize("observation", OBSERVATIONS)

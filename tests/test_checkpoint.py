@@ -12,7 +12,7 @@ from helpers import assert_same_tree
 
 from agents.checkpoint import CheckpointError, check_compatible, load_checkpoint, save_checkpoint
 from agents.config import LearnerConfig
-from agents.learner import make_model
+from agents.network import make_model
 from agents.sync import SyncTrainer
 from envs.config import make_config
 
@@ -22,7 +22,7 @@ GRID = make_config("two-agent", observation="grid", error_rate=0.05, max_steps=3
 
 
 def payload(trainer: SyncTrainer) -> dict:
-    return {**trainer.state_dict(), "game_config": trainer.game.to_dict(), "config": {}}
+    return trainer.state_dict()  # a trainer's state alone is a checkpoint
 
 
 @pytest.fixture(scope="module")
@@ -47,7 +47,7 @@ def test_resumed_training_equals_uninterrupted_training(tmp_path):
 
     b = SyncTrainer(game, cfg)
     b.train(1000)
-    path = save_checkpoint(tmp_path / "b.pt", {**b.state_dict(), "game_config": game.to_dict(), "config": {}})
+    path = save_checkpoint(tmp_path / "b.pt", b.state_dict())
     b.close()
     torch.manual_seed(12345)  # whatever happens to the global generator in between
 
@@ -71,15 +71,15 @@ def test_resumed_training_equals_uninterrupted_training(tmp_path):
 def test_a_checkpoint_round_trips_every_state(saved):
     state = load_checkpoint(saved)
     assert state["format"] == 1 and state["step"] == 40 and state["updates"] == 4
-    assert state["game_config"] == GRID.to_dict()
+    assert state["config"]["game"] == GRID.to_dict()
     env = state["env"]
     assert isinstance(env["game"]["engine"]["pos"], np.ndarray)  # numpy comes back as numpy
     assert isinstance(env["game"]["observer"]["stack"], np.ndarray)
     trainer = SyncTrainer(GRID, LearnerConfig(total_steps=1000, num_envs=2, seed=99))
     trainer.load_state_dict(state)
-    assert_same_tree(
-        {k: v for k, v in payload(trainer).items() if k != "rng"},
-        {k: v for k, v in state.items() if k not in ("format", "rng")},
+    assert_same_tree(  # the config is the new trainer's own (seed 99): what it was built with, not restored
+        {k: v for k, v in payload(trainer).items() if k not in ("rng", "config")},
+        {k: v for k, v in state.items() if k not in ("format", "rng", "config")},
     )
     trainer.train(80)  # and it goes on
     assert trainer.step == 80
@@ -87,7 +87,7 @@ def test_a_checkpoint_round_trips_every_state(saved):
 
 def test_save_is_atomic_and_overwrites(tmp_path):
     path = tmp_path / "x.pt"
-    rest = {"optimizer": {}, "updates": 0, "game_config": {}}  # the keys every checkpoint must hold
+    rest = {"optimizer": {}, "updates": 0, "config": {"game": {}, "learner": {}}}  # what every checkpoint holds
     save_checkpoint(path, {"model": {"w": torch.ones(2)}, "step": 1, **rest})
     save_checkpoint(path, {"model": {"w": torch.zeros(2)}, "step": 2, **rest})
     assert load_checkpoint(path)["step"] == 2

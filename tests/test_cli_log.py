@@ -13,9 +13,10 @@ import numpy as np
 from conftest import Trained, read_record, run_cli
 from mcap.reader import make_reader
 
+from envs.engine import N_ACTIONS
 from vmap_cli.log import read_log
 
-ACTIONS = range(5)
+ACTIONS = range(N_ACTIONS)
 
 
 def mcap_messages(path: Path):

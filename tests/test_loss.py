@@ -153,14 +153,27 @@ def test_a_gradient_step_on_the_entropy_term_increases_entropy():
 
 
 def returns_of(rewards, bootstrap, last_value, gamma):
+    """The returns with ``bootstrap`` written as NaN where the episode goes on, a value where it ended."""
     r = torch.tensor(rewards, dtype=torch.float64).reshape(len(rewards), -1)
-    b = torch.tensor(bootstrap, dtype=torch.float64).reshape(len(bootstrap), -1)
+    given = torch.tensor(bootstrap, dtype=torch.float64).reshape(len(bootstrap), -1)
+    ended = ~torch.isnan(given)
+    b = torch.nan_to_num(given, nan=0.0)
     v = torch.tensor(np.atleast_1d(last_value), dtype=torch.float64)
     r_before, b_before = r.clone(), b.clone()
-    out = n_step_returns(r, b, v, gamma)
+    out = n_step_returns(r, ended, b, v, gamma)
     assert out.shape == r.shape and out.dtype == r.dtype
-    assert torch.equal(r, r_before) and torch.allclose(b, b_before, equal_nan=True)  # inputs untouched
+    assert torch.equal(r, r_before) and torch.equal(b, b_before)  # inputs untouched
     return out[:, 0].tolist() if out.shape[1] == 1 else out.numpy()
+
+
+def test_a_nan_value_at_an_episode_end_is_not_read_as_the_episode_going_on():
+    """A diverged critic's NaN at a truncation must poison that episode's returns, not join it to the next."""
+    r = torch.tensor([[1.0], [2.0], [3.0]])
+    ended = torch.tensor([[False], [True], [False]])
+    bootstrap = torch.tensor([[0.0], [float("nan")], [0.0]])
+    out = n_step_returns(r, ended, bootstrap, torch.tensor([10.0]), 0.9)
+    assert torch.isnan(out[0, 0]) and torch.isnan(out[1, 0])
+    assert out[2, 0].item() == pytest.approx(12.0)  # the next episode is untouched
 
 
 def test_returns_without_an_episode_end_bootstrap_from_the_last_value():

@@ -20,8 +20,9 @@ from torch import nn
 
 from agents.config import LearnerConfig
 from agents.evaluate import evaluate, model_policy, random_policy, scripted_policy
-from agents.learner import ActorLearner, annealed_lr, apply_gradients, make_model
-from agents.loss import a3c_loss
+from agents.learner import ActorLearner, annealed_lr, apply_gradients
+from agents.loss import a3c_loss, n_step_returns
+from agents.network import make_model
 from agents.sync import SyncTrainer
 from envs.config import make_config
 from envs.observe import observation_shape
@@ -146,7 +147,7 @@ def test_collect_bootstraps_truncations_from_the_final_observations_value():
     ro = actor.rollout
     ended = torch.tensor(np.stack([truncated for _, truncated, _ in seen]))
     assert ended[2].all() and ended.sum() == 2  # steps 3 of both games end their episodes
-    assert torch.equal(~torch.isnan(ro.bootstrap), ended)
+    assert torch.equal(ro.ended, ended)
     final = torch.from_numpy(np.stack(seen[2][2]["final_obs"]))
     with torch.no_grad():
         expected = model(final)[1]
@@ -163,7 +164,7 @@ def test_collect_bootstraps_truncations_from_the_final_observations_value():
         expected_returns[2, g] = ro.rewards[2, g] + gamma * ro.bootstrap[2, g]
         expected_returns[1, g] = ro.rewards[1, g] + gamma * expected_returns[2, g]
         expected_returns[0, g] = ro.rewards[0, g] + gamma * expected_returns[1, g]
-    torch.testing.assert_close(ro.returns(last, gamma), expected_returns)
+    torch.testing.assert_close(n_step_returns(ro.rewards, ro.ended, ro.bootstrap, last, gamma), expected_returns)
     # the loss pairs sample (t, g) with return (t, g): time-major on both sides
     loss, terms = actor.loss(model)
     logits, values = model(ro.obs.flatten(0, 1))
@@ -286,7 +287,7 @@ ASYNC_SCRIPT = textwrap.dedent(
         stats = list(trainer.optimizer.state.values())
         out["rms_steps"] = sorted({int(s["step"]) for s in stats})
         out["rms_nonzero"] = all(bool(s["square_avg"].abs().sum() > 0) for s in stats)
-        path = save_checkpoint(f"{folder}/async.pt", {**trainer.state_dict(), "game_config": game.to_dict()})
+        path = save_checkpoint(f"{folder}/async.pt", trainer.state_dict())
         saved = {k: v.clone() for k, v in trainer.model.state_dict().items()}
         procs = list(trainer._procs)
         trainer.close()

@@ -19,7 +19,8 @@ import click
 from agents.checkpoint import CheckpointError, load_checkpoint
 from agents.config import MODES, REDUCTIONS, LearnerConfig
 from agents.evaluate import POLICIES, EvalResult, evaluate, model_policy, random_policy, scripted_policy
-from agents.learner import make_model, resolve_device
+from agents.devices import resolve_device
+from agents.network import make_model
 from envs.config import COMM_MAPS, OBSERVATIONS, PRESETS, GameConfig, make_config
 from vmap_cli import config as cfgmod
 from vmap_cli.log import read_log
