@@ -5,8 +5,9 @@ model, the optimiser state, the step and update counts, the random states (``rng
 and in sync mode the action generator's, beside ``env``, the games with their generators
 and frame stacks) and ``config``, the game and learner configs that built it. It is
 written to a temporary file and renamed, so a crash never leaves half a checkpoint, and
-read with ``torch.load(weights_only=True)``, which unpickles no code. numpy arrays are stored as tensors (the safe loader refuses
-numpy objects) behind a ``{"__numpy__": tensor}`` marker and turned back on load.
+read with ``torch.load(weights_only=True)``, which unpickles no code. numpy arrays are
+stored as tensors (the safe loader refuses numpy objects) behind a ``{"__numpy__": tensor}``
+marker and turned back on load.
 """
 
 from __future__ import annotations

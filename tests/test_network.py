@@ -7,8 +7,7 @@ import pytest
 import torch
 from torch import nn
 
-from agents.network import make_model
-from agents.network import N_ACTIONS, ActorCritic
+from agents.network import N_ACTIONS, ActorCritic, make_model
 from envs.config import make_config
 from envs.observe import observation_shape
 from envs.vector import MilkFactoryVectorEnv

@@ -18,8 +18,8 @@ import click
 
 from agents.checkpoint import CheckpointError, load_checkpoint
 from agents.config import MODES, REDUCTIONS, LearnerConfig
-from agents.evaluate import POLICIES, EvalResult, evaluate, model_policy, random_policy, scripted_policy
 from agents.devices import resolve_device
+from agents.evaluate import POLICIES, EvalResult, evaluate, model_policy, random_policy, scripted_policy
 from agents.network import make_model
 from envs.config import COMM_MAPS, OBSERVATIONS, PRESETS, GameConfig, make_config
 from vmap_cli import config as cfgmod
