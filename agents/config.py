@@ -7,9 +7,11 @@ import re
 from dataclasses import dataclass
 from typing import Any
 
-from envs.validation import check_choice, check_number, check_types, fail
+from envs.validation import check_number, check_types, fail
 
 MODES = ("sync", "async")
+SEED_LIMIT = 2**32
+"""Seeds are below this: numpy's and torch's generators both take them."""
 REDUCTIONS = ("sum", "mean")
 
 
@@ -37,7 +39,7 @@ class LearnerConfig:
     """RMSProp epsilon (large, as in the paper and GA3C)."""
     reward_clip: float | None = 1.0
     """Clip the team reward of a step to [-c, c] (the authors' release: 1); None: no clipping."""
-    loss_reduction: str = "sum"
+    loss_reduction: str = dataclasses.field(default="sum", metadata={"choices": REDUCTIONS})
     """'sum' the loss over the batch (GA3C, what the paper's lr and eps were tuned for) or 'mean'."""
     num_envs: int = 16
     """Games stepped together (sync), or shared out between the workers (async; the first take one more)."""
@@ -45,7 +47,7 @@ class LearnerConfig:
     """Training budget in environment steps (summed over games)."""
     checkpoints: int = 40
     """Checkpoints evenly spread over the budget (the paper's 40)."""
-    mode: str = "sync"
+    mode: str = dataclasses.field(default="sync", metadata={"choices": MODES})
     """'sync': one process, batched, bit-reproducible on the CPU; 'async': Hogwild A3C processes."""
     workers: int = 2
     """Actor-learner processes in async mode."""
@@ -79,9 +81,9 @@ def _validate(c: LearnerConfig) -> None:
     for name in ("t_max", "num_envs", "checkpoints", "workers", "total_steps"):
         if getattr(c, name) < 1:
             fail(name, getattr(c, name), "must be an integer >= 1")
-    check_choice("loss_reduction", c.loss_reduction, REDUCTIONS)
-    check_choice("mode", c.mode, MODES)
     if c.mode == "async" and c.num_envs < c.workers:
         fail("num_envs", c.num_envs, f"must be >= workers ({c.workers}) in async mode")
+    if not 0 <= c.seed < SEED_LIMIT:
+        fail("seed", c.seed, f"must be in 0..{SEED_LIMIT - 1}")
     if not re.fullmatch(r"cpu|mps|cuda(:\d+)?", c.device):
         fail("device", c.device, "allowed: cpu, cuda, cuda:N, mps")

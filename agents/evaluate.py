@@ -20,6 +20,7 @@ from agents.learner import sample_actions
 from envs.config import GameConfig
 from envs.engine import N_ACTIONS
 from envs.scripted import ScriptedPolicy
+from envs.validation import fail
 from envs.vector import MilkFactoryVectorEnv
 
 Policy = Callable[[np.ndarray, dict[str, Any]], np.ndarray]
@@ -34,6 +35,8 @@ class EvalResult:
     observations: list[np.ndarray] = field(default_factory=list)
     actions: list[list[int]] = field(default_factory=list)
     statuses: list[list[str]] = field(default_factory=list)
+    rewards: list[float] = field(default_factory=list)
+    """Game 0's team reward of each recorded step (beside ``actions``)."""
 
     @property
     def episodes(self) -> int:
@@ -98,7 +101,7 @@ def evaluate(
 ) -> EvalResult:
     """Play ``steps // max_steps`` whole episodes at once; ``record`` keeps game 0's episode."""
     if steps < game.max_steps:
-        raise ValueError(f"invalid steps={steps!r}: at least one episode ({game.max_steps} steps) is needed")
+        fail("steps", steps, f"at least one episode ({game.max_steps} steps) is needed")
     episodes = steps // game.max_steps
     env = MilkFactoryVectorEnv(
         episodes, config=game, autoreset_mode="disabled", copy=False, render_mode="rgb_array" if record else None
@@ -113,6 +116,8 @@ def evaluate(
         if record:
             _record(result, env, obs, actions, info)
         obs, reward, _, _, info = env.step(actions)
+        if record:
+            result.rewards.append(float(reward[0]))
         totals += reward
         per_robot += info["agent_rewards"]
     if record:

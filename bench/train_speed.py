@@ -19,8 +19,9 @@ import time
 import torch
 
 from agents.config import LearnerConfig
-from agents.learner import apply_gradients, make_model, make_optimizer
+from agents.learner import apply_gradients, make_optimizer
 from agents.loss import a3c_loss
+from agents.network import make_model
 from agents.sync import SyncTrainer
 from envs.config import make_config
 from envs.observe import observation_shape

@@ -42,13 +42,13 @@ class GameConfig:
     """Probability per step that a working pick-up robot fails (ER)."""
     max_steps: int = 200
     """Episode length; ending there is a truncation, not a terminal state."""
-    comm_map: str = "holder"
+    comm_map: str = dataclasses.field(default="holder", metadata={"choices": COMM_MAPS})
     """Visual communication map: 'none' (A3C), 'holder' (one picture) or 'separate' (one per robot)."""
     map_all: bool = False
     """Map every robot; the default is the paper's condensed rule (pick-up robots only)."""
     status_on_robots: bool = False
     """Ablation: draw each robot's status into its own sprite (off: status is hidden)."""
-    observation: str = "pixels"
+    observation: str = dataclasses.field(default="pixels", metadata={"choices": OBSERVATIONS})
     """'pixels' (grey 84x84 frames, the paper) or 'grid' (symbolic planes at grid resolution)."""
     frame_size: int = 84
     """Side of the square grey frame the network sees."""
@@ -135,16 +135,19 @@ def _validate(cfg: GameConfig) -> None:
         fail("boxes", cfg.boxes, "box positions must be distinct")
     if cfg.milk_period < 1:
         fail("milk_period", cfg.milk_period, "must be >= 1")
-    check_number("error_rate", cfg.error_rate, low=0, high=1)
+    check_error_rate("error_rate", cfg.error_rate)
     if cfg.max_steps < 1:
         fail("max_steps", cfg.max_steps, "must be >= 1")
-    check_choice("comm_map", cfg.comm_map, COMM_MAPS)
-    check_choice("observation", cfg.observation, OBSERVATIONS)
     min_side = max(4 * (cfg.height + cfg.band_rows), 4 * cfg.width)
     if cfg.frame_size < min_side:
         fail("frame_size", cfg.frame_size, f"must be >= {min_side} (4 px per tile)")
     if cfg.frame_stack < 1:
         fail("frame_stack", cfg.frame_stack, "must be >= 1")
+
+
+def check_error_rate(name: str, value: float) -> None:
+    """An error rate is a probability; the one check for the game, evaluations at another ER and sweeps."""
+    check_number(name, value, low=0, high=1)
 
 
 PRESETS: dict[str, dict[str, Any]] = {

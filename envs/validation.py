@@ -24,6 +24,10 @@ class ConfigError(ValueError):
 
 
 def fail(name: str, value: Any, allowed: str) -> NoReturn:
+    """``invalid name=value: allowed``; a ``--flag`` name is worded as typed: ``invalid --steps 0: ...``."""
+    if name.startswith("--"):
+        shown = f"{value:g}" if isinstance(value, float) else repr(value) if isinstance(value, str) else value
+        raise ConfigError(f"invalid {name} {shown}: {allowed}")
     raise ConfigError(f"invalid {name}={value!r}: {allowed}")
 
 
@@ -54,7 +58,7 @@ def _describe(kinds: tuple[Any, ...]) -> str:
 
 
 def check_types(config: Any) -> None:
-    """Check every field of a frozen dataclass against its annotation, normalising as it goes.
+    """Check every field of a frozen dataclass against its annotation (and ``choices`` metadata), normalising.
 
     numpy scalars count as the Python value they hold, and an integer given for a float field
     becomes a float, so that a config and its round trip through TOML or JSON compare equal.
@@ -69,6 +73,9 @@ def check_types(config: Any) -> None:
             fail(f.name, value, _describe(kinds))
         if float in kinds and isinstance(value, int):
             value = float(value)
+        choices = f.metadata.get("choices")
+        if choices is not None and value is not None:
+            check_choice(f.name, value, choices)
         object.__setattr__(config, f.name, value)
 
 

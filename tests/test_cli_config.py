@@ -9,7 +9,7 @@ import torch
 from conftest import read_record, run_cli, run_dirs
 
 from agents.checkpoint import load_checkpoint
-from vmap_cli.log import read_log
+from vmap_cli.logread import read_log
 
 OPTIONS = ("--seed", "3", "--error-rate", "0.05", "--lr", "0.0005", "--num-envs", "4", "--no-lr-anneal")
 OPTIONS += ("--reward-clip", "none", "--boxes", "4,1")
@@ -38,7 +38,8 @@ def test_a_recorded_config_reproduces_its_run(tmp_path: Path) -> None:
     assert second != first
     assert (second / "config.toml").read_bytes() == (first / "config.toml").read_bytes()
     a, b = read_record(first), read_record(second)
-    assert a["config"] == b["config"] and (a["seed"], a["error_rate"]) == (b["seed"], b["error_rate"]) == (3, 0.05)
+    seed_er = [(r["config"]["learner"]["seed"], r["config"]["game"]["error_rate"]) for r in (a, b)]
+    assert a["config"] == b["config"] and seed_er[0] == seed_er[1] == (3, 0.05)
     assert [c["step"] for c in a["checkpoints"]] == [c["step"] for c in b["checkpoints"]] == [240, 480]
 
     evals_a, evals_b = (read_log(run).metrics["/eval"] for run in (first, second))
@@ -67,6 +68,8 @@ def test_the_command_line_overrides_the_config_file(tmp_path: Path) -> None:
         runs_dir, "--config", config, "--seed", "7", "--steps", "40", "--lr-anneal", "--eval-steps", "200", "--quiet"
     )
     record = read_record(run)
+    record |= {"seed": record["config"]["learner"]["seed"], "error_rate": record["config"]["game"]["error_rate"]}
+    record["algo"] = record["config"]["run"]["algo"]  # run.json holds them once, in its config
     config_now = tomllib.loads((run / "config.toml").read_text())
     learner, game, run_section = config_now["learner"], config_now["game"], config_now["run"]
     # From the command line:

@@ -182,3 +182,58 @@ def test_plot_of_a_run_without_a_log(cli_trained_copy: Trained, tmp_path: Path) 
     (cli_trained_copy.run_dir / "log.mcap").write_bytes(b"not an mcap file at all")
     result = run_cli("plot", cli_trained_copy.run_id, "--out", tmp_path / "f", "--runs-dir", cli_trained_copy.runs_dir)
     assert_user_error(result, "corrupt log", "not an MCAP file")
+
+
+def test_an_internal_error_keeps_its_traceback(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Only vmap's own error types are usage errors: a bug's ValueError is not dressed up as one."""
+    from vmap_cli.commands import evaluate as evaluate_module
+
+    def broken(*args, **kwargs):
+        raise ValueError("an internal bug")
+
+    monkeypatch.setattr(evaluate_module, "evaluate", broken)
+    result = run_cli("eval", "--policy", "scripted", "--steps", "200")
+    assert result.exit_code == 1 and isinstance(result.exception, ValueError)
+    assert "Error: an internal bug" not in result.output
+
+
+def test_a_version_1_run_folder_still_loads(cli_trained_copy: Trained) -> None:
+    """A run.json of vmap 0.1 (columns stored beside the config, pid start in clock ticks) lists and evaluates."""
+    path = cli_trained_copy.run_dir / "run.json"
+    record = json.loads(path.read_text())
+    config = record["config"]
+    record |= {"record_version": 1, "pid_start": 123456, "device": "cpu"}
+    record |= {"preset": config["run"]["preset"], "algo": config["run"]["algo"], "seed": config["learner"]["seed"]}
+    record["error_rate"] = config["game"]["error_rate"]
+    path.write_text(json.dumps(record))
+    runs = ("--runs-dir", cli_trained_copy.runs_dir)
+    shown = run_cli("runs", "show", cli_trained_copy.run_id, "--json", *runs)
+    assert shown.exit_code == 0, shown.output
+    assert json.loads(shown.stdout)["seed"] == 1
+    evaluated = run_cli("eval", "--checkpoint", cli_trained_copy.run_id, "--steps", "200", "--json", *runs)
+    assert evaluated.exit_code == 0, evaluated.output
+
+    record["record_version"] = 7
+    path.write_text(json.dumps(record))
+    assert_user_error(run_cli("runs", "show", cli_trained_copy.run_id, *runs), "layout version 7", "reads 1 and 2")
+    record["record_version"], record["config"] = 2, {}
+    path.write_text(json.dumps(record))
+    assert_user_error(run_cli("runs", "show", cli_trained_copy.run_id, *runs), "corrupt run record", "config")
+
+
+def test_a_lost_or_damaged_index_is_rebuilt_from_the_run_folders(cli_trained_copy: Trained) -> None:
+    runs = ("--runs-dir", cli_trained_copy.runs_dir)
+    index = cli_trained_copy.runs_dir / "index.sqlite"
+    for name in ("index.sqlite", "index.sqlite-wal", "index.sqlite-shm"):
+        (cli_trained_copy.runs_dir / name).unlink(missing_ok=True)
+    listed = run_cli("runs", "list", "--json", *runs)
+    assert listed.exit_code == 0 and "was missing: rebuilt it from the run folders (1 runs)" in listed.stderr
+    assert [r["id"] for r in json.loads(listed.stdout)] == [cli_trained_copy.run_id]
+
+    index.write_bytes(b"this is not a database" * 100)
+    listed = run_cli("runs", "list", "--json", *runs)
+    assert listed.exit_code == 0 and "was unreadable" in listed.stderr and "Traceback" not in listed.output
+    assert [r["id"] for r in json.loads(listed.stdout)] == [cli_trained_copy.run_id]
+    assert list(cli_trained_copy.runs_dir.glob("index.sqlite.corrupt-*"))  # kept aside, not deleted
+    again = run_cli("runs", "list", "--json", *runs)
+    assert again.exit_code == 0 and again.stderr == ""  # rebuilt once, then sound

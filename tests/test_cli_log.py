@@ -14,7 +14,7 @@ from conftest import Trained, read_record, run_cli
 from mcap.reader import make_reader
 
 from envs.engine import N_ACTIONS
-from vmap_cli.log import read_log
+from vmap_cli.logread import read_log
 
 ACTIONS = range(N_ACTIONS)
 
@@ -94,7 +94,7 @@ def test_the_training_log_reads_with_mcap(cli_trained: Trained) -> None:
 
 
 def test_read_log_agrees_with_runs_show(cli_trained: Trained) -> None:
-    data = read_log(cli_trained.run_dir)
+    data = read_log(cli_trained.run_dir, images=True)
     assert data.incomplete == {} and [p.name for p in data.segments] == ["log.mcap"]
     shown = json.loads(run_cli("runs", "show", cli_trained.run_id, "--json", "--runs-dir", cli_trained.runs_dir).stdout)
     assert shown["evaluations"] == [

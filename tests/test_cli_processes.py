@@ -14,8 +14,8 @@ from conftest import VMAP_BIN, read_record, run_cli, run_dirs, spawn_vmap, subpr
 from mcap.records import Metadata
 from mcap.stream_reader import StreamReader
 
-from vmap_cli import train as train_module
-from vmap_cli.log import read_log
+from vmap_cli import training as train_module
+from vmap_cli.logread import read_log
 from vmap_cli.registry import Registry, sha256_file
 
 # Grid observations and 16 games: ~1 s per checkpoint here, long enough to be stopped in the middle.

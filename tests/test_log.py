@@ -14,7 +14,9 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from vmap_cli.log import LogError, RunLog, read_log
+from vmap_cli.log import RunLog
+from vmap_cli.logformat import LogError
+from vmap_cli.logread import read_log
 
 
 def frame(seed: int, shape: tuple[int, ...] = (84, 84, 3)) -> np.ndarray:
@@ -81,7 +83,8 @@ def test_written_log_reads_with_mcap(tmp_path: Path) -> None:
 
 def test_read_log_round_trip(tmp_path: Path) -> None:
     write_run(tmp_path, evaluations=2, train_per_eval=5)
-    data = read_log(tmp_path)
+    assert read_log(tmp_path).images == []  # frames only when asked for
+    data = read_log(tmp_path, images=True)
     assert data.segments == [tmp_path / "log.mcap"] and data.incomplete == {}
     train = data.metrics["/train"]
     assert [r["step"] for r in train] == [100, 200, 300, 400, 500, 600, 700, 800, 900, 1000]
@@ -91,7 +94,7 @@ def test_read_log_round_trip(tmp_path: Path) -> None:
         (500, 100.0, [99.0, 101.0]),
         (1000, 101.0, [99.0, 102.0]),
     ]
-    assert data.series("/eval", "mean") == ([500, 1000], [100.0, 101.0])
+    assert ([r["step"] for r in evals], [r["mean"] for r in evals]) == ([500, 1000], [100.0, 101.0])
     episode = data.metrics["/episode"][1]
     assert (episode["t"], episode["actions"], episode["statuses"]) == (1, [1, 4], ["idle", "busy"])
     assert len(data.images) == 6
@@ -111,7 +114,7 @@ def test_values_and_images_are_normalised(tmp_path: Path) -> None:
             log.metrics("/train", 8, {"loss": 1.0, "loss/policy": 2.0})
         with pytest.raises(LogError):
             log.metrics("/frame", 9, {"x": 1})  # an image topic keeps its schema
-    data = read_log(tmp_path)
+    data = read_log(tmp_path, images=True)
     assert data.metrics["/train"][0] | {"log_time": 0} == {
         "log_time": 0,
         "step": 7,
@@ -138,7 +141,7 @@ def test_truncated_log_yields_messages_before_the_cut(tmp_path: Path) -> None:
     seen = []
     for cut in sorted({*range(0, len(full), max(1, len(full) // 40)), 1, 7, 8, 9, len(full) - 1}):
         cut_file.write_bytes(full[:cut])
-        data = read_log(cut_file.parent)
+        data = read_log(cut_file.parent, images=True)
         got = [(r["topic"], r["step"]) for r in _in_write_order(data)]
         assert got == expected[: len(got)], f"cut at {cut}: not a prefix"
         if cut < len(full) - 8:  # a cut in the closing magic loses nothing: the footer was read
@@ -160,7 +163,7 @@ def test_killed_writer_keeps_every_flushed_evaluation(tmp_path: Path) -> None:
     killed.mkdir()
     shutil.copy(tmp_path / "log.mcap", killed / "log.mcap")  # the bytes a SIGKILL would leave
     log.close()
-    data = read_log(killed)
+    data = read_log(killed, images=True)
     assert [r["step"] for r in data.metrics["/eval"]] == [1000, 2000, 3000]
     assert len(data.metrics["/train"]) == 30 and len(data.images) == 9
     assert data.incomplete["log.mcap"].startswith("truncated")
@@ -199,7 +202,8 @@ def test_resumed_segments_read_in_order(tmp_path: Path) -> None:
     log.close()
     data = read_log(tmp_path)
     assert data.segments == [tmp_path / "log.mcap", tmp_path / "log-1.mcap", tmp_path / "log-2.mcap"]
-    steps, values = data.series("/train", "loss/policy")
+    steps, values = zip(*((r["step"], r["loss/policy"]) for r in data.metrics["/train"]), strict=True)
+    steps, values = list(steps), list(values)
     assert steps == [0, 10, 20, 30, 40, 50, 60, 70, 80]
     assert values == [1.0] * 4 + [2.0] * 4 + [3.0]
     assert "/eval" not in data.metrics  # its step 50 was redone by the resumed run

@@ -13,14 +13,33 @@ from pathlib import Path
 import pytest
 
 from vmap_cli import registry as registry_module
-from vmap_cli.registry import Registry, RegistryError, code_version, pid_alive
+from vmap_cli.config import Config, resolve
+from vmap_cli.provenance import code_version, pid_alive, process_start
+from vmap_cli.registry import Registry, RegistryError
 
-CONFIG = {"game": {"preset": "two-agent", "error_rate": 0.01}, "learner": {"lr": 7e-4}}
+
+def config_of(preset: str = "two-agent", algo: str = "vma3c", error_rate: float = 0.01, seed: int = 1) -> Config:
+    return resolve(
+        cli_values={
+            "run": {"preset": preset, "algo": algo},
+            "game": {"error_rate": error_rate},
+            "learner": {"seed": seed},
+        }
+    )
 
 
-def make_run(reg: Registry, seed: int = 1, **kwargs):
-    args = {"preset": "two-agent", "algo": "vma3c", "error_rate": 0.01, "seed": seed} | kwargs
-    return reg.create_run(CONFIG, **args)
+CONFIG = config_of()
+
+
+def make_run(reg: Registry, seed: int = 1, sweep: str | None = None, pid: int | None = None, **kwargs):
+    return reg.create_run(config_of(seed=seed, **kwargs), sweep=sweep, pid=pid)
+
+
+@pytest.fixture(autouse=True)
+def frozen_clock(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every run of a test is created in the same second, as on a fast machine: twins must get a suffix."""
+    moment = registry_module._now()
+    monkeypatch.setattr(registry_module, "_now", lambda: moment)
 
 
 def visible(root: Path) -> set[str]:
@@ -34,7 +53,8 @@ def test_create_get_list_update_remove(tmp_path: Path) -> None:
     assert run.id.endswith("-two-agent-vma3c-er0.01-s1") and run.path == tmp_path / run.id
     assert (run.path / "checkpoints").is_dir()
     stored = json.loads((run.path / "run.json").read_text())
-    assert stored["config"] == CONFIG and stored["status"] == "running" and stored["pid"] == os.getpid()
+    assert stored["config"] == CONFIG.to_dict() and stored["status"] == "running" and stored["pid"] == os.getpid()
+    assert "seed" not in stored and "preset" not in stored  # the columns are read from the config, not stored twice
     assert set(stored["versions"]) == {"python", "torch", "numpy", "gymnasium"}
     assert set(stored["code"]) == {"commit", "dirty"}
     assert reg.get(run.id) == run
@@ -72,9 +92,6 @@ def test_create_get_list_update_remove(tmp_path: Path) -> None:
 
 def test_failed_creation_leaves_nothing(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     reg = Registry(tmp_path)
-    with pytest.raises(RegistryError, match="plain JSON"):
-        reg.create_run({"f": object()}, "two-agent", "vma3c", 0.01, 1)
-    assert visible(tmp_path) == set() and reg.list() == []
 
     def broken_rename(src, dst):
         raise OSError("disk full")
@@ -88,7 +105,7 @@ def test_failed_creation_leaves_nothing(tmp_path: Path, monkeypatch: pytest.Monk
 def _worker(root: str, worker: int, count: int) -> None:
     reg = Registry(root)
     for i in range(count):
-        run = reg.create_run({"worker": worker, "i": i}, "two-agent", "vma3c", 0.01, seed=i % 3)
+        run = reg.create_run(config_of(seed=worker * 1000 + i))
         reg.update(run.id, steps=1000 * (i + 1))
         reg.update(run.id, status="finished", best_mean=float(worker * 100 + i))
 
@@ -109,7 +126,7 @@ def test_concurrent_writers_lose_nothing(tmp_path: Path) -> None:
     assert sorted(r.best_mean for r in rows) == sorted(float(w * 100 + i) for w in range(workers) for i in range(count))
     for row in rows:
         record = reg.get(row.id)
-        assert record.steps == row.steps == 1000 * (record.config["i"] + 1)
+        assert record.steps == row.steps == 1000 * (record.seed % 1000 + 1)
     assert reg.reindex() == workers * count
 
 
@@ -130,10 +147,9 @@ def test_stale_running_run_becomes_failed(tmp_path: Path) -> None:
 
 
 def test_pid_reuse_is_detected() -> None:
-    start = registry_module._process_start(os.getpid())
-    assert pid_alive(os.getpid(), start)
-    if start is not None:  # /proc available
-        assert not pid_alive(os.getpid(), start + 1)
+    start = process_start(os.getpid())
+    assert start is not None and pid_alive(os.getpid(), start)
+    assert not pid_alive(os.getpid(), start + 1)  # the same pid, another process
 
 
 def test_checkpoint_hash_catches_a_flipped_byte(tmp_path: Path) -> None:
@@ -144,17 +160,18 @@ def test_checkpoint_hash_catches_a_flipped_byte(tmp_path: Path) -> None:
     entry = reg.add_checkpoint(run.id, ckpt, step=1000)
     assert entry["path"] == "checkpoints/step-1000.pt" and len(entry["sha256"]) == 64
     assert reg.get(run.id).checkpoints == [entry]
-    assert reg.verify_checkpoint(run.id, "checkpoints/step-1000.pt") == entry
+    assert reg.checkpoint(run.id) == (ckpt, entry) == reg.checkpoint(run.id, step=1000)
+    with pytest.raises(RegistryError, match="no checkpoint at step 5"):
+        reg.checkpoint(run.id, step=5)
 
     data = bytearray(ckpt.read_bytes())
     data[5000] ^= 0x01
     ckpt.write_bytes(bytes(data))
     with pytest.raises(RegistryError, match="corrupt checkpoint"):
-        reg.verify_checkpoint(run.id, ckpt)
-    stray = run.path / "checkpoints" / "other.pt"
-    stray.write_bytes(b"x")
-    with pytest.raises(RegistryError, match="not registered"):
-        reg.verify_checkpoint(run.id, stray)
+        reg.checkpoint(run.id)
+    ckpt.unlink()
+    with pytest.raises(RegistryError, match="missing checkpoint"):
+        reg.checkpoint(run.id, step=1000)
 
 
 def test_corrupt_run_json_is_reported(tmp_path: Path) -> None:
@@ -176,8 +193,8 @@ def test_sweeps_group_runs(tmp_path: Path) -> None:
     spec = {"preset": ["two-agent"], "algo": ["a3c", "vma3c"], "error_rate": [0.01, 0.02]}
     sweep = reg.create_sweep(spec, name="e3")
     assert sweep != reg.create_sweep(spec, name="e3")
-    assert reg.get_sweep(sweep)["spec"] == spec
-    assert json.loads((tmp_path / "sweeps" / f"{sweep}.json").read_text())["spec"] == spec
+    assert reg.get_sweep(sweep)["spec"] == spec and reg.is_sweep(sweep) and not reg.is_sweep("sweep-nope")
+    assert json.loads((tmp_path / "sweeps" / f"{sweep}.json").read_text())["spec"] == spec  # the file is the truth
     in_sweep = make_run(reg, sweep=sweep)
     make_run(reg, seed=2)
     assert [r.id for r in reg.list(sweep=sweep)] == [in_sweep.id]

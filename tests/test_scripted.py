@@ -36,8 +36,8 @@ def test_scripted_two_agent_scores_450_when_it_starts_under_the_bottle():
         _, info = env.reset(seed=seed)
         if tuple(info["robots"][0]) == (1, 0):
             break
-    else:
-        pytest.skip("no seed below 200 starts the pick-up robot under the bottle")
+    else:  # the seeding is deterministic: this start must exist, and a test that skips proves nothing
+        pytest.fail("no seed below 200 starts the pick-up robot under the bottle")
     assert play(env, policy, seed) == 450.0
 
 
@@ -102,8 +102,9 @@ def test_big_factory_scripted_policy_scores():
     while not truncated:
         _, _, _, truncated, info = env.step(policy.act(info))
         info_rewards += info["agent_rewards"]
-    assert info_rewards.sum() > 0
-    assert info_rewards[:3].sum() > 0  # the pick-up robots delivered
+    # Measured (seeds 0-2): each pick-up robot 280-330 (14+ bottles picked and dropped), random 0-10.
+    assert (info_rewards[:3] >= 200).all(), info_rewards  # every pick-up robot delivers, not just one
+    assert info_rewards[3:].sum() >= 20, info_rewards  # the mechanics repair (ER 0.02 fails ~4 times each)
 
 
 def test_big_factory_vector_env_runs():

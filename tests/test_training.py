@@ -394,6 +394,25 @@ def test_evaluate_a_model_sampled_and_greedy():
         assert result.episode_rewards == again.episode_rewards  # seeded: the same evaluation twice
 
 
+def test_greedy_evaluation_plays_the_argmax_and_sampling_does_not():
+    """Game 0's recorded actions against the heads' argmax on the recorded observations."""
+    game = make_config("two-agent", observation="grid", max_steps=50)
+    torch.manual_seed(0)
+    model = make_model(game)
+
+    def played(greedy: bool, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
+        result = evaluate(game, lambda env: model_policy(model, torch.device("cpu"), greedy, seed), 50, record=True)
+        with torch.no_grad():
+            logits, _ = model(torch.from_numpy(np.stack(result.observations[:-1])))
+        return torch.tensor(result.actions), logits.argmax(dim=-1)
+
+    actions, argmax = played(True, seed=0)
+    assert torch.equal(actions, argmax)  # every step of the episode, every robot
+    assert torch.equal(played(True, seed=7)[0], actions)  # greedy ignores the sampling seed
+    sampled, argmax = played(False, seed=0)
+    assert (sampled != argmax).float().mean() > 0.3  # an untrained model's heads are near uniform over 5 actions
+
+
 def test_scripted_policy_reaches_the_ceiling_at_er_0():
     game = make_config("two-agent", observation="grid", error_rate=0.0)
     result = evaluate(game, scripted_policy, steps=400)

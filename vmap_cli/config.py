@@ -1,11 +1,15 @@
-"""The run config: game, learner and run settings, resolved from defaults, TOML and the command line.
+"""A run's config: one value (:class:`Config`: run, game and learner settings) with one serialised form.
 
 The three dataclasses (``envs.config.GameConfig``, ``agents.config.LearnerConfig`` and
-:class:`RunConfig` here) are the single source: the click options of ``vmap train`` and
-the sections of a TOML config file are derived from their fields, and each option's help
-is its field's docstring. Precedence: defaults < preset < ``--algo`` < TOML file < options
-given on the command line. The resolved config is what a run records (``config.toml``),
-and ``vmap train --config runs/RUN/config.toml`` reproduces the run.
+:class:`RunConfig` here) are the single source: the click options of ``vmap train`` and the
+sections of a TOML config file are derived from their fields (:mod:`vmap_cli.options`), and
+each option's help is its field's docstring. Precedence: defaults < preset < ``--algo`` <
+TOML file < options given on the command line.
+
+:meth:`Config.to_dict` is the serialised form: run.json holds it (the registry's columns,
+preset, algo, ER, seed, are read from it), a checkpoint holds its game and learner sections
+(``agents.trainer.trainer_state``), and ``config.toml`` in a run folder is the same dict in
+TOML, so that ``vmap train --config runs/RUN/config.toml`` reproduces the run.
 """
 
 from __future__ import annotations
@@ -21,8 +25,10 @@ from typing import Any
 
 import tomli_w
 
-from agents.config import LearnerConfig
-from envs.config import PRESETS, GameConfig, make_config
+from agents.config import SEED_LIMIT, LearnerConfig
+from agents.evaluate import POLICIES
+from envs.config import PRESETS, GameConfig, check_error_rate, make_config
+from envs.validation import ConfigError, check_names, check_types, fail
 
 ALGOS = {"a3c": "none", "vma3c": "holder"}
 """An algorithm is the learner with a map mode: A3C sees no map, VMA3C the holder picture."""
@@ -32,9 +38,9 @@ ALGOS = {"a3c": "none", "vma3c": "holder"}
 class RunConfig:
     """What a run is, beyond the game and the learner."""
 
-    preset: str = "two-agent"
+    preset: str = dataclasses.field(default="two-agent", metadata={"choices": tuple(PRESETS)})
     """Factory layout the game starts from (two-agent, three-agent)."""
-    algo: str = "vma3c"
+    algo: str = dataclasses.field(default="vma3c", metadata={"choices": tuple(ALGOS)})
     """a3c (no map) or vma3c (the visual communication map; holder unless --comm-map says otherwise)."""
     eval_steps: int = 10_000
     """Steps each checkpoint is evaluated over (the paper: 10,000 = 50 episodes)."""
@@ -44,31 +50,102 @@ class RunConfig:
     """Log the frames of one evaluation episode at every n-th checkpoint (and the last)."""
 
     def __post_init__(self) -> None:
-        for name, kind in (("preset", str), ("algo", str), ("eval_greedy", bool)):
-            if not isinstance(getattr(self, name), kind):
-                raise ValueError(f"invalid {name}={getattr(self, name)!r}: must be a {kind.__name__}")
-        if self.preset not in PRESETS:
-            raise ValueError(f"invalid preset={self.preset!r}: allowed: {', '.join(PRESETS)}")
-        if self.algo not in ALGOS:
-            raise ValueError(f"invalid algo={self.algo!r}: allowed: {', '.join(ALGOS)}")
-        if isinstance(self.eval_steps, bool) or not isinstance(self.eval_steps, int) or self.eval_steps < 1:
-            raise ValueError(f"invalid eval_steps={self.eval_steps!r}: must be an integer >= 1")
-        if isinstance(self.frames_every, bool) or not isinstance(self.frames_every, int) or self.frames_every < 1:
-            raise ValueError(f"invalid frames_every={self.frames_every!r}: must be >= 1")
+        check_types(self)
+        for name in ("eval_steps", "frames_every"):
+            if getattr(self, name) < 1:
+                fail(name, getattr(self, name), "must be an integer >= 1")
+
+
+SECTIONS: dict[str, type] = {"run": RunConfig, "game": GameConfig, "learner": LearnerConfig}
+VIDEO_SUFFIXES = (".mp4", ".avi")
 
 
 @dataclass(frozen=True)
-class ResolvedConfig:
+class EvalConfig:
+    """What ``vmap eval`` plays: a checkpoint's network or a reference policy, and how."""
+
+    checkpoint: str | None = None
+    """RUN, RUN:STEP or a checkpoint file."""
+    policy: str = dataclasses.field(default="model", metadata={"choices": POLICIES})
+    """The checkpoint's network, or a reference policy (scripted, random: no checkpoint needed)."""
+    steps: int = 10_000
+    """Steps to play, in whole episodes (the paper: 10,000 = 50 episodes of 200)."""
+    greedy: bool = False
+    """Argmax of the actor heads instead of sampling."""
+    error_rate: float | None = None
+    """Evaluate at another ER than the training one."""
+    preset: str | None = dataclasses.field(default=None, metadata={"choices": tuple(PRESETS)})
+    """Layout for --policy scripted or random (a checkpoint brings its own) [two-agent when not given]."""
+    seed: int = 0
+    """Seed of the evaluation games."""
+    video: str | None = None
+    """Write the first episode to this file (.mp4 or .avi)."""
+    device: str = "cpu"
+    """Torch device for the network."""
+
+    def __post_init__(self) -> None:
+        check_types(self)
+        if self.steps < 1:
+            fail("--steps", self.steps, "must be >= 1")
+        if self.error_rate is not None:
+            check_error_rate("--error-rate", self.error_rate)
+        if not 0 <= self.seed < SEED_LIMIT:
+            fail("--seed", self.seed, f"must be in 0..{SEED_LIMIT - 1}")
+        if self.video is not None and Path(self.video).suffix.lower() not in VIDEO_SUFFIXES:
+            fail("--video", self.video, f"the file must end in {' or '.join(VIDEO_SUFFIXES)}")
+        if self.policy == "model" and self.checkpoint is None:
+            raise ConfigError("missing --checkpoint: give RUN, RUN:STEP or a file (or --policy scripted / random)")
+        if self.policy != "model" and self.checkpoint is not None:
+            raise ConfigError(f"invalid --checkpoint with --policy {self.policy}: the reference policies need none")
+        if self.policy == "model" and self.preset is not None:
+            fail("--preset", self.preset, "a checkpoint plays the layout it was trained on (no --preset)")
+
+
+@dataclass(frozen=True)
+class Config:
+    """Everything that defines a run; validated as a whole (the sections must agree)."""
+
     run: RunConfig
     game: GameConfig
     learner: LearnerConfig
 
-    def to_dict(self) -> dict[str, Any]:
+    def __post_init__(self) -> None:
+        if self.run.algo == "a3c" and self.game.comm_map != "none":
+            fail(f"comm_map={self.game.comm_map!r} for algo", "a3c", "A3C sees no map (use --algo vma3c for a map)")
+        if self.run.algo == "vma3c" and self.game.comm_map == "none":
+            fail("comm_map='none' for algo", "vma3c", "VMA3C needs a map (holder or separate)")
+        if self.run.eval_steps < self.game.max_steps:
+            fail("eval_steps", self.run.eval_steps, f"at least one episode ({self.game.max_steps} steps)")
+        if self.learner.mode == "async" and self.learner.device != "cpu":
+            fail("device", self.learner.device, "async mode runs its Hogwild workers on the cpu")
+
+    def to_dict(self) -> dict[str, dict[str, Any]]:
+        """The serialised form: plain JSON values, every field of every section."""
         return {
             "run": dataclasses.asdict(self.run),
             "game": self.game.to_dict(),
-            "learner": {k: v for k, v in dataclasses.asdict(self.learner).items()},
+            "learner": dataclasses.asdict(self.learner),
         }
+
+    @classmethod
+    def from_dict(cls, data: Any) -> Config:
+        """The inverse of :meth:`to_dict`: every section and field must be there (a record is never guessed)."""
+        if not isinstance(data, dict) or set(data) != set(SECTIONS):
+            fail("config sections", sorted(data) if isinstance(data, dict) else data, f"need {', '.join(SECTIONS)}")
+        for section, kind in SECTIONS.items():
+            values = data[section]
+            if not isinstance(values, dict):
+                fail(f"config section [{section}]", values, "must be a table of settings")
+            check_names(kind, values, f"config key in [{section}]")
+            missing = sorted({f.name for f in dataclasses.fields(kind)} - set(values))
+            if missing:
+                fail(f"config [{section}]", f"no {missing[0]}", "a recorded config holds every setting")
+        game = dict(data["game"])
+        game["boxes"] = _boxes(game["boxes"])
+        try:
+            return cls(RunConfig(**data["run"]), GameConfig(**game), LearnerConfig(**data["learner"]))
+        except TypeError as exc:
+            raise ConfigError(f"invalid config: {exc}") from None
 
     def to_toml(self) -> str:
         """TOML has no null: a None (e.g. no reward clipping) is written as the string "none"."""
@@ -79,10 +156,13 @@ class ResolvedConfig:
                     section[key] = "none"
         return tomli_w.dumps(data)
 
-
-SECTIONS: dict[str, type] = {"run": RunConfig, "game": GameConfig, "learner": LearnerConfig}
-# Option names that read better than the field names; everything else is the field name in kebab case.
-ALIASES = {("learner", "total_steps"): "steps"}
+    @property
+    def label(self) -> str:
+        """One line for people: algo, preset, ER, seed, budget and mode."""
+        return (
+            f"{self.run.algo} {self.run.preset} ER {self.game.error_rate:g} seed {self.learner.seed}, "
+            f"{self.learner.total_steps:,} steps, {self.learner.mode}"
+        )
 
 
 @cache
@@ -98,30 +178,24 @@ def field_docs(cls: type) -> dict[str, str]:
     return docs
 
 
-def option_name(section: str, name: str) -> str:
-    return ALIASES.get((section, name), name).replace("_", "-")
-
-
-def all_fields() -> list[tuple[str, dataclasses.Field]]:
-    """(section, field) of every setting, in the order options are listed."""
-    return [(section, f) for section, cls in SECTIONS.items() for f in dataclasses.fields(cls)]
-
-
 def read_toml(path: Path) -> dict[str, dict[str, Any]]:
-    """A TOML config file as sections; unknown sections or keys are a ValueError naming them."""
+    """A TOML config file as sections; unknown sections or keys are a ConfigError naming them."""
     try:
         data = tomllib.loads(Path(path).read_text())
     except FileNotFoundError:
-        raise ValueError(f"invalid config={str(path)!r}: no such file") from None
+        fail("config", str(path), "no such file")
+    except (IsADirectoryError, PermissionError) as exc:
+        fail("config", str(path), f"cannot read it ({exc.strerror})")
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ValueError(f"invalid config={str(path)!r}: not valid TOML ({exc})") from None
+        fail("config", str(path), f"not valid TOML ({exc})")
     for section, values in data.items():
         if section not in SECTIONS or not isinstance(values, dict):
-            raise ValueError(f"invalid config section [{section}] in {path}: allowed: {', '.join(SECTIONS)}")
+            raise ConfigError(f"invalid config section [{section}] in {path}: allowed: {', '.join(SECTIONS)}")
         known = {f.name for f in dataclasses.fields(SECTIONS[section])}
         for key in values:
             if key not in known:
-                raise ValueError(f"invalid config key {section}.{key} in {path}: allowed: {', '.join(sorted(known))}")
+                allowed = ", ".join(sorted(known))
+                raise ConfigError(f"invalid config key {section}.{key} in {path}: allowed: {allowed}")
     return data
 
 
@@ -129,51 +203,27 @@ def _none(value: Any) -> Any:
     return None if isinstance(value, str) and value.lower() == "none" else value
 
 
+def _boxes(boxes: Any) -> Any:
+    """TOML and JSON give lists of lists; the game wants tuples (it checks the items itself)."""
+    if isinstance(boxes, list | tuple) and all(isinstance(b, list | tuple) for b in boxes):
+        return tuple(tuple(b) for b in boxes)
+    return boxes
+
+
 def resolve(
     file_values: dict[str, dict[str, Any]] | None = None, cli_values: dict[str, dict[str, Any]] | None = None
-) -> ResolvedConfig:
-    """Merge defaults < preset < algo < file < command line into validated configs.
-
-    A value of the wrong type (e.g. from a TOML file) is a ValueError naming it, like a bad value.
-    """
-    try:
-        return _resolve(file_values, cli_values)
-    except TypeError as exc:
-        raise ValueError(f"invalid config value: {exc}") from None
-
-
-def _resolve(
-    file_values: dict[str, dict[str, Any]] | None, cli_values: dict[str, dict[str, Any]] | None
-) -> ResolvedConfig:
+) -> Config:
+    """Merge defaults < preset < algo < file < command line into one validated :class:`Config`."""
     merged: dict[str, dict[str, Any]] = {s: {} for s in SECTIONS}
     for layer in (file_values or {}, cli_values or {}):
         for section, values in layer.items():
+            check_names(SECTIONS[section], values, f"setting in [{section}]")
             merged[section].update(values)
     run = RunConfig(**merged["run"])
     game_values = dict(merged["game"])
-    if "comm_map" not in game_values:
-        game_values["comm_map"] = ALGOS[run.algo]
-    elif run.algo == "a3c" and game_values["comm_map"] != "none":
-        raise ValueError(
-            f"invalid comm_map={game_values['comm_map']!r} for algo a3c: A3C sees no map (use --algo vma3c for a map)"
-        )
-    elif run.algo == "vma3c" and game_values["comm_map"] == "none":
-        raise ValueError("invalid comm_map='none' for algo vma3c: VMA3C needs a map (holder or separate)")
+    game_values.setdefault("comm_map", ALGOS[run.algo])
     if "boxes" in game_values:
-        boxes = game_values["boxes"]
-        if not isinstance(boxes, list | tuple) or not all(isinstance(b, list | tuple) for b in boxes):
-            raise ValueError(f"invalid boxes={boxes!r}: a list of [row, col] pairs, e.g. [[4, 0], [4, 4]]")
-        game_values["boxes"] = tuple(tuple(b) for b in boxes)
+        game_values["boxes"] = _boxes(game_values["boxes"])
     game = make_config(run.preset, **game_values)
-    learner_values = {k: _none(v) for k, v in merged["learner"].items()}
-    learner = LearnerConfig(**learner_values)
-    if run.eval_steps < game.max_steps:
-        raise ValueError(f"invalid eval_steps={run.eval_steps!r}: at least one episode ({game.max_steps} steps)")
-    if learner.mode == "async" and learner.device != "cpu":
-        raise ValueError(f"invalid device={learner.device!r} for mode async: Hogwild workers run on the cpu")
-    return ResolvedConfig(run, game, learner)
-
-
-def from_dict(data: dict[str, dict[str, Any]]) -> ResolvedConfig:
-    """A config as recorded in a run (``ResolvedConfig.to_dict``)."""
-    return resolve(file_values=data)
+    learner = LearnerConfig(**{k: _none(v) for k, v in merged["learner"].items()})
+    return Config(run, game, learner)

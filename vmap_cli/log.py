@@ -1,237 +1,42 @@
-"""The MCAP log of a run: training metrics, evaluations, evaluation frames and recorded episodes.
-
-A run writes one MCAP file per process: ``log.mcap`` for the first one, then ``log-1.mcap``,
-``log-2.mcap``, ... for each resumption. MCAP has no append mode (the footer and summary sit at
-the end of the file), so a resumed run never reopens an old file: :meth:`RunLog.append` starts
-the next *segment* beside it, and :func:`read_log` on the run folder reads all segments in
-order. A segment records ``resume_step`` (the step of the checkpoint the run resumed from) in a
-``vmap.segment`` metadata record; the reader drops the messages of earlier segments whose step
-is above it, since the resumed run redoes those steps and the plots must not see them twice.
-
-Topics and schemas (all JSON messages, schema encoding ``jsonschema``):
-
-==============  ===========================  =================================================
-topic           schema                       payload
-==============  ===========================  =================================================
-``/train`` ...  ``vmap.Metrics``             ``step``, ``wall_time``, grouped keys
-``/eval``       ``vmap.Evaluation``          ``step``, ``mean``, ``stderr``, ``episode_rewards``,
-                                             ``agent_means``
-``/episode``    ``vmap.EpisodeStep``         ``step``, ``episode``, ``t``, ``actions``,
-                                             ``statuses``, ``reward`` of one recorded step
-any image       ``foxglove.CompressedImage`` ``timestamp``, ``frame_id``, ``data``, ``format``
-==============  ===========================  =================================================
-
-Grouped keys (``loss/policy``) are written nested (``{"loss": {"policy": ...}}``) so that
-Foxglove's message paths read ``/train.loss.policy``; the reader flattens them back. JSON has no
-NaN: non-finite floats are written as ``null``.
-
-Frames use Foxglove's own JSON schema of ``foxglove.CompressedImage`` (``data`` a base64 string,
-``contentEncoding: base64``), which Foxglove decodes for JSON channels and shows in its Image
-panel. JSON was chosen over the protobuf schema because it needs no extra dependency (no
-``protobuf``, ``foxglove-schemas-protobuf``, ``mcap-protobuf-support``) for a few PNGs per
-evaluation; base64 costs a third more bytes, which zstd chunk compression partly wins back. The
-payload also carries ``step``, which the schema allows (it lists no ``additionalProperties``).
+"""Writes a run's MCAP log (format: :mod:`vmap_cli.logformat`), one segment per process.
 
 Every message's ``log_time`` is the wall clock in ns, forced strictly increasing per writer.
-
-Durability: chunks are small (:data:`CHUNK_SIZE`) and the writer flushes after every ``/eval``
-message and at least every :data:`FLUSH_INTERVAL_S` seconds, so a killed process loses at most
-the chunk in progress (log an evaluation's frames and episode steps before its ``/eval``
-summary, so that its flush covers them). Such a file has no footer or summary: :func:`read_log` streams it without
-seeking, with CRCs checked, and stops at the first record that cannot be read, keeping what came
-before and saying why in :attr:`LogData.incomplete`. A file that is not MCAP at all raises
-:class:`LogError`.
+Chunks are small and the writer flushes after every ``/eval`` message and at least every
+:data:`~vmap_cli.logformat.FLUSH_INTERVAL_S` seconds, so a killed process loses at most the
+chunk in progress.
 """
 
 from __future__ import annotations
 
 import base64
 import json
-import math
-import re
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Self
 
-import cv2
 import numpy as np
-from mcap.records import Channel, Footer, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-MAGIC = b"\x89MCAP0\r\n"
-"""The 8 bytes that open (and close) every MCAP file."""
-PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
-CHUNK_SIZE = 64 * 1024
-"""Bytes of messages per chunk: what a killed process can lose at most, besides the flush interval."""
-FLUSH_INTERVAL_S = 30.0
-"""Longest time between two flushes while messages arrive."""
-FLUSH_TOPICS = frozenset({"/eval", "/ceiling"})
-"""Topics whose every message is flushed at once: an evaluation is expensive, never lose one."""
-DEFAULT_STEM = "log"
-SEGMENT_METADATA = "vmap.segment"
+from vmap_cli.logformat import (
+    CHUNK_SIZE,
+    COMPRESSED_IMAGE_SCHEMA,
+    FLUSH_INTERVAL_S,
+    FLUSH_TOPICS,
+    METRICS_SCHEMA,
+    SEGMENT_METADATA,
+    TOPIC_SCHEMAS,
+    LogError,
+    base_file,
+    check_step,
+    encode_png,
+    nest,
+    plain,
+    segment_file,
+    segment_paths,
+)
 
 
-class LogError(Exception):
-    """A log that cannot be written or read (not an MCAP file, no log in a folder, misuse)."""
-
-
-# Schemas --------------------------------------------------------------------------------------
-METRICS_SCHEMA: dict[str, Any] = {
-    "title": "vmap.Metrics",
-    "description": "Scalars of one training step, grouped by key prefix (loss/, train/).",
-    "type": "object",
-    "properties": {
-        "step": {"type": "integer", "minimum": 0, "description": "Environment steps so far"},
-        "wall_time": {"type": "number", "description": "Seconds of run time so far"},
-    },
-    "required": ["step"],
-}
-EVAL_SCHEMA: dict[str, Any] = {
-    "title": "vmap.Evaluation",
-    "description": "One checkpoint evaluation: the total reward of every episode and its summary.",
-    "type": "object",
-    "properties": {
-        "step": {"type": "integer", "minimum": 0},
-        "wall_time": {"type": "number"},
-        "mean": {"type": ["number", "null"], "description": "Mean total reward per episode"},
-        "stderr": {"type": ["number", "null"], "description": "Standard error of the mean"},
-        "episode_rewards": {"type": "array", "items": {"type": ["number", "null"]}},
-        "agent_means": {"type": "array", "items": {"type": ["number", "null"]}},
-    },
-    "required": ["step", "mean", "stderr"],
-}
-EPISODE_SCHEMA: dict[str, Any] = {
-    "title": "vmap.EpisodeStep",
-    "description": "One time step of a recorded evaluation episode.",
-    "type": "object",
-    "properties": {
-        "step": {"type": "integer", "minimum": 0, "description": "Training step of the checkpoint"},
-        "episode": {"type": "integer", "minimum": 0},
-        "t": {"type": "integer", "minimum": 0, "description": "Time step in the episode"},
-        "actions": {"type": "array", "items": {"type": "integer"}},
-        "statuses": {"type": "array", "items": {"type": ["string", "integer"]}},
-        "reward": {"type": ["number", "null"]},
-    },
-    "required": ["step", "episode", "t"],
-}
-COMPRESSED_IMAGE_SCHEMA: dict[str, Any] = {
-    # Foxglove's foxglove.CompressedImage, JSON flavour (github.com/foxglove/schemas, jsonschema/).
-    "title": "foxglove.CompressedImage",
-    "description": "A compressed image",
-    "type": "object",
-    "properties": {
-        "timestamp": {
-            "type": "object",
-            "title": "time",
-            "properties": {
-                "sec": {"type": "integer", "minimum": 0},
-                "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999},
-            },
-            "description": "Timestamp of image",
-        },
-        "frame_id": {"type": "string", "description": "Frame of reference for the image."},
-        "data": {"type": "string", "contentEncoding": "base64", "description": "Compressed image data"},
-        "format": {"type": "string", "description": "Image format"},
-    },
-}
-TOPIC_SCHEMAS = {"/eval": EVAL_SCHEMA, "/episode": EPISODE_SCHEMA}
-"""Topics with their own schema; every other JSON topic is ``vmap.Metrics``."""
-IMAGE_SCHEMA_NAME = COMPRESSED_IMAGE_SCHEMA["title"]
-
-
-# Payload helpers ------------------------------------------------------------------------------
-def _plain(value: Any) -> Any:
-    """A JSON-ready copy of ``value``: numpy to Python, non-finite floats to None."""
-    if isinstance(value, np.ndarray):
-        return _plain(value.tolist())
-    if isinstance(value, np.generic):
-        return _plain(value.item())
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, Mapping):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_plain(v) for v in value]
-    return value
-
-
-def _nest(values: Mapping[str, Any]) -> dict[str, Any]:
-    """``{"loss/policy": x}`` -> ``{"loss": {"policy": x}}``, refusing a key that is also a group."""
-    out: dict[str, Any] = {}
-    for key, value in values.items():
-        *groups, leaf = key.split("/")
-        node = out
-        for group in groups:
-            node = node.setdefault(group, {})
-            if not isinstance(node, dict):
-                raise ValueError(f"metric key {key!r} clashes with the metric {group!r}")
-        if leaf in node:
-            raise ValueError(f"metric key {key!r} clashes with another key")
-        node[leaf] = _plain(value)
-    return out
-
-
-def _flatten(payload: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    """The inverse of :func:`_nest`."""
-    out: dict[str, Any] = {}
-    for key, value in payload.items():
-        if isinstance(value, dict):
-            out.update(_flatten(value, f"{prefix}{key}/"))
-        else:
-            out[f"{prefix}{key}"] = value
-    return out
-
-
-def encode_png(image: bytes | bytearray | memoryview | np.ndarray) -> bytes:
-    """PNG bytes of ``image``: PNG bytes as they are, or a uint8 array (H, W), (H, W, 3) RGB or (H, W, 4) RGBA."""
-    if isinstance(image, bytes | bytearray | memoryview):
-        data = bytes(image)
-        if not data.startswith(PNG_SIGNATURE):
-            raise ValueError("image bytes are not a PNG")
-        return data
-    array = np.asarray(image)
-    if array.dtype != np.uint8:
-        raise ValueError(f"image array must be uint8, got {array.dtype}")
-    if array.ndim == 3 and array.shape[2] == 1:
-        array = array[:, :, 0]
-    if array.ndim == 3 and array.shape[2] in (3, 4):
-        array = cv2.cvtColor(array, cv2.COLOR_RGB2BGR if array.shape[2] == 3 else cv2.COLOR_RGBA2BGRA)
-    elif array.ndim != 2:
-        raise ValueError(f"image array must be (H, W), (H, W, 3) or (H, W, 4), got {array.shape}")
-    ok, buffer = cv2.imencode(".png", array)
-    if not ok:
-        raise ValueError("PNG encoding failed")
-    return buffer.tobytes()
-
-
-# Segments -------------------------------------------------------------------------------------
-def _base_file(path: str | Path) -> Path:
-    """The first segment's file: ``path`` itself if it names a ``.mcap`` file, else ``path/log.mcap``."""
-    path = Path(path)
-    return path if path.suffix == ".mcap" else path / f"{DEFAULT_STEM}.mcap"
-
-
-def segment_paths(base: str | Path) -> list[Path]:
-    """Existing segments of the log whose first file is ``base`` (or of a run folder), in write order."""
-    base = _base_file(base)
-    pattern = re.compile(rf"^{re.escape(base.stem)}(?:-(\d+))?\.mcap$")
-    found = []
-    if base.parent.is_dir():
-        for child in base.parent.iterdir():
-            match = pattern.match(child.name)
-            if match and child.is_file():
-                found.append((int(match.group(1) or 0), child))
-    return [p for _, p in sorted(found)]
-
-
-def _segment_file(base: Path, index: int) -> Path:
-    return base if index == 0 else base.with_name(f"{base.stem}-{index}.mcap")
-
-
-# Writer ---------------------------------------------------------------------------------------
 class RunLog:
     """Writes one segment of a run's log. Use :meth:`open` or :meth:`append`, ideally in a ``with`` block."""
 
@@ -260,7 +65,7 @@ class RunLog:
     @classmethod
     def open(cls, path: str | Path) -> Self:
         """Start a new run's log: ``path`` is the run folder (``log.mcap`` inside) or the ``.mcap`` file."""
-        return cls(_base_file(path), 0, None)
+        return cls(base_file(path), 0, None)
 
     @classmethod
     def append(cls, path: str | Path, resume_step: int | None = None) -> Self:
@@ -269,13 +74,13 @@ class RunLog:
         ``resume_step`` is the step of the checkpoint resumed from: readers drop the earlier
         segments' messages past it, which the resumed run will write again.
         """
-        base = _base_file(path)
+        base = base_file(path)
         existing = segment_paths(base)
         index = 0
         if existing:
             last = existing[-1]
             index = 1 if last == base else int(last.stem.rsplit("-", 1)[1]) + 1
-        return cls(_segment_file(base, index), index, resume_step)
+        return cls(segment_file(base, index), index, resume_step)
 
     # Writing ------------------------------------------------------------------------------
     def metrics(
@@ -286,10 +91,10 @@ class RunLog:
         wall_time: float | None = None,
     ) -> None:
         """Log the scalars (or lists) ``values`` of ``step`` on ``topic``; keys may be grouped (``loss/value``)."""
-        payload: dict[str, Any] = {"step": _step(step)}
+        payload: dict[str, Any] = {"step": check_step(step)}
         if wall_time is not None:
-            payload["wall_time"] = _plain(float(wall_time))
-        for key, value in _nest(values).items():
+            payload["wall_time"] = plain(float(wall_time))
+        for key, value in nest(values).items():
             if key in payload:
                 raise ValueError(f"metric key {key!r} is reserved")
             payload[key] = value
@@ -346,7 +151,7 @@ class RunLog:
             "frame_id": frame_id,
             "data": base64.b64encode(data).decode("ascii"),
             "format": "png",
-            "step": _step(step),
+            "step": check_step(step),
         }
         self._write(topic, COMPRESSED_IMAGE_SCHEMA, payload, log_time)
 
@@ -404,136 +209,3 @@ class RunLog:
         self._sequence += 1
         if time.monotonic() - self._last_flush > FLUSH_INTERVAL_S:
             self.flush()
-
-
-def _step(step: int) -> int:
-    value = int(step)
-    if value < 0:
-        raise ValueError(f"step must be >= 0, got {step}")
-    return value
-
-
-# Reader ---------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class LogImage:
-    """One logged frame."""
-
-    topic: str
-    step: int
-    log_time: int
-    frame_id: str
-    format: str
-    data: bytes
-
-    def decode(self) -> np.ndarray:
-        """The frame as a uint8 array: (H, W) grey or (H, W, 3) RGB."""
-        array = cv2.imdecode(np.frombuffer(self.data, np.uint8), cv2.IMREAD_UNCHANGED)
-        if array is None:
-            raise LogError(f"frame on {self.topic} at step {self.step} does not decode")
-        if array.ndim == 3:
-            array = cv2.cvtColor(array, cv2.COLOR_BGR2RGB if array.shape[2] == 3 else cv2.COLOR_BGRA2RGBA)
-        return array
-
-
-@dataclass
-class LogData:
-    """All that a log holds, its segments merged."""
-
-    metrics: dict[str, list[dict[str, Any]]] = field(default_factory=dict)
-    """JSON topic -> records in write order: ``step``, ``log_time`` and flat keys (``loss/policy``)."""
-    images: list[LogImage] = field(default_factory=list)
-    segments: list[Path] = field(default_factory=list)
-    incomplete: dict[str, str] = field(default_factory=dict)
-    """Segment file name -> why reading stopped before its footer (a killed writer: truncated)."""
-
-    def series(self, topic: str, key: str) -> tuple[list[int], list[Any]]:
-        """Steps and values of ``key`` on ``topic``, skipping records without it."""
-        rows = [r for r in self.metrics.get(topic, []) if key in r]
-        return [r["step"] for r in rows], [r[key] for r in rows]
-
-
-@dataclass
-class _Entry:
-    topic: str
-    schema: str
-    step: int
-    log_time: int
-    payload: dict[str, Any]
-
-
-def _read_segment(path: Path) -> tuple[list[_Entry], dict[str, str], str | None]:
-    """Entries, segment metadata and why reading stopped early (None: the file is complete)."""
-    with open(path, "rb") as stream:
-        head = stream.read(len(MAGIC))
-        if head != MAGIC:
-            if MAGIC.startswith(head):  # empty, or cut inside the magic: killed right after creation
-                return [], {}, "truncated before the header"
-            raise LogError(f"corrupt log {path}: not an MCAP file (bad magic {head!r})")
-        stream.seek(0)
-        size = path.stat().st_size
-        records = StreamReader(stream, validate_crcs=True, record_size_limit=size).records
-        schemas: dict[int, Schema] = {}
-        channels: dict[int, Channel] = {}
-        entries: list[_Entry] = []
-        meta: dict[str, str] = {}
-        reason = None
-        while True:
-            try:
-                record = next(records)
-            except StopIteration:
-                break
-            except Exception as exc:  # cut bytes surface as EndOfFile, struct.error, CRC or zstd errors
-                where = "truncated" if stream.tell() >= size else "corrupt record"
-                reason = f"{where} near byte {stream.tell()} of {size} ({type(exc).__name__}: {exc})"
-                break
-            if isinstance(record, Schema):
-                schemas[record.id] = record
-            elif isinstance(record, Channel):
-                channels[record.id] = record
-            elif isinstance(record, Metadata) and record.name == SEGMENT_METADATA:
-                meta = dict(record.metadata)
-            elif isinstance(record, Message):
-                channel = channels.get(record.channel_id)
-                schema = schemas.get(channel.schema_id) if channel else None
-                if channel is None or schema is None or channel.message_encoding != "json":
-                    continue  # not written by RunLog: skip rather than guess
-                try:
-                    payload = json.loads(record.data)
-                    step = int(payload.get("step", 0))
-                except (ValueError, TypeError, AttributeError):
-                    reason = f"corrupt message on {channel.topic} at log_time {record.log_time}"
-                    break
-                entries.append(_Entry(channel.topic, schema.name, step, record.log_time, payload))
-            elif isinstance(record, Footer):
-                break
-    return entries, meta, reason
-
-
-def read_log(path: str | Path) -> LogData:
-    """Read a run's log: a run folder (all its segments, in order) or one ``.mcap`` file.
-
-    Truncated segments yield what was written before the cut; see :attr:`LogData.incomplete`.
-    Raises :class:`LogError` if there is no log or a file is not MCAP.
-    """
-    path = Path(path)
-    files = [path] if path.is_file() else segment_paths(path)
-    if not files:
-        raise LogError(f"no log in {path}: expected {DEFAULT_STEM}.mcap")
-    data = LogData(segments=files)
-    entries: list[_Entry] = []
-    for file in files:
-        segment, meta, reason = _read_segment(file)
-        if "resume_step" in meta:
-            resume_step = int(meta["resume_step"])
-            entries = [e for e in entries if e.step <= resume_step]
-        entries.extend(segment)
-        if reason is not None:
-            data.incomplete[file.name] = reason
-    for e in entries:
-        if e.schema == IMAGE_SCHEMA_NAME:
-            p = e.payload
-            image = base64.b64decode(p.get("data", ""))
-            data.images.append(LogImage(e.topic, e.step, e.log_time, p.get("frame_id", ""), p.get("format", ""), image))
-        else:
-            data.metrics.setdefault(e.topic, []).append({"log_time": e.log_time, **_flatten(e.payload)})
-    return data

@@ -1,8 +1,9 @@
 """``vmap``: train, evaluate, sweep and plot VMA3C / A3C runs over a registry in ``runs/``.
 
-The group is thin: the commands live in ``vmap_cli.commands``. Every error a user can
-cause (the ValueErrors of the config dataclasses, unknown runs, missing or corrupt
-checkpoints and logs) is one line on stderr with exit status 2 and no traceback.
+The group is thin: each command lives in its own module of ``vmap_cli.commands``. The errors
+a user can cause (a bad setting, an unknown run, a missing or corrupt checkpoint or log) are
+vmap's own exception types, shown as one line on stderr with exit status 2 and no traceback;
+any other exception is a bug and keeps its traceback.
 """
 
 from __future__ import annotations
@@ -12,10 +13,16 @@ from typing import Any
 import click
 
 from agents.checkpoint import CheckpointError
-from vmap_cli.log import LogError
-from vmap_cli.registry import RegistryError
+from envs.validation import ConfigError
+from vmap_cli.commands.evaluate import evaluate_command
+from vmap_cli.commands.plot import plot
+from vmap_cli.commands.runs import runs
+from vmap_cli.commands.sweep import sweep
+from vmap_cli.commands.train import train
+from vmap_cli.logformat import LogError
+from vmap_cli.record import RegistryError
 
-USER_ERRORS = (ValueError, CheckpointError, RegistryError, LogError, FileNotFoundError)
+USER_ERRORS = (ConfigError, CheckpointError, RegistryError, LogError)
 
 
 class VmapGroup(click.Group):
@@ -44,7 +51,5 @@ def cli() -> None:
     """
 
 
-from vmap_cli import commands  # noqa: E402  (the commands register themselves on `cli`)
-
-for _command in (commands.train, commands.evaluate_command, commands.sweep, commands.plot, commands.runs):
+for _command in (train, evaluate_command, sweep, plot, runs):
     cli.add_command(_command)

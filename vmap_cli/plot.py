@@ -20,7 +20,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from vmap_cli.log import read_log  # noqa: E402
+from vmap_cli.logread import read_log  # noqa: E402
 
 COLOURS = {"a3c": "tab:red", "vma3c": "tab:blue"}
 

@@ -1,14 +1,15 @@
-"""Sweeps: expand ``--er 0.02..0.05 --algo a3c,vma3c ...`` into runs, and run them on a backend.
+"""Sweeps: the grid ``--er 0.02..0.05 --algo a3c,vma3c ...`` as runs, and the backends that run them.
 
-A sweep is a list of :class:`Job` (one ``vmap train`` command line each). A backend only
-has to run command lines, at most ``workers`` at a time, and report their exit codes; the
-registry ties the runs to the sweep through ``--sweep ID``. The local backend runs them as
-subprocesses of this machine; a cluster backend (Ray, Slurm) is one more class with the
-same ``run`` method.
+A sweep is a list of :class:`Job` (one ``vmap train`` command line each, every other training
+setting passed through). A backend only has to run command lines, at most ``workers`` at a
+time, and report their exit codes; the registry ties the runs to the sweep through ``--sweep
+ID``. The local backend runs them as subprocesses of this machine; a cluster backend (Ray,
+Slurm) is one more class with the same ``run`` method.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import os
 import signal
@@ -19,40 +20,100 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from decimal import Decimal, InvalidOperation
-from typing import Protocol
+from typing import Any, Protocol
+
+from envs.config import PRESETS, check_error_rate
+from envs.validation import check_types, fail
+from vmap_cli.config import ALGOS, resolve
+from vmap_cli.options import to_args
+
+BACKENDS = ("local",)
+MAX_RUNS = 1_000
+"""The largest grid a sweep starts: above it, a typo (``--step 1e-5``) rather than a plan."""
 
 
 def parse_float_list(text: str, step: float | None, name: str = "--er") -> list[float]:
-    """``a..b`` (with ``step``, default 0.01), ``a,b,c`` or a single value, as floats."""
+    """``a..b`` (with ``step``, default 0.01), ``a,b,c`` or a single value, as floats (at most MAX_RUNS)."""
     try:
         if ".." in text:
             start_text, end_text = text.split("..", 1)
             start, end = Decimal(start_text), Decimal(end_text)
             inc = Decimal(str(step if step is not None else 0.01))
             if start > end:
-                raise ValueError(f"invalid {name} {text!r}: a range must go up (start <= end), e.g. 0.02..0.05")
-            if inc <= 0:
-                raise ValueError(f"invalid --step {step!r}: must be > 0")
+                fail(name, text, "a range must go up (start <= end), e.g. 0.02..0.05")
+            if not inc > 0:
+                fail("--step", step, "must be > 0")
             count = int((end - start) / inc + Decimal("1e-9")) + 1
+            if count > MAX_RUNS:
+                fail(name, text, f"{count:,} values with --step {inc}: a sweep holds at most {MAX_RUNS:,} runs")
             return [float(start + i * inc) for i in range(count)]
         values = [float(Decimal(v)) for v in text.split(",") if v.strip()]
-        if not values:
-            raise ValueError(f"invalid {name} {text!r}: give at least one value, e.g. 0.01 or 0.01,0.03")
-        return values
     except InvalidOperation:
-        raise ValueError(
-            f"invalid {name} {text!r}: expected a number, a list (0.01,0.03) or a range (0.02..0.05)"
-        ) from None
+        fail(name, text, "expected a number, a list (0.01,0.03) or a range (0.02..0.05)")
+    if not values:
+        fail(name, text, "give at least one value, e.g. 0.01 or 0.01,0.03")
+    return values
 
 
 def parse_choice_list(text: str, allowed: Sequence[str], name: str) -> list[str]:
     values = [v.strip() for v in text.split(",") if v.strip()]
     for v in values:
         if v not in allowed:
-            raise ValueError(f"invalid {name} {v!r}: allowed: {', '.join(allowed)}")
+            fail(name, v, f"allowed: {', '.join(allowed)}")
     if not values:
-        raise ValueError(f"invalid {name} {text!r}: give at least one of {', '.join(allowed)}")
+        fail(name, text, f"give at least one of {', '.join(allowed)}")
     return values
+
+
+@dataclass(frozen=True)
+class SweepConfig:
+    """The grid of a sweep and how it runs; every other training setting is passed to each run."""
+
+    er: str
+    """Error rates: a range 0.02..0.05, a list 0.01,0.03 or one value."""
+    step: float | None = None
+    """Step of an --er range [0.01 when not given]."""
+    algo: str = "a3c,vma3c"
+    """Algorithms, comma-separated."""
+    preset: str = "two-agent"
+    """Presets, comma-separated."""
+    seeds: int = 1
+    """Seeds 1..N per combination."""
+    workers: int = 1
+    """Runs in parallel."""
+    backend: str = dataclasses.field(default="local", metadata={"choices": BACKENDS})
+    """Where runs execute: local subprocesses (a cluster backend plugs in here)."""
+
+    def __post_init__(self) -> None:
+        check_types(self)
+        for name in ("seeds", "workers"):
+            if getattr(self, name) < 1:
+                fail(f"--{name}", getattr(self, name), "must be >= 1")
+        for er in self.error_rates:
+            check_error_rate("--er value", er)
+        if self.size > MAX_RUNS:
+            fail("--seeds", self.seeds, f"the grid has {self.size:,} runs: a sweep holds at most {MAX_RUNS:,}")
+
+    @property
+    def error_rates(self) -> list[float]:
+        return parse_float_list(self.er, self.step)
+
+    @property
+    def algos(self) -> list[str]:
+        return parse_choice_list(self.algo, tuple(ALGOS), "--algo")
+
+    @property
+    def presets(self) -> list[str]:
+        return parse_choice_list(self.preset, tuple(PRESETS), "--preset")
+
+    @property
+    def size(self) -> int:
+        return len(self.presets) * len(self.algos) * len(self.error_rates) * self.seeds
+
+    def spec(self, train_values: dict[str, dict[str, Any]]) -> dict[str, Any]:
+        """What the sweep file records: the grid and the settings passed to every run."""
+        grid = {"er": self.error_rates, "algo": self.algos, "preset": self.presets, "seeds": self.seeds}
+        return {**grid, "train": {s: v for s, v in train_values.items() if v}}
 
 
 @dataclass(frozen=True)
@@ -70,12 +131,17 @@ class Job:
         return f"{self.preset} {self.algo} er={self.error_rate:g} seed={self.seed}"
 
 
-def expand(
-    presets: list[str], algos: list[str], error_rates: list[float], seeds: list[int], extra: Sequence[str] = ()
-) -> list[Job]:
-    """Every combination, as ``vmap train`` arguments (``extra`` is passed to each)."""
+GRID_AXES = (("run", "preset"), ("run", "algo"), ("game", "error_rate"), ("learner", "seed"))
+"""The training settings a sweep's grid sets; the sweep takes every other one as an option."""
+
+
+def expand(cfg: SweepConfig, train_values: dict[str, dict[str, Any]]) -> list[Job]:
+    """Every cell of the grid as ``vmap train`` arguments, each cell's config validated now, before any run."""
+    extra = tuple(to_args(train_values))
     jobs = []
-    for preset, algo, er, seed in itertools.product(presets, algos, error_rates, seeds):
+    for preset, algo, er, seed in itertools.product(cfg.presets, cfg.algos, cfg.error_rates, range(1, cfg.seeds + 1)):
+        cell = {"run": {"preset": preset, "algo": algo}, "game": {"error_rate": er}, "learner": {"seed": seed}}
+        resolve(cli_values={s: {**train_values.get(s, {}), **cell.get(s, {})} for s in ("run", "game", "learner")})
         args = ("--preset", preset, "--algo", algo, "--error-rate", repr(er), "--seed", str(seed), *extra)
         jobs.append(Job(preset, algo, er, seed, args))
     return jobs
@@ -94,18 +160,8 @@ class LocalBackend:
         self.workers, self.runs_dir, self.sweep_id = workers, runs_dir, sweep_id
 
     def _command(self, job: Job) -> list[str]:
-        return [
-            sys.executable,
-            "-m",
-            "vmap_cli",
-            "train",
-            *job.args,
-            "--runs-dir",
-            self.runs_dir,
-            "--sweep",
-            self.sweep_id,
-            "--quiet",
-        ]
+        train = [sys.executable, "-m", "vmap_cli", "train", *job.args]
+        return [*train, "--runs-dir", self.runs_dir, "--sweep", self.sweep_id, "--quiet"]
 
     def run(self, jobs: Sequence[Job], on_done: Callable[[Job, int], None]) -> list[int]:
         threads = max(1, (os.cpu_count() or 1) // self.workers)

@@ -1,0 +1,1 @@
+"""The ``vmap`` commands, one module each: train, eval, sweep, plot and runs."""

@@ -1,0 +1,74 @@
+"""``vmap train``: a new run of the registry from the settings' options (or a TOML file), or a resumed one."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import click
+
+from agents.devices import resolve_device
+from envs.validation import ConfigError
+from vmap_cli import config as cfgmod
+from vmap_cli.commands.context import open_registry
+from vmap_cli.display import TrainingProgress
+from vmap_cli.options import config_options, runs_dir_option, take_config_values
+
+
+@click.command("train")
+@click.option(
+    "--config",
+    "config_file",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="TOML file with [run], [game] and [learner] sections (e.g. a run's config.toml).",
+)
+@click.option("--resume", "resume_id", default=None, help="Continue run RUN from its last checkpoint.")
+@runs_dir_option
+@click.option("--sweep", "sweep_id", default=None, hidden=True)
+@click.option("--quiet", is_flag=True, help="No progress bar.")
+@config_options()
+def train(
+    config_file: str | None, resume_id: str | None, runs_dir: str, sweep_id: str | None, quiet: bool, **kwargs: Any
+) -> None:
+    """Train A3C or VMA3C in a new run of the registry, or resume one.
+
+    Writes --checkpoints checkpoints evenly spread over --steps and evaluates each over
+    --eval-steps (the paper: 40 checkpoints, 10,000 steps each). --mode async runs true
+    A3C (Hogwild processes): not reproducible by nature; sync is bit-identical on the CPU.
+
+    \b
+    Examples:
+      vmap train --preset two-agent --algo vma3c --error-rate 0.01 --steps 1000000
+      vmap train --algo a3c --steps 4000000 --seed 2 --mode async
+      vmap train --config runs/RUN/config.toml          # reproduce a run
+      vmap train --resume RUN                           # continue an interrupted run
+    """
+    from vmap_cli.training import run_training
+
+    cli_values = take_config_values(kwargs)
+    if resume_id is not None:
+        if config_file or any(cli_values.values()):
+            raise ConfigError("invalid --resume with other settings: a resumed run keeps its recorded config")
+        registry = open_registry(runs_dir)
+        config = registry.get(resume_id).config
+        record = registry.reopen(resume_id)
+    else:
+        file_values = cfgmod.read_toml(Path(config_file)) if config_file else {}
+        config = cfgmod.resolve(file_values, cli_values)
+        resolve_device(config.learner.device)  # a device this machine lacks: refused before anything is made
+        registry = open_registry(runs_dir)
+        record = registry.create_run(config, sweep=sweep_id, files={"config.toml": config.to_toml()})
+    if not quiet:
+        click.echo(f"run {record.id}: {config.label}")
+    with TrainingProgress(config.learner.total_steps, quiet) as (on_update, on_eval):
+        final = run_training(
+            registry, record, config, resume=resume_id is not None, progress=on_update, on_evaluation=on_eval
+        )
+    if not quiet:
+        best = f"{final.best_mean:.1f}" if final.best_mean is not None else "-"
+        click.echo(f"run {final.id}: {final.status} at step {final.steps:,}, best evaluation {best}")
+        if final.status == "interrupted":
+            click.echo(f"continue with: vmap train --resume {final.id} --runs-dir {runs_dir}")
+    if final.status == "interrupted":
+        raise SystemExit(130)

@@ -1,0 +1,164 @@
+"""A run's record, ``run.json``: the truth about one run, from which everything else is rebuilt.
+
+The record holds the run's :class:`~vmap_cli.config.Config` once; what the index lists of a
+run (preset, algo, error rate, seed, device) is read from it, never stored beside it.
+Version 1 records (vmap 0.1), which also stored those fields, still load: the copies are
+dropped and their process start time, measured then in clock ticks, is forgotten.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+from envs.validation import ConfigError
+from vmap_cli.config import Config
+
+STATUSES = ("running", "finished", "failed", "interrupted")
+"""Every status a run can have; all but ``running`` are final."""
+RECORD_VERSION = 2
+"""Version of the run.json layout, stored in it as ``record_version``."""
+V1_COPIES = ("preset", "algo", "error_rate", "seed", "device")
+"""What version 1 stored beside its config."""
+
+
+class RegistryError(Exception):
+    """A registry problem a user can act on: unknown run, corrupt record or checkpoint, bad argument."""
+
+
+@dataclass
+class RunRecord:
+    """A run, as stored in its ``run.json`` (all fields but ``path``)."""
+
+    id: str
+    config: Config
+    created: str
+    """UTC time of creation, ISO 8601."""
+    status: str = "running"
+    steps: int = 0
+    """Environment steps done so far."""
+    best_mean: float | None = None
+    """Best evaluation mean so far."""
+    started: str | None = None
+    ended: str | None = None
+    wall_time: float | None = None
+    """Seconds of run time (set by the runner; ended - started when it sets none)."""
+    sweep: str | None = None
+    pid: int | None = None
+    hostname: str | None = None
+    pid_start: float | None = None
+    """Start time of ``pid`` (seconds since the epoch), to tell a reused pid apart."""
+    code: dict[str, Any] = field(default_factory=dict)
+    """``commit`` and ``dirty``, see :func:`vmap_cli.provenance.code_version`."""
+    versions: dict[str, str | None] = field(default_factory=dict)
+    checkpoints: list[dict[str, Any]] = field(default_factory=list)
+    """One entry per checkpoint: ``path`` (relative to the run folder), ``step``, ``sha256``, ``size``."""
+    record_version: int = RECORD_VERSION
+    path: Path = field(default=Path(), compare=False)
+    """The run folder (not stored)."""
+
+    # What the index lists, read from the config ------------------------------------------------
+    @property
+    def preset(self) -> str:
+        return self.config.run.preset
+
+    @property
+    def algo(self) -> str:
+        return self.config.run.algo
+
+    @property
+    def error_rate(self) -> float:
+        return self.config.game.error_rate
+
+    @property
+    def seed(self) -> int:
+        return self.config.learner.seed
+
+    @property
+    def device(self) -> str:
+        return self.config.learner.device
+
+    def index_row(self) -> dict[str, Any]:
+        """The run's row in the index: its columns, all derived from this record."""
+        names = ("id", "created", "preset", "algo", "error_rate", "seed", "status", "steps", "best_mean")
+        return {name: getattr(self, name) for name in (*names, "wall_time", "sweep", "pid", "hostname")}
+
+    # run.json ------------------------------------------------------------------------------------
+    def to_json(self) -> dict[str, Any]:
+        """The run.json content."""
+        data = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "path"}
+        data["config"] = self.config.to_dict()
+        return data
+
+    @classmethod
+    def from_json(cls, data: Any, path: Path) -> RunRecord:
+        """Check and load a run.json content (either version); a malformed one raises ``RegistryError``."""
+        where = path / "run.json"
+        if not isinstance(data, dict) or not {"id", "config", "created"} <= data.keys():
+            raise RegistryError(f"corrupt run record {where}: missing fields")
+        version = data.get("record_version", 1)
+        if version not in (1, RECORD_VERSION):
+            raise RegistryError(f"run record {where} has layout version {version!r}: this vmap reads 1 and 2")
+        if data.get("status") not in STATUSES:
+            raise RegistryError(f"corrupt run record {where}: bad status {data.get('status')!r}")
+        values = {k: v for k, v in data.items() if k in {f.name for f in fields(cls)} - {"path"}}
+        if version == 1:
+            values["pid_start"], values["record_version"] = None, RECORD_VERSION
+        try:
+            values["config"] = Config.from_dict(data["config"])
+        except ConfigError as exc:
+            raise RegistryError(f"corrupt run record {where}: its config is not valid ({exc})") from None
+        record = cls(**values, path=path)
+        record._check(where)
+        return record
+
+    def _check(self, where: Path) -> None:
+        """Field types that a hand-edited run.json could get wrong, which later code would trust."""
+        problems = [
+            ("steps", isinstance(self.steps, int) and not isinstance(self.steps, bool) and self.steps >= 0),
+            ("best_mean", self.best_mean is None or isinstance(self.best_mean, int | float)),
+            ("wall_time", self.wall_time is None or isinstance(self.wall_time, int | float)),
+            ("checkpoints", isinstance(self.checkpoints, list) and all(_is_entry(c) for c in self.checkpoints)),
+            ("sweep", self.sweep is None or isinstance(self.sweep, str)),
+            ("pid", self.pid is None or (isinstance(self.pid, int) and not isinstance(self.pid, bool))),
+        ]
+        for name, ok in problems:
+            if not ok:
+                raise RegistryError(f"corrupt run record {where}: bad {name} {getattr(self, name)!r}")
+
+
+def _is_entry(entry: Any) -> bool:
+    """A checkpoint entry: path, step, SHA-256 and size, each of its type."""
+    return (
+        isinstance(entry, dict)
+        and isinstance(entry.get("path"), str)
+        and isinstance(entry.get("step"), int)
+        and isinstance(entry.get("sha256"), str)
+        and isinstance(entry.get("size"), int)
+    )
+
+
+@dataclass(frozen=True)
+class RunRow:
+    """A run as the index lists it: the columns of ``runs/index.sqlite`` and the folder."""
+
+    id: str
+    created: str
+    preset: str
+    algo: str
+    error_rate: float
+    seed: int
+    status: str
+    steps: int
+    best_mean: float | None
+    wall_time: float | None
+    sweep: str | None
+    pid: int | None
+    hostname: str | None
+    path: Path
+
+    def to_json(self) -> dict[str, Any]:
+        data = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("pid", "hostname")}
+        data["path"] = str(self.path)
+        return data

@@ -1,0 +1,224 @@
+"""A training job in a run folder: train to each checkpoint, save it, evaluate it, log it.
+
+The trainer (sync or async) only trains; this module adds the paper's protocol around it:
+``checkpoints`` evenly spread over the budget, each saved atomically, registered with its
+SHA-256 and evaluated over ``eval_steps``; metrics, evaluations and some evaluation
+episodes' frames go to the MCAP log, the scripted ceiling first. SIGINT and SIGTERM set a
+flag that the trainer asks between updates: a checkpoint of that moment is written, the log
+closed, the run marked ``interrupted``, and ``vmap train --resume RUN`` continues from there
+(in sync mode exactly as if nothing had happened).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from agents.checkpoint import check_compatible, load_checkpoint, save_checkpoint
+from agents.evaluate import EvalResult, evaluate, model_policy, scripted_policy
+from agents.trainer import Trainer, make_trainer
+from vmap_cli.config import Config
+from vmap_cli.log import RunLog
+from vmap_cli.logformat import segment_paths
+from vmap_cli.logread import read_log
+from vmap_cli.record import RunRecord
+from vmap_cli.registry import Registry
+
+TRAIN_LOG_EVERY = 20
+"""Updates averaged into one ``/train`` record (keeps a 4 M-step log small)."""
+ProgressHook = Callable[[int, dict[str, Any]], None]
+EvaluationHook = Callable[[int, EvalResult], None]
+
+
+def set_threads() -> int:
+    """Torch threads: $VMAP_THREADS, else the cores this process may run on."""
+    threads = int(os.environ.get("VMAP_THREADS", "0")) or len(os.sched_getaffinity(0))
+    torch.set_num_threads(threads)
+    return threads
+
+
+def checkpoint_steps(total: int, count: int) -> list[int]:
+    """The steps of ``count`` checkpoints evenly spread over ``total`` steps (the last at ``total``)."""
+    return sorted({max(1, round(total * k / count)) for k in range(1, count + 1)})
+
+
+@contextmanager
+def stop_on_signals() -> Iterator[Callable[[], bool]]:
+    """Turn SIGINT and SIGTERM into a flag the training loop asks between updates."""
+    asked: list[int] = []
+
+    def handler(signum: int, frame: Any) -> None:
+        asked.append(signum)
+
+    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield lambda: bool(asked)
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+
+
+class TrainRecorder:
+    """Averages update metrics into ``/train`` records (with the run time so far) and feeds the progress display."""
+
+    def __init__(self, log: RunLog, progress: ProgressHook | None, wall_time: Callable[[], float]) -> None:
+        self.log, self.progress, self.wall_time = log, progress, wall_time
+        self.buffer: list[dict[str, float]] = []
+        self.last_time, self.last_step = time.perf_counter(), None
+
+    def __call__(self, step: int, metrics: dict[str, Any]) -> None:
+        self.buffer.append(metrics)
+        if len(self.buffer) >= TRAIN_LOG_EVERY:
+            self.flush(step)
+        if self.progress is not None:
+            self.progress(step, metrics)
+
+    def flush(self, step: int) -> None:
+        if not self.buffer:
+            return
+        keys = sorted({k for m in self.buffer for k in m} - {"train/worker"})
+        values = {k: float(np.mean([m[k] for m in self.buffer if k in m])) for k in keys}
+        now = time.perf_counter()
+        if self.last_step is not None:
+            values["train/sps"] = (step - self.last_step) / max(now - self.last_time, 1e-9)
+        self.last_time, self.last_step = now, step
+        self.log.metrics("/train", step, values, wall_time=self.wall_time())
+        self.buffer = []
+
+
+def evaluate_checkpoint(trainer: Trainer, config: Config, record: bool) -> EvalResult:
+    """A checkpoint's evaluation: the run's protocol (steps, greedy or not) on fixed games (seed 0)."""
+    model = trainer.model
+    model.eval()
+    try:
+        return evaluate(
+            config.game,
+            lambda env: model_policy(model, trainer.device, config.run.eval_greedy, 0),
+            steps=config.run.eval_steps,
+            seed=0,
+            record=record,
+        )
+    finally:
+        model.train()
+
+
+def log_evaluation(log: RunLog, step: int, result: EvalResult, wall_time: float) -> None:
+    """Frames first, the summary last: ``/eval`` flushes the log, so both survive a kill."""
+    for t, (frame, obs) in enumerate(zip(result.frames, result.observations, strict=True)):
+        log.image("/eval/frame", step, frame, frame_id="colour")
+        log.image("/eval/observation", step, np.asarray(obs).reshape(-1, obs.shape[-1]), frame_id="observation")
+        if t < len(result.actions):
+            log.episode_step(step, 0, t, result.actions[t], result.statuses[t], reward=result.rewards[t])
+    log.evaluation(step, result.mean, result.stderr, result.episode_rewards, result.agent_means, wall_time=wall_time)
+
+
+def log_ceiling(log: RunLog, config: Config) -> None:
+    """The scripted policy's evaluation, logged at the start so that plots need nothing else."""
+    ceiling = evaluate(config.game, scripted_policy, steps=config.run.eval_steps, seed=0)
+    log.metrics("/ceiling", 0, {"mean": ceiling.mean, "stderr": ceiling.stderr, "policy": "scripted"})
+
+
+def restore(registry: Registry, record: RunRecord, trainer: Trainer, config: Config) -> None:
+    """Load the run's latest checkpoint (its SHA-256 checked) into ``trainer``; nothing if it has none."""
+    found = registry.checkpoint(record.id)
+    if found is None:
+        return
+    path, _ = found
+    state = load_checkpoint(path, map_location="cpu")
+    check_compatible(state, config.game.to_dict(), path)  # e.g. a checkpoint copied from another run
+    trainer.load_state_dict(state)
+
+
+def logged_so_far(record: RunRecord, step: int) -> tuple[set[int], bool]:
+    """Checkpoint steps up to ``step`` whose evaluation the log holds, and whether it holds the ceiling.
+
+    A run stopped between saving a checkpoint and logging its evaluation evaluates it when resumed.
+    """
+    logged = read_log(record.path).metrics if segment_paths(record.path) else {}
+    evaluated = {int(m["step"]) for m in logged.get("/eval", []) if int(m["step"]) <= step}
+    return evaluated, bool(logged.get("/ceiling"))
+
+
+def open_log(record: RunRecord, resume_step: int | None) -> RunLog:
+    """The run's log: a new one, or the next segment of a resumed run's log."""
+    return RunLog.open(record.path) if resume_step is None else RunLog.append(record.path, resume_step=resume_step)
+
+
+def _save(registry: Registry, record: RunRecord, trainer: Trainer) -> Path:
+    path = record.path / "checkpoints" / f"step-{trainer.step:09d}.pt"
+    save_checkpoint(path, trainer.state_dict())
+    registry.add_checkpoint(record.id, path, trainer.step)
+    return path
+
+
+def run_training(
+    registry: Registry,
+    record: RunRecord,
+    config: Config,
+    resume: bool,
+    progress: ProgressHook | None = None,
+    on_evaluation: EvaluationHook | None = None,
+) -> RunRecord:
+    """Train the run to its budget; returns its final record (status finished or interrupted)."""
+    set_threads()
+    started = time.time()
+
+    def wall_time() -> float:
+        return (record.wall_time or 0.0) + time.time() - started
+
+    trainer: Trainer | None = None
+    with stop_on_signals() as stop_asked:  # from the start: Ctrl-C during set-up is an interruption too
+        try:
+            trainer = make_trainer(config.game, config.learner)
+            evaluated, has_ceiling = set(), False
+            if resume:
+                restore(registry, record, trainer, config)
+                evaluated, has_ceiling = logged_so_far(record, trainer.step)
+            best = record.best_mean
+            with open_log(record, trainer.step if resume else None) as log:
+                if not has_ceiling:
+                    log_ceiling(log, config)
+                recorder = TrainRecorder(log, progress, wall_time)
+                targets = checkpoint_steps(config.learner.total_steps, config.learner.checkpoints)
+                finished = False
+                # A stop asked during the set-up or the ceiling's evaluation: no training at all.
+                # Asked later, the trainer stops at the next update boundary (one update at least).
+                for index, target in enumerate([] if stop_asked() else targets):
+                    if target < trainer.step or target in evaluated:
+                        continue
+                    if target > trainer.step:  # == : resumed at a checkpoint never evaluated
+                        trainer.train(target, recorder, should_stop=stop_asked)
+                        recorder.flush(trainer.step)
+                        if trainer.step < target:  # stopped between two checkpoints
+                            break
+                        _save(registry, record, trainer)
+                        if stop_asked():  # stopped by the update that reached it: evaluated when resumed
+                            break
+                    record_frames = index % config.run.frames_every == 0 or index == len(targets) - 1
+                    result = evaluate_checkpoint(trainer, config, record_frames)
+                    log_evaluation(log, trainer.step, result, wall_time())
+                    best = result.mean if best is None else max(best, result.mean)
+                    registry.update(record.id, steps=trainer.step, best_mean=best)
+                    if on_evaluation is not None:
+                        on_evaluation(trainer.step, result)
+                else:
+                    finished = trainer.step >= targets[-1]
+                if not finished and trainer.step > registry.get(record.id).steps:  # stopped: keep this moment
+                    _save(registry, record, trainer)
+            status = "finished" if finished else "interrupted"  # after the log is closed, footer and all
+            return registry.update(record.id, status=status, steps=trainer.step, wall_time=wall_time())
+        except BaseException:
+            steps = trainer.step if trainer is not None else record.steps
+            registry.update(record.id, status="failed", steps=steps, wall_time=wall_time())
+            raise
+        finally:
+            if trainer is not None:
+                trainer.close()
