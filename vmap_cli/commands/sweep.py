@@ -17,7 +17,7 @@ from vmap_cli.options import (
     take_config_values,
     take_values,
 )
-from vmap_cli.sweep import GRID_AXES, Job, LocalBackend, SweepConfig, expand
+from vmap_cli.sweep import GRID_AXES, Backend, Job, LocalBackend, SweepConfig, expand
 
 
 @click.command("sweep")
@@ -53,7 +53,8 @@ def sweep(runs_dir: str, as_json: bool, **kwargs: Any) -> None:
     # SIGTERM (a scheduler stopping the sweep) is handled like Ctrl-C: the runs checkpoint.
     signal.signal(signal.SIGTERM, signal.default_int_handler)
     try:
-        codes = LocalBackend(cfg.workers, runs_dir, sweep_id).run(jobs, on_done)
+        backend: Backend = LocalBackend(cfg.workers, runs_dir, sweep_id)
+        codes = backend.run(jobs, on_done)
     except KeyboardInterrupt:
         click.echo(
             f"sweep {sweep_id} interrupted: runs not started were dropped; continue an interrupted run "
