@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import sqlite3
 from pathlib import Path
 
 import pytest
@@ -237,3 +238,10 @@ def test_a_lost_or_damaged_index_is_rebuilt_from_the_run_folders(cli_trained_cop
     assert list(cli_trained_copy.runs_dir.glob("index.sqlite.corrupt-*"))  # kept aside, not deleted
     again = run_cli("runs", "list", "--json", *runs)
     assert again.exit_code == 0 and again.stderr == ""  # rebuilt once, then sound
+
+    with sqlite3.connect(index) as conn:  # as vmap 0.1 left it: layout 0, a sweeps table
+        conn.execute("PRAGMA user_version=0")
+        conn.execute("CREATE TABLE sweeps (id TEXT PRIMARY KEY)")
+    listed = run_cli("runs", "list", "--json", *runs)
+    assert listed.exit_code == 0 and "had layout 0" in listed.stderr
+    assert [r["id"] for r in json.loads(listed.stdout)] == [cli_trained_copy.run_id]

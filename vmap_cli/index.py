@@ -71,10 +71,10 @@ class RunIndex:
             conn.execute("PRAGMA journal_mode=WAL")
             version = conn.execute("PRAGMA user_version").fetchone()[0]
             conn.execute("PRAGMA quick_check").fetchone()
-            if version != LAYOUT_VERSION:
+            tables = conn.execute("SELECT 1 FROM sqlite_master WHERE type='table'").fetchone() is not None
+            if version != LAYOUT_VERSION and tables:  # vmap 0.1 wrote layout 0 (and a sweeps table)
                 conn.executescript("DROP TABLE IF EXISTS runs; DROP TABLE IF EXISTS sweeps;")
-                if version != 0:
-                    self.needs_rebuild = f"the index had layout {version}, this vmap writes {LAYOUT_VERSION}"
+                self.needs_rebuild = f"the index had layout {version}, this vmap writes {LAYOUT_VERSION}"
             conn.executescript(SCHEMA)
             conn.execute(f"PRAGMA user_version={LAYOUT_VERSION}")
 
