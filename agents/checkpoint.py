@@ -4,14 +4,18 @@ A checkpoint is a trainer's ``state_dict()`` (:func:`agents.trainer.trainer_stat
 model, the optimiser state, the step and update counts, the random states (``rng``: torch's,
 and in sync mode the action generator's, beside ``env``, the games with their generators
 and frame stacks) and ``config``, the game and learner configs that built it. It is
-written to a temporary file and renamed, so a crash never leaves half a checkpoint, and
-read with ``torch.load(weights_only=True)``, which unpickles no code. numpy arrays are
+serialised, sealed with the SHA-256 of those bytes (a flipped bit anywhere is caught on
+every load, whoever names the file), written to a temporary file and renamed, so a crash
+never leaves half a checkpoint, and read with ``torch.load(weights_only=True)``, which
+unpickles no code. numpy arrays are
 stored as tensors (the safe loader refuses numpy objects) behind a ``{"__numpy__": tensor}``
 marker and turned back on load.
 """
 
 from __future__ import annotations
 
+import hashlib
+import io
 import os
 import tempfile
 from collections.abc import Callable
@@ -21,7 +25,8 @@ from typing import Any, BinaryIO
 import numpy as np
 import torch
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+"""2: the payload sealed with its SHA-256; 1 (vmap 0.1): the payload alone."""
 REQUIRED_KEYS = ("model", "optimizer", "step", "updates", "config")
 """What every checkpoint holds; a sync runner's also holds ``env`` and ``rng.actions``."""
 
@@ -73,21 +78,47 @@ def atomic_write(path: str | Path, write: Callable[[BinaryIO], None]) -> Path:
 
 
 def save_checkpoint(path: str | Path, payload: dict[str, Any]) -> Path:
-    """Write ``payload`` to ``path`` atomically."""
-    return atomic_write(path, lambda f: torch.save({"format": FORMAT_VERSION, **_to_safe(payload)}, f))
+    """Write ``payload`` to ``path`` atomically, sealed with the SHA-256 of its bytes."""
+    buffer = io.BytesIO()
+    torch.save({"format": FORMAT_VERSION, **_to_safe(payload)}, buffer)
+    content = buffer.getvalue()
+    sealed = {
+        "format": FORMAT_VERSION,
+        "sha256": hashlib.sha256(content).hexdigest(),
+        "content": torch.frombuffer(bytearray(content), dtype=torch.uint8),
+    }
+    return atomic_write(path, lambda f: torch.save(sealed, f))
+
+
+def _safe_load(source: Any, path: Path, map_location: str | torch.device) -> Any:
+    """``torch.load(weights_only=True)``; whatever it raises for a damaged or foreign file is a CheckpointError."""
+    try:
+        return torch.load(source, map_location=map_location, weights_only=True)
+    except Exception as exc:  # torch raises many kinds for a damaged zip or pickle
+        text = str(exc).strip()
+        if "weights_only" in text:  # torch's advice is to load it unsafely: vmap never does, nor should you
+            reason = "it holds pickled code or objects, which vmap never loads (do not load it with weights_only=False)"
+        else:
+            reason = text.splitlines()[0][:200] if text else type(exc).__name__
+        raise CheckpointError(f"corrupt checkpoint {path}: {reason}") from None
 
 
 def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:
-    """Read a checkpoint with the safe loader; a missing or corrupt file is a CheckpointError."""
+    """Read a checkpoint with the safe loader, its SHA-256 checked; a missing or corrupt file is a CheckpointError.
+
+    Format 1 (vmap 0.1) carried no seal of its own: it loads, checked only where the registry
+    holds its SHA-256 (``RUN`` or ``RUN:STEP``).
+    """
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"missing checkpoint {path}: no such file")
-    try:
-        raw = torch.load(path, map_location=map_location, weights_only=True)
-    except Exception as exc:  # torch raises many kinds for a damaged zip or pickle
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise CheckpointError(f"corrupt checkpoint {path}: {first[:200]}") from None
-    if not isinstance(raw, dict) or raw.get("format") != FORMAT_VERSION:
+    raw = _safe_load(path, path, map_location)
+    if isinstance(raw, dict) and raw.get("format") == FORMAT_VERSION and set(raw) == {"format", "sha256", "content"}:
+        content = raw["content"].numpy().tobytes() if isinstance(raw["content"], torch.Tensor) else b""
+        if hashlib.sha256(content).hexdigest() != raw["sha256"]:
+            raise CheckpointError(f"corrupt checkpoint {path}: its content does not match its SHA-256 (damaged)")
+        raw = _safe_load(io.BytesIO(content), path, map_location)
+    if not isinstance(raw, dict) or raw.get("format") not in (1, FORMAT_VERSION):
         raise CheckpointError(f"corrupt checkpoint {path}: not a vmap checkpoint (format {FORMAT_VERSION})")
     missing = [key for key in REQUIRED_KEYS if key not in raw]
     if missing:

@@ -10,7 +10,7 @@ import pytest
 import torch
 from helpers import assert_same_tree
 
-from agents.checkpoint import CheckpointError, check_compatible, load_checkpoint, save_checkpoint
+from agents.checkpoint import FORMAT_VERSION, CheckpointError, check_compatible, load_checkpoint, save_checkpoint
 from agents.config import LearnerConfig
 from agents.network import make_model
 from agents.sync import SyncTrainer
@@ -70,7 +70,7 @@ def test_resumed_training_equals_uninterrupted_training(tmp_path):
 
 def test_a_checkpoint_round_trips_every_state(saved):
     state = load_checkpoint(saved)
-    assert state["format"] == 1 and state["step"] == 40 and state["updates"] == 4
+    assert state["format"] == FORMAT_VERSION == 2 and state["step"] == 40 and state["updates"] == 4
     assert state["config"]["game"] == GRID.to_dict()
     env = state["env"]
     assert isinstance(env["game"]["engine"]["pos"], np.ndarray)  # numpy comes back as numpy
@@ -264,3 +264,25 @@ def test_a_checkpoint_error_is_a_value_error():
 
 def test_no_temporary_files_after_saving(saved):
     assert not [p for p in os.listdir(saved.parent) if p.endswith(".tmp")]
+
+
+@pytest.mark.parametrize("damage", ["16 bytes", "one bit"])
+def test_a_checkpoint_carries_its_own_integrity_check(saved, tmp_path, damage):
+    """The weights changed in place load fine with torch; the seal catches it, whatever names the file."""
+    data = bytearray(saved.read_bytes())
+    middle = len(data) // 2
+    if damage == "16 bytes":
+        data[middle : middle + 16] = bytes(b ^ 0xFF for b in data[middle : middle + 16])
+    else:
+        data[middle] ^= 0x01
+    damaged = tmp_path / "damaged.pt"
+    damaged.write_bytes(bytes(data))
+    expect_refusal(damaged, "corrupt checkpoint")
+
+
+def test_the_pickle_refusal_does_not_advise_loading_it_unsafely(tmp_path):
+    path = tmp_path / "evil.pt"
+    torch.save({"format": 2, "model": Payload()}, path)
+    message = expect_refusal(path, "corrupt checkpoint", "never loads")
+    assert "do not load it with weights_only=False" in message
+    assert "likely succeed" not in message  # torch's own hint is not passed on
