@@ -20,7 +20,7 @@ class LearnerConfig:
     """How VMA3C / A3C learns. A3C and VMA3C differ only in the game's ``comm_map``."""
 
     lr: float = 1e-3
-    """RMSProp learning rate at the start of training."""
+    """RMSProp learning rate at the start of training, in (0, 1]."""
     lr_anneal: bool = True
     """Anneal the learning rate linearly to 0 over the training budget (the paper)."""
     gamma: float = 0.99
@@ -71,9 +71,13 @@ class LearnerConfig:
 
 def _validate(c: LearnerConfig) -> None:
     check_types(c)
-    for name in ("lr", "rms_decay", "rms_eps", "max_grad_norm"):
+    for name in ("rms_eps", "max_grad_norm"):
         check_number(name, getattr(c, name), low=0, low_open=True)
+    check_number("lr", c.lr, low=0, high=1, low_open=True)  # RMSProp moves a weight by about lr a step
     check_number("gamma", c.gamma, low=0, high=1, low_open=True)
+    check_number("rms_decay", c.rms_decay, low=0, high=1)
+    if c.rms_decay == 1:
+        fail("rms_decay", c.rms_decay, "must be below 1 (1 never updates the mean square)")
     for name in ("entropy_beta", "value_alpha"):
         check_number(name, getattr(c, name), low=0)
     if c.reward_clip is not None:
@@ -81,6 +85,9 @@ def _validate(c: LearnerConfig) -> None:
     for name in ("t_max", "num_envs", "checkpoints", "workers", "total_steps"):
         if getattr(c, name) < 1:
             fail(name, getattr(c, name), "must be an integer >= 1")
+    updates = c.total_steps // c.steps_per_update
+    if c.checkpoints > max(1, updates):
+        fail("checkpoints", c.checkpoints, f"at most {max(1, updates)}: one per update ({c.steps_per_update} steps)")
     if c.mode == "async" and c.num_envs < c.workers:
         fail("num_envs", c.num_envs, f"must be >= workers ({c.workers}) in async mode")
     if not 0 <= c.seed < SEED_LIMIT:

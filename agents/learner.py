@@ -23,6 +23,10 @@ from envs.observe import observation_shape
 from envs.vector import MilkFactoryVectorEnv
 
 
+class TrainingDiverged(RuntimeError):
+    """The network's outputs or gradients stopped being finite numbers (a learning rate far too high)."""
+
+
 def make_optimizer(params: Any, cfg: LearnerConfig) -> torch.optim.RMSprop:
     return torch.optim.RMSprop(params, lr=cfg.lr, alpha=cfg.rms_decay, eps=cfg.rms_eps)
 
@@ -56,6 +60,8 @@ def apply_gradients(
     model.zero_grad(set_to_none=True)
     loss.backward()
     norm = torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.max_grad_norm)
+    if not torch.isfinite(norm):
+        raise TrainingDiverged(f"training diverged: the gradient norm is {float(norm)} (lower --lr?)")
     if shared is not None:
         for target, own in zip(shared.parameters(), model.parameters(), strict=True):
             target.grad = own.grad
@@ -106,6 +112,8 @@ class ActorLearner:
             obs = self._obs_tensor()
             ro.obs[t].copy_(obs)
             logits, _ = model(obs)
+            if not torch.isfinite(logits).all():
+                raise TrainingDiverged("training diverged: the actor heads are no longer finite (lower --lr?)")
             actions = sample_actions(logits, self.generator)
             ro.actions[t].copy_(actions)
             self.obs, reward, terminated, truncated, info = self.env.step(actions.numpy())

@@ -176,13 +176,20 @@ def test_runs_and_plot_errors(cli_trained_copy: Trained, tmp_path: Path) -> None
 
 
 def test_plot_of_a_run_without_a_log(cli_trained_copy: Trained, tmp_path: Path) -> None:
+    """Evaluations are results: run.json keeps them, so a lost or garbled log costs a warning, not the figure."""
     for log in cli_trained_copy.run_dir.glob("log*.mcap"):
         log.unlink()
     result = run_cli("plot", cli_trained_copy.run_id, "--out", tmp_path / "f", "--runs-dir", cli_trained_copy.runs_dir)
-    assert_user_error(result, "no log")
+    assert result.exit_code == 0 and "Warning:" in result.stderr and "no log file" in result.stderr
+    assert (tmp_path / "f" / "mean.png").is_file()
     (cli_trained_copy.run_dir / "log.mcap").write_bytes(b"not an mcap file at all")
-    result = run_cli("plot", cli_trained_copy.run_id, "--out", tmp_path / "f", "--runs-dir", cli_trained_copy.runs_dir)
-    assert_user_error(result, "corrupt log", "not an MCAP file")
+    result = run_cli("plot", cli_trained_copy.run_id, "--out", tmp_path / "g", "--runs-dir", cli_trained_copy.runs_dir)
+    assert result.exit_code == 0 and "corrupt log" in result.stderr and "not an MCAP file" in result.stderr
+    record = json.loads((cli_trained_copy.run_dir / "run.json").read_text())
+    record["evaluations"] = []  # as vmap 0.1 kept them: in the log alone, which is garbled here
+    (cli_trained_copy.run_dir / "run.json").write_text(json.dumps(record))
+    result = run_cli("plot", cli_trained_copy.run_id, "--out", tmp_path / "h", "--runs-dir", cli_trained_copy.runs_dir)
+    assert_user_error(result, "nothing to plot")
 
 
 def test_an_internal_error_keeps_its_traceback(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -1,5 +1,5 @@
 """``python -m vmap_cli`` is the ``vmap`` command."""
 
-from vmap_cli.main import cli
+from vmap_cli.entry import main
 
-cli(prog_name="vmap")
+main()

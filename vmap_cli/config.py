@@ -17,6 +17,7 @@ from __future__ import annotations
 import ast
 import dataclasses
 import inspect
+import os
 import tomllib
 from dataclasses import dataclass
 from functools import cache
@@ -60,6 +61,19 @@ SECTIONS: dict[str, type] = {"run": RunConfig, "game": GameConfig, "learner": Le
 VIDEO_SUFFIXES = (".mp4", ".avi")
 
 
+def check_writable_file(flag: str, path: Path, suffixes: tuple[str, ...]) -> None:
+    """A file to be written later: its suffix, and a folder for it that is (or can be made) writable, now."""
+    if path.suffix.lower() not in suffixes:
+        fail(flag, str(path), f"the file must end in {' or '.join(suffixes)}")
+    if path.is_dir():
+        fail(flag, str(path), "it is a folder")
+    folder = next((p for p in (path.parent, *path.parent.parents) if p.exists()), Path("."))
+    if not folder.is_dir():
+        fail(flag, str(path), f"{folder} is a file, not a folder")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        fail(flag, str(path), f"this user may not write in {folder}")
+
+
 @dataclass(frozen=True)
 class EvalConfig:
     """What ``vmap eval`` plays: a checkpoint's network or a reference policy, and how."""
@@ -91,8 +105,8 @@ class EvalConfig:
             check_error_rate("--error-rate", self.error_rate)
         if not 0 <= self.seed < SEED_LIMIT:
             fail("--seed", self.seed, f"must be in 0..{SEED_LIMIT - 1}")
-        if self.video is not None and Path(self.video).suffix.lower() not in VIDEO_SUFFIXES:
-            fail("--video", self.video, f"the file must end in {' or '.join(VIDEO_SUFFIXES)}")
+        if self.video is not None:
+            check_writable_file("--video", Path(self.video), VIDEO_SUFFIXES)
         if self.policy == "model" and self.checkpoint is None:
             raise ConfigError("missing --checkpoint: give RUN, RUN:STEP or a file (or --policy scripted / random)")
         if self.policy != "model" and self.checkpoint is not None:

@@ -3,16 +3,19 @@
 The group is thin: each command lives in its own module of ``vmap_cli.commands``. The errors
 a user can cause (a bad setting, an unknown run, a missing or corrupt checkpoint or log) are
 vmap's own exception types, shown as one line on stderr with exit status 2 and no traceback;
-any other exception is a bug and keeps its traceback.
+what the machine refuses (a full disk, a folder one may not write) is one line and exit status
+1; any other exception is a bug and keeps its traceback.
 """
 
 from __future__ import annotations
 
+import sqlite3
 from typing import Any
 
 import click
 
 from agents.checkpoint import CheckpointError
+from agents.learner import TrainingDiverged
 from envs.validation import ConfigError
 from vmap_cli.commands.evaluate import evaluate_command
 from vmap_cli.commands.plot import plot
@@ -22,11 +25,13 @@ from vmap_cli.commands.train import train
 from vmap_cli.logformat import LogError
 from vmap_cli.record import RegistryError
 
-USER_ERRORS = (ConfigError, CheckpointError, RegistryError, LogError)
+USER_ERRORS = (ConfigError, CheckpointError, RegistryError, LogError, TrainingDiverged)
+ENVIRONMENT_ERRORS = (OSError, sqlite3.OperationalError)
+"""A full disk, a read-only folder, a locked database: not the user's input, and not a bug to trace."""
 
 
 class VmapGroup(click.Group):
-    """Turns the errors a user can cause into one line and exit status 2."""
+    """Turns the errors a user can cause into one line and exit status 2 (the machine's: exit status 1)."""
 
     def invoke(self, ctx: click.Context) -> Any:
         try:
@@ -34,6 +39,11 @@ class VmapGroup(click.Group):
         except USER_ERRORS as exc:
             click.echo(f"Error: {exc}", err=True)
             ctx.exit(2)
+        except ENVIRONMENT_ERRORS as exc:
+            where = f" ({exc.filename})" if isinstance(exc, OSError) and exc.filename else ""
+            reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+            click.echo(f"Error: {reason}{where}", err=True)
+            ctx.exit(1)
 
 
 @click.group(cls=VmapGroup, context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 110})

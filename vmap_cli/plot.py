@@ -20,7 +20,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from vmap_cli.logread import read_log  # noqa: E402
+from vmap_cli.evaluations import RunEvaluations  # noqa: E402
 
 COLOURS = {"a3c": "tab:red", "vma3c": "tab:blue"}
 
@@ -40,11 +40,10 @@ class RunCurve:
     ceiling: float | None
 
 
-def read_curve(run_dir: Path, label: str, preset: str, algo: str, error_rate: float) -> RunCurve:
-    data = read_log(run_dir)
+def curve_of(label: str, preset: str, algo: str, error_rate: float, found: RunEvaluations) -> RunCurve:
+    """A run's curve from its evaluations (see :func:`vmap_cli.evaluations.run_evaluations`)."""
     # an evaluation whose mean is null (non-finite when logged) has nothing to draw
-    evals = sorted((m for m in data.metrics.get("/eval", []) if m.get("mean") is not None), key=lambda m: m["step"])
-    ceiling = data.metrics.get("/ceiling", [])
+    evals = [e for e in found.evaluations if e.get("mean") is not None]
     return RunCurve(
         label,
         preset,
@@ -54,7 +53,7 @@ def read_curve(run_dir: Path, label: str, preset: str, algo: str, error_rate: fl
         [float(m["mean"]) for m in evals],
         [float(m["stderr"]) if m["stderr"] is not None else 0.0 for m in evals],
         [list(m["episode_rewards"]) for m in evals],
-        float(ceiling[0]["mean"]) if ceiling else None,
+        found.ceiling,
     )
 
 

@@ -27,6 +27,14 @@ class RegistryError(Exception):
     """A registry problem a user can act on: unknown run, corrupt record or checkpoint, bad argument."""
 
 
+class UnknownRun(RegistryError):
+    """No run of that id in the registry."""
+
+
+class CorruptRecord(RegistryError):
+    """A run.json that cannot be read or does not hold a valid record."""
+
+
 @dataclass
 class RunRecord:
     """A run, as stored in its ``run.json`` (all fields but ``path``)."""
@@ -54,6 +62,12 @@ class RunRecord:
     versions: dict[str, str | None] = field(default_factory=dict)
     checkpoints: list[dict[str, Any]] = field(default_factory=list)
     """One entry per checkpoint: ``path`` (relative to the run folder), ``step``, ``sha256``, ``size``."""
+    evaluations: list[dict[str, Any]] = field(default_factory=list)
+    """One per evaluated checkpoint: ``step``, ``mean``, ``stderr``, ``agent_means``, ``episode_rewards``.
+
+    The log holds them too; here one damaged log cannot lose a result."""
+    ceiling: dict[str, Any] | None = None
+    """The scripted policy's evaluation (``mean``, ``stderr``), logged on ``/ceiling`` too."""
     record_version: int = RECORD_VERSION
     path: Path = field(default=Path(), compare=False)
     """The run folder (not stored)."""
@@ -96,19 +110,19 @@ class RunRecord:
         """Check and load a run.json content (either version); a malformed one raises ``RegistryError``."""
         where = path / "run.json"
         if not isinstance(data, dict) or not {"id", "config", "created"} <= data.keys():
-            raise RegistryError(f"corrupt run record {where}: missing fields")
+            raise CorruptRecord(f"corrupt run record {where}: missing fields")
         version = data.get("record_version", 1)
         if version not in (1, RECORD_VERSION):
             raise RegistryError(f"run record {where} has layout version {version!r}: this vmap reads 1 and 2")
         if data.get("status") not in STATUSES:
-            raise RegistryError(f"corrupt run record {where}: bad status {data.get('status')!r}")
+            raise CorruptRecord(f"corrupt run record {where}: bad status {data.get('status')!r}")
         values = {k: v for k, v in data.items() if k in {f.name for f in fields(cls)} - {"path"}}
         if version == 1:
             values["pid_start"], values["record_version"] = None, RECORD_VERSION
         try:
             values["config"] = Config.from_dict(data["config"])
         except ConfigError as exc:
-            raise RegistryError(f"corrupt run record {where}: its config is not valid ({exc})") from None
+            raise CorruptRecord(f"corrupt run record {where}: its config is not valid ({exc})") from None
         record = cls(**values, path=path)
         record._check(where)
         return record
@@ -121,11 +135,26 @@ class RunRecord:
             ("wall_time", self.wall_time is None or isinstance(self.wall_time, int | float)),
             ("checkpoints", isinstance(self.checkpoints, list) and all(_is_entry(c) for c in self.checkpoints)),
             ("sweep", self.sweep is None or isinstance(self.sweep, str)),
+            ("evaluations", isinstance(self.evaluations, list) and all(_is_evaluation(e) for e in self.evaluations)),
+            ("ceiling", self.ceiling is None or (isinstance(self.ceiling, dict) and _number(self.ceiling.get("mean")))),
             ("pid", self.pid is None or (isinstance(self.pid, int) and not isinstance(self.pid, bool))),
         ]
         for name, ok in problems:
             if not ok:
-                raise RegistryError(f"corrupt run record {where}: bad {name} {getattr(self, name)!r}")
+                raise CorruptRecord(f"corrupt run record {where}: bad {name} {getattr(self, name)!r}")
+
+
+def _number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def _is_evaluation(entry: Any) -> bool:
+    """An evaluation: its step, and mean and stderr (null where they were not finite)."""
+    return (
+        isinstance(entry, dict)
+        and isinstance(entry.get("step"), int)
+        and all(entry.get(k) is None or _number(entry.get(k)) for k in ("mean", "stderr"))
+    )
 
 
 def _is_entry(entry: Any) -> bool:

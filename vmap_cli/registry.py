@@ -34,6 +34,7 @@ import re
 import secrets
 import shutil
 import tempfile
+import time
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -42,9 +43,12 @@ from agents.checkpoint import atomic_write
 from vmap_cli import provenance
 from vmap_cli.config import Config
 from vmap_cli.index import RunIndex
-from vmap_cli.record import STATUSES, RegistryError, RunRecord, RunRow
+from vmap_cli.logrecover import recover_log
+from vmap_cli.record import STATUSES, CorruptRecord, RegistryError, RunRecord, RunRow, UnknownRun
 
 RUN_ID_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
+ABANDONED_AFTER_S = 600
+"""A ``.new-*`` folder with no record yet, this old, belongs to a creator that died."""
 
 
 def _now() -> datetime:
@@ -77,9 +81,21 @@ def sha256_file(path: Path) -> str:
 class Registry:
     """Run folders, sweep files and their index under ``root``; safe to use from several processes at once."""
 
-    def __init__(self, root: str | Path = "runs") -> None:
+    def __init__(self, root: str | Path = "runs", create: bool = True) -> None:
+        """Open the registry at ``root``, creating it if ``create`` (else a missing one is an error)."""
+        if str(root) == "":
+            raise RegistryError("invalid --runs-dir '': give a folder, e.g. runs")
         self.root = Path(root).absolute()  # run paths stay valid if the cwd changes
-        self.root.mkdir(parents=True, exist_ok=True)
+        if self.root.exists() and not self.root.is_dir():
+            raise RegistryError(f"invalid --runs-dir {str(root)!r}: it is a file, not a folder")
+        if not create and not self.root.exists():
+            raise RegistryError(f"no registry at {self.root}: the folder does not exist (see --runs-dir)")
+        try:
+            self.root.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise RegistryError(f"invalid --runs-dir {str(root)!r}: cannot create it ({exc.strerror})") from None
+        if not os.access(self.root, os.W_OK | os.X_OK):
+            raise RegistryError(f"invalid --runs-dir {str(root)!r}: this user may not write there")
         self.index = RunIndex(self.root / "index.sqlite")
         self.notices: list[str] = []
         """What a user should know about this registry (an index rebuilt from the folders)."""
@@ -149,12 +165,12 @@ class Registry:
         try:
             data = json.loads((path / "run.json").read_text())
         except FileNotFoundError:
-            raise RegistryError(f"unknown run {run_id!r} in {self.root}; see `vmap runs list`") from None
+            raise UnknownRun(f"unknown run {run_id!r} in {self.root}; see `vmap runs list`") from None
         except (ValueError, OSError) as exc:
-            raise RegistryError(f"corrupt run record {path / 'run.json'}: {exc}") from None
+            raise CorruptRecord(f"corrupt run record {path / 'run.json'}: {exc}") from None
         record = RunRecord.from_json(data, path)
         if record.id != run_id:
-            raise RegistryError(f"corrupt run record {path / 'run.json'}: it names run {record.id!r}")
+            raise CorruptRecord(f"corrupt run record {path / 'run.json'}: it names run {record.id!r}")
         return record
 
     def list(
@@ -180,8 +196,12 @@ class Registry:
         best_mean: float | None = None,
         ended: str | None = None,
         wall_time: float | None = None,
+        evaluation: dict[str, Any] | None = None,
+        ceiling: dict[str, Any] | None = None,
     ) -> RunRecord:
         """Change some fields of a run in run.json and the index together; returns the new record.
+
+        ``evaluation`` (with its ``step``) is added to the run's evaluations, replacing one of that step.
 
         A final status without ``ended`` sets it to now; without ``wall_time`` as well, the wall
         time becomes ended - started.
@@ -205,6 +225,11 @@ class Registry:
                 record.ended = ended
             if wall_time is not None:
                 record.wall_time = float(wall_time)
+            if evaluation is not None:
+                kept = [e for e in record.evaluations if e["step"] != evaluation["step"]]
+                record.evaluations = sorted([*kept, evaluation], key=lambda e: e["step"])
+            if ceiling is not None:
+                record.ceiling = ceiling
             self._save(conn, record)
         return record
 
@@ -239,16 +264,58 @@ class Registry:
         folder = self._folder(run_id)
         trash = self.root / f".removed-{run_id}-{secrets.token_hex(2)}"
         with self.index.write() as conn:
-            if (folder / "run.json").is_file():
+            try:
                 record = self.get(run_id)
+            except UnknownRun:
+                if self.index.delete(conn, run_id):
+                    return  # its folder was deleted by hand: the row goes too
+                raise
+            except CorruptRecord:
+                pass  # a corrupt record may go: nothing can be running it
+            else:
                 if record.status == "running":
                     raise RegistryError(f"run {run_id} is running (pid {record.pid}); stop it first")
-            deleted = self.index.delete(conn, run_id)
-            if folder.is_dir():
-                os.rename(folder, trash)  # atomic: the run vanishes at once
-            elif not deleted:
-                raise RegistryError(f"unknown run {run_id!r} in {self.root}; see `vmap runs list`")
+            self.index.delete(conn, run_id)
+            if folder.is_symlink():
+                folder.unlink()  # the link goes; what it points to is not the registry's to delete
+                return
+            os.rename(folder, trash)  # atomic: the run vanishes at once
         shutil.rmtree(trash, ignore_errors=True)
+
+    def reconcile(self) -> None:
+        """Make the index agree with the folders (the truth), and clear what killed processes left.
+
+        A process killed while creating a run can leave its folder without an index row (killed
+        between the rename and the commit) or a ``.new-*`` folder (killed before the rename);
+        one killed while removing a run leaves a ``.removed-*`` folder. Each command calls this
+        first, so that such a run is listed (and then marked failed by :meth:`mark_stale`).
+        """
+        folders = {c.name for c in self.root.iterdir() if c.is_dir() and RUN_ID_RE.match(c.name)}
+        folders = {name for name in folders if (self.root / name / "run.json").is_file()}
+        indexed = {row["id"] for row in self.index.query({})}
+        with self.index.write() as conn:
+            for name in folders - indexed:
+                try:
+                    self.index.upsert(conn, self.get(name).index_row())
+                except RegistryError:
+                    continue  # a corrupt record: reported by whoever reads it
+            for name in indexed - folders:
+                self.index.delete(conn, name)
+        for child in self.root.iterdir():
+            if child.name.startswith(".removed-"):
+                shutil.rmtree(child, ignore_errors=True)
+            elif child.name.startswith(".new-") and self._abandoned(child):
+                shutil.rmtree(child, ignore_errors=True)
+
+    @staticmethod
+    def _abandoned(tmp: Path) -> bool:
+        """A ``.new-*`` folder whose creator is gone (its record names a dead process, or it is old and empty)."""
+        try:
+            data = json.loads((tmp / "run.json").read_text())
+        except (OSError, ValueError):
+            return time.time() - tmp.stat().st_mtime > ABANDONED_AFTER_S
+        pid = data.get("pid") if isinstance(data, dict) else None
+        return not isinstance(pid, int) or not provenance.pid_alive(pid, data.get("pid_start"))
 
     def mark_stale(self) -> builtins.list[str]:
         """Set ``failed`` on the ``running`` runs of this host whose process is gone; returns their ids."""
@@ -267,7 +334,15 @@ class Registry:
                 record.status, record.ended = "failed", _iso(_now())
                 self._save(conn, record)
                 stale.append(record.id)
+            self.tidy(record)
         return stale
+
+    def tidy(self, record: RunRecord) -> None:
+        """What a killed process left in a run folder: half-written temporary files go, cut logs are completed."""
+        for folder in (record.path, record.path / "checkpoints"):
+            for tmp in folder.glob(".*.tmp"):
+                tmp.unlink(missing_ok=True)
+        recover_log(record.path)
 
     def reindex(self) -> int:
         """Rebuild the index from the run folders (the truth); returns how many runs it holds."""

@@ -24,6 +24,7 @@ from typing import Any, Protocol
 
 from envs.config import PRESETS, check_error_rate
 from envs.validation import check_types, fail
+from vmap_cli.budget import check_run
 from vmap_cli.config import ALGOS, resolve
 from vmap_cli.options import to_args
 
@@ -141,7 +142,10 @@ def expand(cfg: SweepConfig, train_values: dict[str, dict[str, Any]]) -> list[Jo
     jobs = []
     for preset, algo, er, seed in itertools.product(cfg.presets, cfg.algos, cfg.error_rates, range(1, cfg.seeds + 1)):
         cell = {"run": {"preset": preset, "algo": algo}, "game": {"error_rate": er}, "learner": {"seed": seed}}
-        resolve(cli_values={s: {**train_values.get(s, {}), **cell.get(s, {})} for s in ("run", "game", "learner")})
+        config = resolve(
+            cli_values={s: {**train_values.get(s, {}), **cell.get(s, {})} for s in ("run", "game", "learner")}
+        )
+        check_run(config, copies=min(cfg.workers, cfg.size))
         args = ("--preset", preset, "--algo", algo, "--error-rate", repr(er), "--seed", str(seed), *extra)
         jobs.append(Job(preset, algo, er, seed, args))
     return jobs

@@ -27,7 +27,7 @@ from agents.evaluate import EvalResult, evaluate, model_policy, scripted_policy
 from agents.trainer import Trainer, make_trainer
 from vmap_cli.config import Config
 from vmap_cli.log import RunLog
-from vmap_cli.logformat import segment_paths
+from vmap_cli.logformat import plain, segment_paths
 from vmap_cli.logread import read_log
 from vmap_cli.record import RunRecord
 from vmap_cli.registry import Registry
@@ -120,28 +120,54 @@ def log_evaluation(log: RunLog, step: int, result: EvalResult, wall_time: float)
     log.evaluation(step, result.mean, result.stderr, result.episode_rewards, result.agent_means, wall_time=wall_time)
 
 
-def log_ceiling(log: RunLog, config: Config) -> None:
-    """The scripted policy's evaluation, logged at the start so that plots need nothing else."""
+def evaluation_entry(step: int, result: EvalResult) -> dict[str, Any]:
+    """An evaluation as run.json keeps it (non-finite numbers as null)."""
+    return plain({"step": int(step), "mean": result.mean, "stderr": result.stderr, **_lists(result)})
+
+
+def _lists(result: EvalResult) -> dict[str, list[float]]:
+    return {"agent_means": result.agent_means, "episode_rewards": result.episode_rewards}
+
+
+def scripted_ceiling(config: Config) -> dict[str, Any]:
+    """The scripted policy's evaluation under the run's protocol: the line the plots draw."""
     ceiling = evaluate(config.game, scripted_policy, steps=config.run.eval_steps, seed=0)
-    log.metrics("/ceiling", 0, {"mean": ceiling.mean, "stderr": ceiling.stderr, "policy": "scripted"})
+    return plain({"mean": ceiling.mean, "stderr": ceiling.stderr})
 
 
-def restore(registry: Registry, record: RunRecord, trainer: Trainer, config: Config) -> None:
-    """Load the run's latest checkpoint (its SHA-256 checked) into ``trainer``; nothing if it has none."""
-    found = registry.checkpoint(record.id)
+def log_ceiling(log: RunLog, ceiling: dict[str, Any]) -> None:
+    log.metrics("/ceiling", 0, {**ceiling, "policy": "scripted"})
+
+
+def relog_missing(log: RunLog, record: RunRecord, logged: set[int], has_ceiling: bool) -> None:
+    """Write into the new segment what run.json holds and the log lost (a damaged or deleted file)."""
+    if record.ceiling is not None and not has_ceiling:
+        log_ceiling(log, record.ceiling)
+    for e in record.evaluations:
+        if e["step"] not in logged:
+            log.evaluation(e["step"], e["mean"], e["stderr"], e.get("episode_rewards", []), e.get("agent_means", []))
+
+
+def check_resumable(registry: Registry, run_id: str, config: Config) -> dict[str, Any] | None:
+    """The run's latest checkpoint, loaded: its SHA-256, its seal and its game checked (None: it has none)."""
+    found = registry.checkpoint(run_id)
     if found is None:
-        return
+        return None
     path, _ = found
     state = load_checkpoint(path, map_location="cpu")
     check_compatible(state, config.game.to_dict(), path)  # e.g. a checkpoint copied from another run
-    trainer.load_state_dict(state)
+    return state
+
+
+def restore(registry: Registry, record: RunRecord, trainer: Trainer, config: Config) -> None:
+    """Load the run's latest checkpoint into ``trainer``; nothing if it has none."""
+    state = check_resumable(registry, record.id, config)
+    if state is not None:
+        trainer.load_state_dict(state)
 
 
 def logged_so_far(record: RunRecord, step: int) -> tuple[set[int], bool]:
-    """Checkpoint steps up to ``step`` whose evaluation the log holds, and whether it holds the ceiling.
-
-    A run stopped between saving a checkpoint and logging its evaluation evaluates it when resumed.
-    """
+    """Checkpoint steps up to ``step`` whose evaluation the log holds, and whether it holds the ceiling."""
     logged = read_log(record.path).metrics if segment_paths(record.path) else {}
     evaluated = {int(m["step"]) for m in logged.get("/eval", []) if int(m["step"]) <= step}
     return evaluated, bool(logged.get("/ceiling"))
@@ -178,14 +204,20 @@ def run_training(
     with stop_on_signals() as stop_asked:  # from the start: Ctrl-C during set-up is an interruption too
         try:
             trainer = make_trainer(config.game, config.learner)
-            evaluated, has_ceiling = set(), False
+            logged, has_ceiling = set(), False
             if resume:
                 restore(registry, record, trainer, config)
-                evaluated, has_ceiling = logged_so_far(record, trainer.step)
+                logged, has_ceiling = logged_so_far(record, trainer.step)
+            # run.json's evaluations are the truth (a vmap 0.1 record has none: its log's count);
+            # a run stopped between saving a checkpoint and evaluating it evaluates it when resumed
+            evaluated = {e["step"] for e in record.evaluations if e["step"] <= trainer.step} or logged
             best = record.best_mean
             with open_log(record, trainer.step if resume else None) as log:
-                if not has_ceiling:
-                    log_ceiling(log, config)
+                relog_missing(log, record, logged, has_ceiling)
+                if record.ceiling is None and not has_ceiling:
+                    ceiling = scripted_ceiling(config)
+                    log_ceiling(log, ceiling)
+                    record = registry.update(record.id, ceiling=ceiling)
                 recorder = TrainRecorder(log, progress, wall_time)
                 targets = checkpoint_steps(config.learner.total_steps, config.learner.checkpoints)
                 finished = False
@@ -206,7 +238,8 @@ def run_training(
                     result = evaluate_checkpoint(trainer, config, record_frames)
                     log_evaluation(log, trainer.step, result, wall_time())
                     best = result.mean if best is None else max(best, result.mean)
-                    registry.update(record.id, steps=trainer.step, best_mean=best)
+                    entry = evaluation_entry(trainer.step, result)
+                    registry.update(record.id, steps=trainer.step, best_mean=best, evaluation=entry)
                     if on_evaluation is not None:
                         on_evaluation(trainer.step, result)
                 else:
@@ -216,7 +249,8 @@ def run_training(
             status = "finished" if finished else "interrupted"  # after the log is closed, footer and all
             return registry.update(record.id, status=status, steps=trainer.step, wall_time=wall_time())
         except BaseException:
-            steps = trainer.step if trainer is not None else record.steps
+            # what the run reached stays recorded: a refused checkpoint leaves the trainer at 0
+            steps = trainer.step if trainer is not None and trainer.step > record.steps else None
             registry.update(record.id, status="failed", steps=steps, wall_time=wall_time())
             raise
         finally:

@@ -1,4 +1,4 @@
-"""What every command opens first: the registry, with stale runs marked and its notices shown."""
+"""What every command opens first: the registry, reconciled with its folders, stale runs marked, notices shown."""
 
 from __future__ import annotations
 
@@ -9,10 +9,15 @@ import click
 from vmap_cli.registry import Registry
 
 
-def open_registry(runs_dir: str) -> Registry:
-    """The registry at ``runs_dir``; a run whose process died (SIGKILL) is ``failed`` from now on."""
-    registry = Registry(Path(runs_dir))
+def open_registry(runs_dir: str, create: bool = False) -> Registry:
+    """The registry at ``runs_dir`` (created only for a command that adds runs, ``create``).
+
+    The index is brought in line with the run folders, and a run whose process died (SIGKILL)
+    is ``failed`` from now on.
+    """
+    registry = Registry(Path(runs_dir), create=create)
     for notice in registry.notices:
         click.echo(f"Notice: {notice}", err=True)
+    registry.reconcile()
     registry.mark_stale()
     return registry

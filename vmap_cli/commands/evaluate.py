@@ -13,6 +13,7 @@ from agents.evaluate import evaluate, model_policy, random_policy, scripted_poli
 from agents.policy import load_policy
 from envs.config import make_config
 from envs.validation import fail
+from vmap_cli.budget import check_memory, evaluation_bytes
 from vmap_cli.commands.context import open_registry
 from vmap_cli.config import EvalConfig
 from vmap_cli.display import echo_json, print_evaluation
@@ -65,6 +66,7 @@ def evaluate_command(runs_dir: str, as_json: bool, **kwargs: Any) -> None:
         path, name = find_checkpoint(str(cfg.checkpoint), runs_dir)
         policy = load_policy(path, device)
         game = policy.game.replace(**overrides)
+        check_memory("the evaluation", evaluation_bytes(game, cfg.steps), "--steps")
         result = evaluate(
             game, lambda env: model_policy(policy.model, device, cfg.greedy, cfg.seed), cfg.steps, cfg.seed, record
         )
@@ -72,6 +74,7 @@ def evaluate_command(runs_dir: str, as_json: bool, **kwargs: Any) -> None:
     else:
         preset = cfg.preset or "two-agent"
         game = make_config(preset, **overrides)
+        check_memory("the evaluation", evaluation_bytes(game, cfg.steps), "--steps")
         make = scripted_policy if cfg.policy == "scripted" else (lambda env: random_policy(env, cfg.seed))
         result = evaluate(game, make, cfg.steps, cfg.seed, record)
         label = f"{cfg.policy} policy, {preset}"

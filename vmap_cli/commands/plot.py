@@ -8,6 +8,7 @@ import click
 
 from envs.validation import fail
 from vmap_cli.commands.context import open_registry
+from vmap_cli.evaluations import run_evaluations
 from vmap_cli.options import runs_dir_option
 
 
@@ -33,7 +34,7 @@ def plot(ids: tuple[str, ...], out: str, runs_dir: str) -> None:
       vmap plot A3C_RUN VMA3C_RUN --out figures/e1
       vmap plot SWEEP
     """
-    from vmap_cli.plot import plot_distribution, plot_means, plot_sweep, read_curve
+    from vmap_cli.plot import curve_of, plot_distribution, plot_means, plot_sweep
 
     registry = open_registry(runs_dir)
     records, sweeps = [], []
@@ -45,13 +46,13 @@ def plot(ids: tuple[str, ...], out: str, runs_dir: str) -> None:
             records.append(registry.get(ident))
     curves, plotted, skipped = [], [], []
     for record in records:
-        if not any(record.path.glob("log*.mcap")):
-            skipped.append(f"{record.id} has no log ({record.status})")
-            continue
+        found = run_evaluations(record)
+        if found.damage:
+            click.echo(f"Warning: {found.damage}", err=True)
         label = f"{record.algo.upper()} er={record.error_rate:g} s{record.seed}"
-        curve = read_curve(record.path, label, record.preset, record.algo, record.error_rate)
+        curve = curve_of(label, record.preset, record.algo, record.error_rate, found)
         if not curve.steps:
-            skipped.append(f"{record.id} has no evaluation in its log yet ({record.status})")
+            skipped.append(f"{record.id} has no evaluation yet ({record.status})")
             continue
         curves.append(curve)
         plotted.append(record)

@@ -2,15 +2,23 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import click
 
-from envs.config import PRESETS
+from envs.config import PRESETS, check_error_rate
 from vmap_cli.commands.context import open_registry
 from vmap_cli.config import ALGOS
 from vmap_cli.display import echo_json, print_runs
-from vmap_cli.logread import read_log
+from vmap_cli.evaluations import run_evaluations
 from vmap_cli.options import json_option, runs_dir_option
 from vmap_cli.record import STATUSES
+
+
+def _error_rate(value: float | None) -> float | None:
+    if value is not None:
+        check_error_rate("--er", value)  # NaN and inf too, which a float range lets through
+    return value
 
 
 @click.group("runs")
@@ -31,7 +39,14 @@ def runs() -> None:
 @click.option("--algo", type=click.Choice(tuple(ALGOS)), default=None, help="Only runs of this algorithm.")
 @click.option("--status", type=click.Choice(STATUSES), default=None, help="Only runs in this state.")
 @click.option("--sweep", "sweep_id", default=None, help="Only the runs of this sweep.")
-@click.option("--er", "error_rate", type=click.FloatRange(0, 1), default=None, help="Only runs at this error rate.")
+@click.option(
+    "--er",
+    "error_rate",
+    type=float,
+    default=None,
+    callback=lambda ctx, param, value: _error_rate(value),
+    help="Only runs at this error rate.",
+)
 @runs_dir_option
 @json_option
 def runs_list(
@@ -50,8 +65,12 @@ def runs_list(
       vmap runs list
       vmap runs list --algo vma3c --status finished --json
     """
-    registry = open_registry(runs_dir)
-    rows = registry.list(preset=preset, algo=algo, status=status, sweep=sweep_id, error_rate=error_rate)
+    if not Path(runs_dir).exists():  # nothing has run there: an empty list, and no folder made
+        rows = []
+    else:
+        rows = open_registry(runs_dir).list(
+            preset=preset, algo=algo, status=status, sweep=sweep_id, error_rate=error_rate
+        )
     if as_json:
         echo_json([r.to_json() for r in rows])
     else:
@@ -73,13 +92,11 @@ def runs_show(run_id: str, runs_dir: str, as_json: bool) -> None:
     record = open_registry(runs_dir).get(run_id)
     data = record.to_json()
     data.update(record.index_row(), device=record.device, path=str(record.path))  # the columns, for scripts
-    log = read_log(record.path) if any(record.path.glob("log*.mcap")) else None
-    data["evaluations"] = [
-        {"step": int(m["step"]), "mean": m["mean"], "stderr": m["stderr"]}
-        for m in (log.metrics.get("/eval", []) if log else [])
-    ]
-    ceiling = log.metrics.get("/ceiling", []) if log else []
-    data["ceiling"] = ceiling[0]["mean"] if ceiling else None
+    found = run_evaluations(record)
+    if found.damage:
+        click.echo(f"Warning: {found.damage}", err=True)
+    data["evaluations"] = [{k: e[k] for k in ("step", "mean", "stderr")} for e in found.evaluations]
+    data["ceiling"] = found.ceiling
     if as_json:
         echo_json(data)
         return

@@ -40,7 +40,7 @@ def sweep(runs_dir: str, as_json: bool, **kwargs: Any) -> None:
     train_values = take_config_values(kwargs)
     cfg = SweepConfig(**take_values(SweepConfig, kwargs))
     jobs = expand(cfg, train_values)  # every cell's config validated before anything is made
-    registry = open_registry(runs_dir)
+    registry = open_registry(runs_dir, create=True)
     sweep_id = registry.create_sweep(cfg.spec(train_values))
     click.echo(f"sweep {sweep_id}: {len(jobs)} runs, {cfg.workers} at a time", err=as_json)
     done = [0]

@@ -10,6 +10,7 @@ import click
 from agents.devices import resolve_device
 from envs.validation import ConfigError
 from vmap_cli import config as cfgmod
+from vmap_cli.budget import check_run
 from vmap_cli.commands.context import open_registry
 from vmap_cli.display import TrainingProgress
 from vmap_cli.options import config_options, runs_dir_option, take_config_values
@@ -44,7 +45,7 @@ def train(
       vmap train --config runs/RUN/config.toml          # reproduce a run
       vmap train --resume RUN                           # continue an interrupted run
     """
-    from vmap_cli.training import run_training
+    from vmap_cli.training import check_resumable, run_training
 
     cli_values = take_config_values(kwargs)
     if resume_id is not None:
@@ -52,12 +53,15 @@ def train(
             raise ConfigError("invalid --resume with other settings: a resumed run keeps its recorded config")
         registry = open_registry(runs_dir)
         config = registry.get(resume_id).config
+        check_resumable(registry, resume_id, config)  # a damaged checkpoint is refused with the record untouched
         record = registry.reopen(resume_id)
+        registry.tidy(record)
     else:
         file_values = cfgmod.read_toml(Path(config_file)) if config_file else {}
         config = cfgmod.resolve(file_values, cli_values)
         resolve_device(config.learner.device)  # a device this machine lacks: refused before anything is made
-        registry = open_registry(runs_dir)
+        check_run(config)  # sizes this machine cannot hold, too
+        registry = open_registry(runs_dir, create=True)
         record = registry.create_run(config, sweep=sweep_id, files={"config.toml": config.to_toml()})
     if not quiet:
         click.echo(f"run {record.id}: {config.label}")
