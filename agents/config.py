@@ -85,12 +85,14 @@ def _validate(c: LearnerConfig) -> None:
     for name in ("t_max", "num_envs", "checkpoints", "workers", "total_steps"):
         if getattr(c, name) < 1:
             fail(name, getattr(c, name), "must be an integer >= 1")
-    updates = c.total_steps // c.steps_per_update
-    if c.checkpoints > max(1, updates):
-        fail("checkpoints", c.checkpoints, f"at most {max(1, updates)}: one per update ({c.steps_per_update} steps)")
     if c.mode == "async" and c.num_envs < c.workers:
         fail("num_envs", c.num_envs, f"must be >= workers ({c.workers}) in async mode")
     if not 0 <= c.seed < SEED_LIMIT:
         fail("seed", c.seed, f"must be in 0..{SEED_LIMIT - 1}")
-    if not re.fullmatch(r"cpu|mps|cuda(:\d+)?", c.device):
-        fail("device", c.device, "allowed: cpu, cuda, cuda:N, mps")
+    check_device_name("device", c.device)
+
+
+def check_device_name(name: str, device: str) -> None:
+    """The form of a torch device name; whether this machine has it is :func:`agents.devices.resolve_device`."""
+    if not re.fullmatch(r"cpu|mps|cuda(:\d+)?", device):
+        fail(name, device, "allowed: cpu, cuda, cuda:N, mps")

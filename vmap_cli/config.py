@@ -26,7 +26,7 @@ from typing import Any
 
 import tomli_w
 
-from agents.config import SEED_LIMIT, LearnerConfig
+from agents.config import SEED_LIMIT, LearnerConfig, check_device_name
 from agents.evaluate import POLICIES
 from envs.config import PRESETS, GameConfig, check_error_rate, make_config
 from envs.validation import ConfigError, check_names, check_types, fail
@@ -105,6 +105,7 @@ class EvalConfig:
             check_error_rate("--error-rate", self.error_rate)
         if not 0 <= self.seed < SEED_LIMIT:
             fail("--seed", self.seed, f"must be in 0..{SEED_LIMIT - 1}")
+        check_device_name("--device", self.device)
         if self.video is not None:
             check_writable_file("--video", Path(self.video), VIDEO_SUFFIXES)
         if self.policy == "model" and self.checkpoint is None:
@@ -130,6 +131,15 @@ class Config:
             fail("comm_map='none' for algo", "vma3c", "VMA3C needs a map (holder or separate)")
         if self.run.eval_steps < self.game.max_steps:
             fail("eval_steps", self.run.eval_steps, f"at least one episode ({self.game.max_steps} steps)")
+        learner = self.learner
+        updates = max(1, learner.total_steps // learner.steps_per_update)
+        if learner.checkpoints > updates:  # a checkpoint every few steps is a typo, and gigabytes of files
+            per_update = f"{learner.steps_per_update:,} steps per update (t_max x num_envs)"
+            fail(
+                "checkpoints",
+                learner.checkpoints,
+                f"at most {updates} in {learner.total_steps:,} steps at {per_update}",
+            )
         if self.learner.mode == "async" and self.learner.device != "cpu":
             fail("device", self.learner.device, "async mode runs its Hogwild workers on the cpu")
 

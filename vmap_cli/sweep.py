@@ -23,7 +23,7 @@ from decimal import Decimal, InvalidOperation
 from typing import Any, Protocol
 
 from envs.config import PRESETS, check_error_rate
-from envs.validation import check_types, fail
+from envs.validation import check_number, check_types, fail
 from vmap_cli.budget import check_run
 from vmap_cli.config import ALGOS, resolve
 from vmap_cli.options import to_args
@@ -35,6 +35,10 @@ MAX_RUNS = 1_000
 
 def parse_float_list(text: str, step: float | None, name: str = "--er") -> list[float]:
     """``a..b`` (with ``step``, default 0.01), ``a,b,c`` or a single value, as floats (at most MAX_RUNS)."""
+    if step is not None:
+        check_number("--step", step, low=0, low_open=True)
+        if ".." not in text:
+            fail("--step", step, f"goes with a range (--er A..B), not with --er {text}")
     try:
         if ".." in text:
             start_text, end_text = text.split("..", 1)
@@ -42,8 +46,6 @@ def parse_float_list(text: str, step: float | None, name: str = "--er") -> list[
             inc = Decimal(str(step if step is not None else 0.01))
             if start > end:
                 fail(name, text, "a range must go up (start <= end), e.g. 0.02..0.05")
-            if not inc > 0:
-                fail("--step", step, "must be > 0")
             count = int((end - start) / inc + Decimal("1e-9")) + 1
             if count > MAX_RUNS:
                 fail(name, text, f"{count:,} values with --step {inc}: a sweep holds at most {MAX_RUNS:,} runs")

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import click
 
 from vmap_cli.registry import Registry
@@ -15,7 +13,7 @@ def open_registry(runs_dir: str, create: bool = False) -> Registry:
     The index is brought in line with the run folders, and a run whose process died (SIGKILL)
     is ``failed`` from now on.
     """
-    registry = Registry(Path(runs_dir), create=create)
+    registry = Registry(runs_dir, create=create)
     for notice in registry.notices:
         click.echo(f"Notice: {notice}", err=True)
     registry.reconcile()

@@ -12,7 +12,7 @@ from vmap_cli.config import ALGOS
 from vmap_cli.display import echo_json, print_runs
 from vmap_cli.evaluations import run_evaluations
 from vmap_cli.options import json_option, runs_dir_option
-from vmap_cli.record import STATUSES
+from vmap_cli.record import STATUSES, CorruptRecord
 
 
 def _error_rate(value: float | None) -> float | None:
@@ -127,12 +127,16 @@ def runs_rm(run_ids: tuple[str, ...], runs_dir: str, yes: bool) -> None:
       vmap runs rm RUN OTHER_RUN --yes
     """
     registry = open_registry(runs_dir)
-    records = [registry.get(r) for r in run_ids]  # every id checked before anything is removed
-    if not yes and not click.confirm(f"remove {len(records)} run(s) and their checkpoints?", default=False):
+    for run_id in run_ids:  # every id checked before anything is removed
+        try:
+            registry.get(run_id)
+        except CorruptRecord as exc:
+            click.echo(f"Warning: {exc} (removing it all the same)", err=True)
+    if not yes and not click.confirm(f"remove {len(run_ids)} run(s) and their checkpoints?", default=False):
         raise SystemExit(1)
-    for record in records:
-        registry.remove(record.id)  # refuses a run that started running meanwhile, under the registry's lock
-        click.echo(f"removed {record.id}")
+    for run_id in run_ids:
+        registry.remove(run_id)  # refuses a run that started running meanwhile, under the registry's lock
+        click.echo(f"removed {run_id}")
 
 
 @runs.command("reindex")
