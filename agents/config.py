@@ -10,6 +10,7 @@ from typing import Any
 from envs.validation import check_number, check_types, fail
 
 MODES = ("sync", "async")
+PRECISIONS = ("auto", "fp32", "bf16")
 SEED_LIMIT = 2**32
 """Seeds are below this: numpy's and torch's generators both take them."""
 REDUCTIONS = ("sum", "mean")
@@ -57,6 +58,10 @@ class LearnerConfig:
     """Torch device: 'cpu', 'cuda', 'cuda:1', ... (async mode runs on the CPU)."""
     stagger: bool = True
     """Start the games at staggered steps so that a batch is not one episode copied."""
+    precision: str = dataclasses.field(default="auto", metadata={"choices": PRECISIONS})
+    """Network precision: bf16 autocast, fp32, or auto (bf16 where the hardware has it); a run records the choice."""
+    threads: int = 0
+    """Torch threads (0: $VMAP_THREADS, else one per core); a run records the number, which its results depend on."""
 
     def __post_init__(self) -> None:
         _validate(self)
@@ -82,6 +87,8 @@ def _validate(c: LearnerConfig) -> None:
         check_number(name, getattr(c, name), low=0)
     if c.reward_clip is not None:
         check_number("reward_clip", c.reward_clip, low=0, low_open=True)
+    if c.threads < 0:
+        fail("threads", c.threads, "must be >= 0 (0: one per core)")
     for name in ("t_max", "num_envs", "checkpoints", "workers", "total_steps"):
         if getattr(c, name) < 1:
             fail(name, getattr(c, name), "must be an integer >= 1")

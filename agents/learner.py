@@ -16,6 +16,8 @@ import torch
 
 from agents.config import LearnerConfig
 from agents.loss import a3c_loss, n_step_returns
+from agents.network import make_model
+from agents.precision import autocast, resolve_precision
 from agents.rollout import Rollout
 from envs.config import GameConfig
 from envs.engine import N_ACTIONS
@@ -77,6 +79,10 @@ class ActorLearner:
 
     def __init__(self, game: GameConfig, cfg: LearnerConfig, num_envs: int, seed: int, device: torch.device) -> None:
         self.game, self.cfg, self.device = game, cfg, device
+        self.precision = resolve_precision(cfg.precision, device)
+        # Acting runs on an fp32 NCHW copy of the model (synced each update): at 16 observations a
+        # step that is faster on these CPUs than the learning model's bf16 channels-last kernels.
+        self.acting = make_model(game, channels_last=False).to(device)
         self.env = MilkFactoryVectorEnv(num_envs, config=game, autoreset_mode="same_step", copy=False)
         self.rollout = Rollout(cfg.t_max, num_envs, observation_shape(game), game.n_robots, device)
         self.generator = torch.Generator().manual_seed(seed)
@@ -131,11 +137,12 @@ class ActorLearner:
     def loss(self, model: torch.nn.Module) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """The VMA3C loss of the collected rollout, its returns bootstrapped from V(s_T)."""
         ro, cfg = self.rollout, self.cfg
-        with torch.no_grad():
+        with torch.no_grad(), autocast(self.precision, self.device):
             last_value = model(self._obs_tensor())[1].float()
         returns = n_step_returns(ro.rewards, ro.ended, ro.bootstrap, last_value, cfg.gamma).flatten()
         obs, actions = ro.flat()
-        logits, values = model(obs)
+        with autocast(self.precision, self.device):  # the forward pass only: the loss is computed in fp32
+            logits, values = model(obs)
         return a3c_loss(
             logits.float(), values.float(), actions, returns, cfg.value_alpha, cfg.entropy_beta, cfg.loss_reduction
         )
@@ -151,7 +158,8 @@ class ActorLearner:
         """One A3C update at training step ``step``; returns its metrics (grouped keys)."""
         started = time.perf_counter()
         lr = annealed_lr(self.cfg, step)
-        self.collect(model)
+        self.acting.load_state_dict(model.state_dict())
+        self.collect(self.acting)
         loss, terms = self.loss(model)
         norm = apply_gradients(model, optimizer, loss, self.cfg, lr=lr, shared=shared)
         record = {k: float(v) for k, v in terms.items()}

@@ -11,6 +11,11 @@ Torsos by observation (SPEC section 3, the paper's Fig. 6 and Lemma 2):
   paper, for quick checks).
 
 All parameters are shared between the robots; actor head i is robot i's policy.
+
+The learning model's pixel torsos run in the channels-last memory format
+(:data:`CHANNELS_LAST`), which oneDNN's training kernels prefer on these CPUs, while the
+acting copies stay NCHW, faster for inference at 16 to 50 observations (measured in
+bench/train_speed.py); the weights are the same numbers, laid out differently.
 """
 
 from __future__ import annotations
@@ -25,6 +30,10 @@ from envs.observe import observation_shape
 
 def _conv_out(size: int) -> int:
     return ((size - 8) // 4 + 1 - 4) // 2 + 1
+
+
+CHANNELS_LAST = True
+"""Pixel torsos in channels-last layout; bench/train_speed.py turns it off for its fp32 baseline."""
 
 
 class ActorCritic(nn.Module):
@@ -52,7 +61,7 @@ class ActorCritic(nn.Module):
             stack, size = obs_shape[-3], obs_shape[-1]
             side = _conv_out(size)
             self.torso = nn.Sequential(
-                nn.Flatten(1, -3) if views > 1 else nn.Identity(),
+                nn.Flatten(1, -3) if views > 1 else nn.Identity(),  # V views side by side as channels
                 nn.Conv2d(views * stack, views * 16, 8, stride=4, groups=views),
                 nn.ReLU(),
                 nn.Conv2d(views * 16, views * 32, 4, stride=2, groups=views),
@@ -62,15 +71,22 @@ class ActorCritic(nn.Module):
                 nn.ReLU(),
             )
             self.scale = 1.0 / 255.0
+        self.channels_last = observation != "grid" and CHANNELS_LAST
         self.critic = nn.Linear(256, 1)
         self.actors = nn.Linear(256, n_robots * N_ACTIONS)  # N heads of 5 logits, one matmul
 
     def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        features = self.torso(obs.float() * self.scale)
+        x = self.torso[0](obs)  # the input as (B, channels, H, W)
+        if self.channels_last:  # re-laid out while still uint8: a quarter of the bytes of the floats
+            x = x.contiguous(memory_format=torch.channels_last)
+        features = self.torso[1:](x.float().mul_(self.scale))  # the float copy keeps the layout
         logits = self.actors(features).view(-1, self.n_robots, N_ACTIONS)
         return logits, self.critic(features).squeeze(-1)
 
 
-def make_model(game: GameConfig) -> ActorCritic:
-    """The network for ``game``'s observations and robots."""
-    return ActorCritic(observation_shape(game), game.n_robots, game.observation)
+def make_model(game: GameConfig, channels_last: bool | None = None) -> ActorCritic:
+    """The network for ``game``'s observations and robots (channels-last: :data:`CHANNELS_LAST` by default)."""
+    model = ActorCritic(observation_shape(game), game.n_robots, game.observation)
+    if channels_last is not None:
+        model.channels_last = channels_last and game.observation != "grid"
+    return model.to(memory_format=torch.channels_last) if model.channels_last else model

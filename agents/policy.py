@@ -31,7 +31,7 @@ def load_policy(path: str | Path, device: torch.device | str = "cpu") -> Trained
         game = GameConfig.from_dict(state["config"]["game"])
     except (ConfigError, TypeError) as exc:
         raise CheckpointError(f"corrupt checkpoint {path}: its game config is invalid ({exc})") from None
-    model = make_model(game)
+    model = make_model(game, channels_last=False)  # for acting: NCHW is the faster layout
     try:
         model.load_state_dict(state["model"])
     except RuntimeError as exc:

@@ -1,104 +1,212 @@
-"""Training speed: the network's ceiling against end-to-end sync (and async) training.
+"""Training speed: the fp32 baseline path against the new defaults, side by side, quiet and busy.
 
-The ceiling is the network alone doing what one sync update needs, on random frames:
-T_max batched inferences of ``num_envs`` observations (plus the bootstrap one), then a
-forward, backward and RMSProp step on the T_max * num_envs batch. End-to-end sync
-training adds the games, the rollout storage and the bookkeeping. Both are timed in
-alternating rounds of the same run (shared machines are noisy) and the medians compared;
-the last line is ``train/ceiling ratio: R``.
+Each measurement is a fresh child process (threads and the OpenMP wait policy are fixed
+when torch loads), timing two things for ``--updates`` sync updates:
 
-    python bench/train_speed.py [--preset two-agent] [--comm-map holder] [--rounds 5] [--async]
+* the network's **ceiling**: the network alone doing what one sync update needs, on random
+  frames (T_max + 1 batched inferences of ``num_envs`` observations, then forward, backward
+  and RMSProp on the T_max x num_envs batch);
+* **end-to-end sync training**: the same updates with the games, rollout and bookkeeping.
+
+The **baseline** is v0.1's path: fp32, NCHW, one torch thread per core, OpenMP's default
+(active) wait policy. The **new defaults** are what ``vmap train`` does now. Rounds alternate
+baseline and new (shared machines are noisy) and the medians are compared; ``--busy`` repeats
+the rounds with one CPU-bound process beside them. The last two lines are
+``speedup over the fp32 baseline: X`` (end-to-end sync, new over baseline) and
+``train/ceiling ratio: R`` (new end to end over the new ceiling).
+
+    python bench/train_speed.py [--rounds 3] [--updates 60] [--async] [--busy] [--variants]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import statistics
+import subprocess
+import sys
 import time
+from pathlib import Path
 
-import torch
-
-from agents.config import LearnerConfig
-from agents.learner import apply_gradients, make_optimizer
-from agents.loss import a3c_loss
-from agents.network import make_model
-from agents.sync import SyncTrainer
-from envs.config import make_config
-from envs.observe import observation_shape
+ROOT = Path(__file__).resolve().parents[1]
+CHILD = "--child"
+BASELINE = {"precision": "fp32", "channels_last": False, "acting_copy": False, "threads": 0, "omp_wait": None}
+"""v0.1: fp32, NCHW, acting with the learning model, a thread per core, OpenMP's default wait policy."""
 
 
-def ceiling_round(game, cfg: LearnerConfig, updates: int) -> float:
-    """Steps per second of the network alone, for ``updates`` sync updates' worth of work."""
-    model = make_model(game)
-    optimizer = make_optimizer(model.parameters(), cfg)
+def variant(**changes: object) -> dict:
+    return {**BASELINE, "precision": "bf16", "channels_last": True, "acting_copy": True, **changes}
+
+
+VARIANTS = {  # --variants: what the defaults were chosen from
+    "fp32, channels-last, acting copy": variant(precision="fp32"),
+    "bf16 NCHW, no acting copy": variant(channels_last=False, acting_copy=False),
+    "bf16 channels-last, no acting copy": variant(acting_copy=False),
+    "bf16 channels-last, acting copy": variant(),
+    "the same, 1 thread": variant(threads=1),
+    "the same, OpenMP passive wait": variant(omp_wait="PASSIVE"),
+}
+
+
+def new_defaults() -> dict:
+    """What ``vmap train`` uses now: auto precision, channels-last, its own thread and wait-policy defaults."""
+    from vmap_cli import entry  # sets the process-wide defaults before torch loads
+
+    return {**variant(precision="auto"), "omp_wait": entry.OMP_WAIT_POLICY}
+
+
+# The child: one configuration, timing slices on request -----------------------------------------
+def child(settings: dict) -> None:
+    """Build the network and a trainer once, then time what stdin asks for: ``ceiling N``, ``train N``, ``async N``."""
+    import torch
+
+    from agents import network
+    from agents.config import LearnerConfig
+    from agents.learner import apply_gradients, make_optimizer
+    from agents.loss import a3c_loss
+    from agents.precision import autocast, resolve_precision, resolve_threads
+    from agents.sync import SyncTrainer
+    from envs.config import make_config
+    from envs.observe import observation_shape
+
+    network.CHANNELS_LAST = settings["channels_last"]
+    torch.set_num_threads(resolve_threads(settings["threads"]))
+    game = make_config("two-agent")
+    cfg = LearnerConfig(total_steps=10**9, precision=settings["precision"])
+    device = torch.device("cpu")
+    precision = resolve_precision(cfg.precision, device)
+    learn = network.make_model(game)
+    act = network.make_model(game, channels_last=False) if settings["acting_copy"] else learn
+    optimizer = make_optimizer(learn.parameters(), cfg)
     shape = observation_shape(game)
     infer = torch.randint(0, 256, (cfg.num_envs, *shape), dtype=torch.uint8)
     batch = torch.randint(0, 256, (cfg.steps_per_update, *shape), dtype=torch.uint8)
     actions = torch.randint(0, 5, (cfg.steps_per_update, game.n_robots))
     returns = torch.randn(cfg.steps_per_update)
-    started = time.perf_counter()
-    for _ in range(updates):
-        with torch.no_grad():
-            for _ in range(cfg.t_max + 1):
-                model(infer)
-        logits, values = model(batch)
-        loss, _ = a3c_loss(logits, values, actions, returns, cfg.value_alpha, cfg.entropy_beta)
-        apply_gradients(model, optimizer, loss, cfg)
-    return updates * cfg.steps_per_update / (time.perf_counter() - started)
+    trainer = SyncTrainer(game, cfg)
+    if not settings["acting_copy"]:  # v0.1 acted with the learning model itself
+        trainer.actor.acting = trainer.model
+        trainer.actor.acting.load_state_dict = lambda state: None
 
+    def ceiling(n: int) -> float:
+        started = time.perf_counter()
+        for _ in range(n):
+            if act is not learn:
+                act.load_state_dict(learn.state_dict())
+            with torch.no_grad():
+                for _ in range(cfg.t_max + 1):
+                    act(infer)
+            with autocast(precision, device):
+                logits, values = learn(batch)
+            loss, _ = a3c_loss(logits.float(), values.float(), actions, returns, cfg.value_alpha, cfg.entropy_beta)
+            apply_gradients(learn, optimizer, loss, cfg)
+        return n * cfg.steps_per_update / (time.perf_counter() - started)
 
-def train_round(trainer: SyncTrainer, updates: int) -> float:
-    started, before = time.perf_counter(), trainer.step
-    trainer.train(trainer.step + updates * trainer.cfg.steps_per_update)
-    return (trainer.step - before) / (time.perf_counter() - started)
-
-
-def async_rate(game, cfg: LearnerConfig, steps: int) -> float:
-    from agents.async_ import AsyncTrainer
-
-    trainer = AsyncTrainer(game, cfg.replace(mode="async"))
-    try:
-        trainer.train(cfg.steps_per_update * 4)  # start-up and warm-up, not timed
+    def train(n: int) -> float:
         started, before = time.perf_counter(), trainer.step
-        trainer.train(before + steps)
+        trainer.train(trainer.step + n * cfg.steps_per_update)
         return (trainer.step - before) / (time.perf_counter() - started)
-    finally:
-        trainer.close()
+
+    def run_async(n: int) -> float:
+        from agents.async_ import AsyncTrainer
+
+        runner = AsyncTrainer(game, cfg.replace(mode="async"))
+        try:
+            runner.train(cfg.steps_per_update * 4)  # start-up and warm-up, not timed
+            started, before = time.perf_counter(), runner.step
+            runner.train(before + n * cfg.steps_per_update)
+            return (runner.step - before) / (time.perf_counter() - started)
+        finally:
+            runner.close()
+
+    ceiling(3), train(3)  # warm-up: oneDNN picks its kernels on the first calls
+    jobs = {"ceiling": ceiling, "train": train, "async": run_async}
+    print(json.dumps({"threads": torch.get_num_threads(), "precision": precision}), flush=True)
+    for line in sys.stdin:
+        what, n = line.split()
+        print(json.dumps({"rate": jobs[what](int(n))}), flush=True)
+
+
+# The parent: slices of every configuration, interleaved -------------------------------------------
+class Child:
+    """One configuration's process (its threads and OpenMP wait policy fixed at its start)."""
+
+    def __init__(self, settings: dict) -> None:
+        env = {**os.environ, "PYTHONPATH": str(ROOT)}
+        env.pop("OMP_WAIT_POLICY", None)
+        env.pop("VMAP_THREADS", None)
+        if settings["omp_wait"] is not None:
+            env["OMP_WAIT_POLICY"] = settings["omp_wait"]
+        args = [sys.executable, __file__, CHILD, json.dumps(settings)]
+        self.proc = subprocess.Popen(args, env=env, cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        self.info = json.loads(self.proc.stdout.readline())
+
+    def time(self, what: str, updates: int) -> float:
+        self.proc.stdin.write(f"{what} {updates}\n")
+        self.proc.stdin.flush()
+        return json.loads(self.proc.stdout.readline())["rate"]
+
+    def close(self) -> None:
+        self.proc.stdin.close()
+        self.proc.wait()
+
+
+def slices(children: dict[str, Child], count: int, updates: int, label: str) -> dict[str, dict[str, float]]:
+    """``count`` rounds; in each, every configuration's ceiling then its training, one short slice each."""
+    rates: dict[str, dict[str, list[float]]] = {name: {"ceiling": [], "train": []} for name in children}
+    for _ in range(count):
+        for name, proc in children.items():
+            for what in ("ceiling", "train"):
+                rates[name][what].append(proc.time(what, updates))
+    medians = {name: {k: statistics.median(v) for k, v in r.items()} for name, r in rates.items()}
+    for name, m in medians.items():
+        info = children[name].info
+        print(
+            f"{label:6s} {name:34s} ceiling {m['ceiling']:6.0f}  sync training {m['train']:6.0f} steps/s "
+            f"({info['precision']}, {info['threads']} threads; medians of {count})",
+            flush=True,
+        )
+    return medians
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--preset", default="two-agent")
-    parser.add_argument("--comm-map", default="holder")
-    parser.add_argument("--observation", default="pixels")
-    parser.add_argument("--rounds", type=int, default=5)
-    parser.add_argument("--updates", type=int, default=60, help="updates per timed round")
-    parser.add_argument("--threads", type=int, default=torch.get_num_threads())
+    parser.add_argument("--rounds", type=int, default=15, help="interleaved slices per configuration")
+    parser.add_argument("--updates", type=int, default=10, help="updates per slice")
     parser.add_argument("--async", dest="run_async", action="store_true", help="also time async mode")
+    parser.add_argument("--busy", action="store_true", help="also measure beside one CPU-bound process")
+    parser.add_argument("--variants", action="store_true", help="also time the variants the defaults beat")
     args = parser.parse_args()
-    torch.set_num_threads(args.threads)
-    game = make_config(args.preset, comm_map=args.comm_map, observation=args.observation)
-    cfg = LearnerConfig(total_steps=10**9)
-    trainer = SyncTrainer(game, cfg)
-    train_round(trainer, 5)  # warm-up
-    ceiling_round(game, cfg, 5)
-    ceilings, trains = [], []
-    for r in range(args.rounds):
-        ceilings.append(ceiling_round(game, cfg, args.updates))
-        trains.append(train_round(trainer, args.updates))
-        print(f"round {r + 1}: ceiling {ceilings[-1]:7.0f} steps/s   sync training {trains[-1]:7.0f} steps/s")
-    ceiling, train = statistics.median(ceilings), statistics.median(trains)
-    print(
-        f"{args.preset} {args.comm_map} {args.observation}, {args.threads} threads, batch "
-        f"{cfg.num_envs} games x T_max {cfg.t_max}"
-    )
-    print(f"network ceiling (median): {ceiling:8.0f} steps/s")
-    print(f"sync training   (median): {train:8.0f} steps/s")
-    if args.run_async:
-        rate = async_rate(game, cfg, args.updates * args.rounds * cfg.steps_per_update)
-        print(f"async training ({cfg.workers} workers): {rate:8.0f} steps/s")
-    print(f"train/ceiling ratio: {train / ceiling:.3f}")
+    named = {"fp32 baseline": BASELINE, "new defaults": new_defaults()}
+    if args.variants:
+        named.update(VARIANTS)
+    print(f"two-agent holder pixels, 16 games x T_max 5; {os.cpu_count()} cores; slices of {args.updates} updates")
+    children = {name: Child(settings) for name, settings in named.items()}
+    try:
+        quiet = slices(children, args.rounds, args.updates, "quiet")
+        if args.run_async:
+            rate = children["new defaults"].time("async", args.updates * args.rounds)
+            print(f"async training, new defaults (2 workers): {rate:6.0f} steps/s")
+        if args.busy:
+            hog = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+            try:
+                busy = slices(children, args.rounds, args.updates, "busy")
+            finally:
+                hog.kill()
+            for name, m in busy.items():
+                kept = m["train"] / quiet[name]["train"]
+                print(f"beside a CPU hog, {name}: sync training {m['train']:6.0f} steps/s = {kept:.2f} of quiet")
+    finally:
+        for proc in children.values():
+            proc.close()
+    base, new = quiet["fp32 baseline"], quiet["new defaults"]
+    print(f"speedup over the fp32 baseline: {new['train'] / base['train']:.2f}")
+    print(f"train/ceiling ratio: {new['train'] / new['ceiling']:.3f}")
 
 
 if __name__ == "__main__":
-    main()
+    if len(sys.argv) > 1 and sys.argv[1] == CHILD:
+        child(json.loads(sys.argv[2]))
+    else:
+        main()

@@ -138,7 +138,7 @@ def recording(actor: ActorLearner, reward_offset: float = 0.0) -> list:
 
 def test_collect_bootstraps_truncations_from_the_final_observations_value():
     game = TINY.replace(max_steps=3)
-    cfg = LearnerConfig(t_max=5, num_envs=2, stagger=False, reward_clip=None)
+    cfg = LearnerConfig(t_max=5, num_envs=2, stagger=False, reward_clip=None, precision="fp32")  # exact sums
     torch.manual_seed(0)
     model = make_model(game)
     actor = ActorLearner(game, cfg, 2, seed=4, device=torch.device("cpu"))
@@ -431,3 +431,26 @@ def test_evaluate_records_game_0():
     assert all(len(s) == game.n_robots for s in result.statuses)
     assert all(len(a) == game.n_robots for a in result.actions)
     assert not np.array_equal(result.observations[0], result.observations[-1])
+
+
+def test_bf16_autocast_gives_the_fp32_outputs_and_gradient_within_bf16_rounding():
+    """The same rollout in both precisions (pixels, holder): outputs within 2 %, the gradient's direction kept."""
+    game = make_config("two-agent")
+    torch.manual_seed(0)
+    model = make_model(game)
+    actor = ActorLearner(game, LearnerConfig(num_envs=4, stagger=False, precision="fp32"), 4, 3, torch.device("cpu"))
+    actor.collect(model)
+    obs, _ = actor.rollout.flat()
+    outputs, grads = {}, {}
+    for precision in ("fp32", "bf16"):
+        actor.precision = precision
+        with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bf16"):
+            outputs[precision] = [t.float() for t in model(obs)]
+        model.zero_grad()
+        actor.loss(model)[0].backward()
+        grads[precision] = torch.cat([p.grad.flatten() for p in model.parameters()])
+    for exact, rounded in zip(outputs["fp32"], outputs["bf16"], strict=True):
+        assert (exact - rounded).abs().max() <= 0.02 * exact.abs().max()
+        assert not torch.equal(exact, rounded)  # autocast did run in bf16
+    cosine = torch.nn.functional.cosine_similarity(grads["fp32"], grads["bf16"], dim=0)
+    assert cosine > 0.99, cosine

@@ -171,6 +171,16 @@ class Config:
         except TypeError as exc:
             raise ConfigError(f"invalid config: {exc}") from None
 
+    def for_this_machine(self) -> Config:
+        """This config with ``precision`` auto and ``threads`` 0 resolved here: what a new run records."""
+        from agents.devices import resolve_device
+        from agents.precision import resolve_precision, resolve_threads
+
+        learner = self.learner
+        precision = resolve_precision(learner.precision, resolve_device(learner.device))
+        threads = 1 if learner.mode == "async" else resolve_threads(learner.threads)  # a worker: one thread
+        return dataclasses.replace(self, learner=learner.replace(precision=precision, threads=threads))
+
     def to_toml(self) -> str:
         """TOML has no null: a None (e.g. no reward clipping) is written as the string "none"."""
         data = self.to_dict()

@@ -17,6 +17,7 @@ topic           schema                       payload
 ==============  ===========================  =================================================
 ``/train``      ``vmap.Metrics``             ``step``, ``wall_time`` (run time so far), grouped keys
 ``/ceiling``    ``vmap.Metrics``             ``step`` 0, the scripted policy's ``mean``, ``stderr``
+``/timing``     ``vmap.Metrics``             at a process's end: ``seconds/<part>`` it spent per part
 ``/eval``       ``vmap.Evaluation``          ``step``, ``mean``, ``stderr``, ``episode_rewards``,
                                              ``agent_means``
 ``/episode``    ``vmap.EpisodeStep``         ``step``, ``episode``, ``t``, ``actions``,

@@ -119,6 +119,7 @@ class RunRecord:
         values = {k: v for k, v in data.items() if k in {f.name for f in fields(cls)} - {"path"}}
         if version == 1:
             values["pid_start"], values["record_version"] = None, RECORD_VERSION
+            data = {**data, "config": _v1_config(data["config"])}
         try:
             values["config"] = Config.from_dict(data["config"])
         except ConfigError as exc:
@@ -142,6 +143,13 @@ class RunRecord:
         for name, ok in problems:
             if not ok:
                 raise CorruptRecord(f"corrupt run record {where}: bad {name} {getattr(self, name)!r}")
+
+
+def _v1_config(config: Any) -> Any:
+    """vmap 0.1 trained in fp32 with the machine's threads, and recorded neither."""
+    if isinstance(config, dict) and isinstance(config.get("learner"), dict):
+        return {**config, "learner": {"precision": "fp32", "threads": 0, **config["learner"]}}
+    return config
 
 
 def _number(value: Any) -> bool:

@@ -11,7 +11,6 @@ closed, the run marked ``interrupted``, and ``vmap train --resume RUN`` continue
 
 from __future__ import annotations
 
-import os
 import signal
 import time
 from collections.abc import Callable, Iterator
@@ -24,6 +23,8 @@ import torch
 
 from agents.checkpoint import check_compatible, load_checkpoint, save_checkpoint
 from agents.evaluate import EvalResult, evaluate, model_policy, scripted_policy
+from agents.network import make_model
+from agents.precision import resolve_threads
 from agents.trainer import Trainer, make_trainer
 from vmap_cli.config import Config
 from vmap_cli.log import RunLog
@@ -38,9 +39,9 @@ ProgressHook = Callable[[int, dict[str, Any]], None]
 EvaluationHook = Callable[[int, EvalResult], None]
 
 
-def set_threads() -> int:
-    """Torch threads: $VMAP_THREADS, else the cores this process may run on."""
-    threads = int(os.environ.get("VMAP_THREADS", "0")) or len(os.sched_getaffinity(0))
+def set_threads(config: Config) -> int:
+    """Torch threads as the run's config says (a recorded run names its number; 0: the machine's)."""
+    threads = resolve_threads(config.learner.threads)
     torch.set_num_threads(threads)
     return threads
 
@@ -64,6 +65,21 @@ def stop_on_signals() -> Iterator[Callable[[], bool]]:
     finally:
         for s, h in previous.items():
             signal.signal(s, h)
+
+
+class Stopwatch:
+    """Seconds spent per part of a run (set-up, ceiling, training, checkpoints, evaluations, logging)."""
+
+    def __init__(self) -> None:
+        self.seconds: dict[str, float] = {}
+
+    @contextmanager
+    def __call__(self, part: str) -> Iterator[None]:
+        started = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.seconds[part] = self.seconds.get(part, 0.0) + time.perf_counter() - started
 
 
 class TrainRecorder:
@@ -96,18 +112,16 @@ class TrainRecorder:
 
 def evaluate_checkpoint(trainer: Trainer, config: Config, record: bool) -> EvalResult:
     """A checkpoint's evaluation: the run's protocol (steps, greedy or not) on fixed games (seed 0)."""
-    model = trainer.model
-    model.eval()
-    try:
-        return evaluate(
-            config.game,
-            lambda env: model_policy(model, trainer.device, config.run.eval_greedy, 0),
-            steps=config.run.eval_steps,
-            seed=0,
-            record=record,
-        )
-    finally:
-        model.train()
+    acting = make_model(config.game, channels_last=False).to(trainer.device)  # NCHW: the faster layout to act
+    acting.load_state_dict(trainer.model.state_dict())
+    acting.eval()
+    return evaluate(
+        config.game,
+        lambda env: model_policy(acting, trainer.device, config.run.eval_greedy, 0),
+        steps=config.run.eval_steps,
+        seed=0,
+        record=record,
+    )
 
 
 def log_evaluation(log: RunLog, step: int, result: EvalResult, wall_time: float) -> None:
@@ -194,20 +208,22 @@ def run_training(
     on_evaluation: EvaluationHook | None = None,
 ) -> RunRecord:
     """Train the run to its budget; returns its final record (status finished or interrupted)."""
-    set_threads()
+    set_threads(config)
     started = time.time()
 
     def wall_time() -> float:
         return (record.wall_time or 0.0) + time.time() - started
 
     trainer: Trainer | None = None
+    clock = Stopwatch()
     with stop_on_signals() as stop_asked:  # from the start: Ctrl-C during set-up is an interruption too
         try:
-            trainer = make_trainer(config.game, config.learner)
-            logged, has_ceiling = set(), False
-            if resume:
-                restore(registry, record, trainer, config)
-                logged, has_ceiling = logged_so_far(record, trainer.step)
+            with clock("set-up"):
+                trainer = make_trainer(config.game, config.learner)
+                logged, has_ceiling = set(), False
+                if resume:
+                    restore(registry, record, trainer, config)
+                    logged, has_ceiling = logged_so_far(record, trainer.step)
             # run.json's evaluations are the truth (a vmap 0.1 record has none: its log's count);
             # a run stopped between saving a checkpoint and evaluating it evaluates it when resumed
             evaluated = {e["step"] for e in record.evaluations if e["step"] <= trainer.step} or logged
@@ -215,7 +231,8 @@ def run_training(
             with open_log(record, trainer.step if resume else None) as log:
                 relog_missing(log, record, logged, has_ceiling)
                 if record.ceiling is None and not has_ceiling:
-                    ceiling = scripted_ceiling(config)
+                    with clock("ceiling"):
+                        ceiling = scripted_ceiling(config)
                     log_ceiling(log, ceiling)
                     record = registry.update(record.id, ceiling=ceiling)
                 recorder = TrainRecorder(log, progress, wall_time)
@@ -227,16 +244,20 @@ def run_training(
                     if target < trainer.step or target in evaluated:
                         continue
                     if target > trainer.step:  # == : resumed at a checkpoint never evaluated
-                        trainer.train(target, recorder, should_stop=stop_asked)
-                        recorder.flush(trainer.step)
+                        with clock("training"):
+                            trainer.train(target, recorder, should_stop=stop_asked)
+                            recorder.flush(trainer.step)
                         if trainer.step < target:  # stopped between two checkpoints
                             break
-                        _save(registry, record, trainer)
+                        with clock("checkpoints"):
+                            _save(registry, record, trainer)
                         if stop_asked():  # stopped by the update that reached it: evaluated when resumed
                             break
                     record_frames = index % config.run.frames_every == 0 or index == len(targets) - 1
-                    result = evaluate_checkpoint(trainer, config, record_frames)
-                    log_evaluation(log, trainer.step, result, wall_time())
+                    with clock("evaluations"):
+                        result = evaluate_checkpoint(trainer, config, record_frames)
+                    with clock("logging"):
+                        log_evaluation(log, trainer.step, result, wall_time())
                     best = result.mean if best is None else max(best, result.mean)
                     entry = evaluation_entry(trainer.step, result)
                     registry.update(record.id, steps=trainer.step, best_mean=best, evaluation=entry)
@@ -245,7 +266,9 @@ def run_training(
                 else:
                     finished = trainer.step >= targets[-1]
                 if not finished and trainer.step > registry.get(record.id).steps:  # stopped: keep this moment
-                    _save(registry, record, trainer)
+                    with clock("checkpoints"):
+                        _save(registry, record, trainer)
+                log.metrics("/timing", trainer.step, {f"seconds/{k}": v for k, v in clock.seconds.items()})
             status = "finished" if finished else "interrupted"  # after the log is closed, footer and all
             return registry.update(record.id, status=status, steps=trainer.step, wall_time=wall_time())
         except BaseException:

@@ -61,6 +61,7 @@ def train(
         config = cfgmod.resolve(file_values, cli_values)
         resolve_device(config.learner.device)  # a device this machine lacks: refused before anything is made
         check_run(config)  # sizes this machine cannot hold, too
+        config = config.for_this_machine()  # precision and threads as they will be used, recorded
         registry = open_registry(runs_dir, create=True)
         record = registry.create_run(config, sweep=sweep_id, files={"config.toml": config.to_toml()})
     if not quiet:
