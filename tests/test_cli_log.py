@@ -35,6 +35,7 @@ def test_the_training_log_reads_with_mcap(cli_trained: Trained) -> None:
     assert schema_of == {
         "/ceiling": "vmap.Metrics",
         "/train": "vmap.Metrics",
+        "/timing": "vmap.Metrics",
         "/eval": "vmap.Evaluation",
         "/episode": "vmap.EpisodeStep",
         "/eval/frame": "foxglove.CompressedImage",
@@ -52,6 +53,7 @@ def test_the_training_log_reads_with_mcap(cli_trained: Trained) -> None:
     assert {by_id[k]: v for k, v in summary.statistics.channel_message_counts.items()} == dict(counts)
     assert counts["/eval"] == 2  # one per checkpoint
     assert counts["/ceiling"] == 1 and counts["/train"] >= 1
+    assert counts["/timing"] == 1  # the process's seconds per part, at its end
     # Frames at the first checkpoint and the last (frames_every 5): 200 steps and 201 pictures each.
     assert counts["/episode"] == 2 * 200
     assert counts["/eval/frame"] == counts["/eval/observation"] == 2 * 201
@@ -65,6 +67,8 @@ def test_the_training_log_reads_with_mcap(cli_trained: Trained) -> None:
         assert len(e["agent_means"]) == 2 and e["stderr"] == 0.0
     for index in (i for i, t in enumerate(topics) if t == "/eval"):  # an evaluation's frames come before it
         assert topics[index - 1] in ("/eval/frame", "/eval/observation", "/episode")
+    timing = next(p for t, _, p in messages if t == "/timing")
+    assert timing["step"] == 800 and {"training", "evaluations", "checkpoints"} <= set(timing["seconds"])
     ceiling = next(p for t, _, p in messages if t == "/ceiling")
     assert ceiling["policy"] == "scripted" and ceiling["step"] == 0 and isinstance(ceiling["mean"], float)
     train = [p for t, _, p in messages if t == "/train"]

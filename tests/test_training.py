@@ -232,15 +232,17 @@ def test_a_learner_solves_a_tiny_game():
     assert learned > 4 * chance
 
 
-def short_run(seed: int, steps: int = 100) -> SyncTrainer:
+def short_run(seed: int, steps: int = 100, precision: str = "auto") -> SyncTrainer:
     game = make_config("two-agent", comm_map="holder", error_rate=0.05)
-    trainer = SyncTrainer(game, LearnerConfig(total_steps=1000, num_envs=2, t_max=5, seed=seed))
+    cfg = LearnerConfig(total_steps=1000, num_envs=2, t_max=5, seed=seed, precision=precision)
+    trainer = SyncTrainer(game, cfg)
     trainer.train(steps)
     return trainer
 
 
-def test_sync_runs_are_bit_identical_with_the_same_seed():
-    a, b, c = short_run(7), short_run(7), short_run(8)
+@pytest.mark.parametrize("precision", ["fp32", "bf16"])
+def test_sync_runs_are_bit_identical_with_the_same_seed(precision):
+    a, b, c = short_run(7, precision=precision), short_run(7, precision=precision), short_run(8, precision=precision)
     assert a.updates == b.updates == 10
     sa, sb, sc = a.model.state_dict(), b.model.state_dict(), c.model.state_dict()
     for k in sa:
