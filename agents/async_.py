@@ -26,20 +26,24 @@ import torch.multiprocessing as tmp
 from agents.config import LearnerConfig
 from agents.learner import ActorLearner, make_optimizer
 from agents.network import make_model
+from agents.optim import RMSpropTF
 from agents.trainer import StopCheck, UpdateHook, trainer_state
 from envs.config import GameConfig
 
 _POLL_SECONDS = 0.005
 
 
-def share_optimizer_state(optimizer: torch.optim.RMSprop) -> None:
+def share_optimizer_state(optimizer: torch.optim.Optimizer) -> None:
     """Create RMSProp's per-parameter state now, in shared memory, so every worker updates it."""
     for group in optimizer.param_groups:
         for p in group["params"]:
-            state = optimizer.state[p]
-            if not state:
-                state["step"] = torch.zeros(())
-                state["square_avg"] = torch.zeros_like(p, memory_format=torch.preserve_format)
+            if isinstance(optimizer, RMSpropTF):
+                state = optimizer.init_state(p)  # its mean square starts at 1
+            else:
+                state = optimizer.state[p]
+                if not state:
+                    state["step"] = torch.zeros(())
+                    state["square_avg"] = torch.zeros_like(p, memory_format=torch.preserve_format)
             for value in state.values():
                 value.share_memory_()
 

@@ -11,6 +11,7 @@ from envs.validation import check_number, check_types, fail
 
 MODES = ("sync", "async")
 PRECISIONS = ("auto", "fp32", "bf16")
+OPTIMIZERS = ("rmsprop", "rmsprop-tf")
 SEED_LIMIT = 2**32
 """Seeds are below this: numpy's and torch's generators both take them."""
 REDUCTIONS = ("sum", "mean")
@@ -38,6 +39,10 @@ class LearnerConfig:
     """RMSProp decay (PyTorch's ``alpha``)."""
     rms_eps: float = 0.1
     """RMSProp epsilon (large, as in the paper and GA3C)."""
+    optimizer: str = dataclasses.field(default="rmsprop", metadata={"choices": OPTIMIZERS})
+    """rmsprop (PyTorch's: eps outside the square root) or rmsprop-tf (TF1's, as GA3C ran: eps inside, ms from 1)."""
+    reward_scale: float = 1.0
+    """Multiply the team reward of a step by this before clipping (e.g. 0.1 with --reward-clip none)."""
     reward_clip: float | None = 1.0
     """Clip the team reward of a step to [-c, c] (the authors' release: 1); None: no clipping."""
     loss_reduction: str = dataclasses.field(default="sum", metadata={"choices": REDUCTIONS})
@@ -76,6 +81,7 @@ class LearnerConfig:
 
 def _validate(c: LearnerConfig) -> None:
     check_types(c)
+    check_number("reward_scale", c.reward_scale, low=0, low_open=True)
     for name in ("rms_eps", "max_grad_norm"):
         check_number(name, getattr(c, name), low=0, low_open=True)
     check_number("lr", c.lr, low=0, high=1, low_open=True)  # RMSProp moves a weight by about lr a step

@@ -17,6 +17,7 @@ import torch
 from agents.config import LearnerConfig
 from agents.loss import a3c_loss, n_step_returns
 from agents.network import make_model
+from agents.optim import RMSpropTF
 from agents.precision import autocast, resolve_precision
 from agents.rollout import Rollout
 from envs.config import GameConfig
@@ -29,7 +30,10 @@ class TrainingDiverged(RuntimeError):
     """The network's outputs or gradients stopped being finite numbers (a learning rate far too high)."""
 
 
-def make_optimizer(params: Any, cfg: LearnerConfig) -> torch.optim.RMSprop:
+def make_optimizer(params: Any, cfg: LearnerConfig) -> torch.optim.Optimizer:
+    """RMSProp with the paper's settings, PyTorch's or TF1's (``cfg.optimizer``, see :mod:`agents.optim`)."""
+    if cfg.optimizer == "rmsprop-tf":
+        return RMSpropTF(params, lr=cfg.lr, alpha=cfg.rms_decay, eps=cfg.rms_eps)
     return torch.optim.RMSprop(params, lr=cfg.lr, alpha=cfg.rms_decay, eps=cfg.rms_eps)
 
 
@@ -123,6 +127,8 @@ class ActorLearner:
             actions = sample_actions(logits, self.generator)
             ro.actions[t].copy_(actions)
             self.obs, reward, terminated, truncated, info = self.env.step(actions.numpy())
+            if self.cfg.reward_scale != 1.0:
+                reward = reward * self.cfg.reward_scale
             if clip is not None:  # the authors' release clips the team reward; the paper does not say
                 reward = np.clip(reward, -clip, clip)
             ro.rewards[t].copy_(torch.from_numpy(reward.astype(np.float32)))

@@ -456,3 +456,34 @@ def test_bf16_autocast_gives_the_fp32_outputs_and_gradient_within_bf16_rounding(
         assert not torch.equal(exact, rounded)  # autocast did run in bf16
     cosine = torch.nn.functional.cosine_similarity(grads["fp32"], grads["bf16"], dim=0)
     assert cosine > 0.99, cosine
+
+
+def test_rmsprop_tf_puts_epsilon_inside_the_root_and_starts_the_mean_square_at_one():
+    from agents.async_ import share_optimizer_state
+    from agents.optim import RMSpropTF
+
+    p = torch.nn.Parameter(torch.tensor([1.0, -2.0]))
+    opt = RMSpropTF([p], lr=0.1, alpha=0.9, eps=0.1)
+    ms, value = torch.ones(2), p.detach().clone()
+    for g in (torch.tensor([0.5, 1.0]), torch.tensor([-0.2, 3.0])):
+        p.grad = g.clone()
+        opt.step()
+        ms = 0.9 * ms + 0.1 * g * g  # by hand: TF1's update
+        value = value - 0.1 * g / torch.sqrt(ms + 0.1)
+        torch.testing.assert_close(p.detach(), value)
+    assert int(opt.state[p]["step"]) == 2
+    fresh = RMSpropTF([torch.nn.Parameter(torch.zeros(3))], lr=0.1)
+    share_optimizer_state(fresh)  # Hogwild: the state made up front, in shared memory, from 1
+    (state,) = fresh.state.values()
+    assert torch.equal(state["square_avg"], torch.ones(3)) and state["square_avg"].is_shared()
+    cfg = LearnerConfig(optimizer="rmsprop-tf")
+    assert isinstance(SyncTrainer(TINY, cfg.replace(num_envs=2)).optimizer, RMSpropTF)
+
+
+def test_reward_scale_multiplies_the_team_reward_before_clipping():
+    cfg = LearnerConfig(t_max=4, num_envs=3, stagger=False, reward_clip=1.0, reward_scale=0.1)
+    actor = ActorLearner(TINY, cfg, 3, seed=0, device=torch.device("cpu"))
+    seen = recording(actor, reward_offset=25.0)
+    actor.collect(make_model(TINY))
+    raw = np.stack([r for r, _, _ in seen]).astype(np.float32)
+    np.testing.assert_allclose(actor.rollout.rewards.numpy(), np.clip(raw * 0.1, -1, 1), rtol=1e-6)

@@ -146,9 +146,10 @@ class RunRecord:
 
 
 def _v1_config(config: Any) -> Any:
-    """vmap 0.1 trained in fp32 with the machine's threads, and recorded neither."""
+    """vmap 0.1 had none of the learner settings added since: what it did is their value now."""
     if isinstance(config, dict) and isinstance(config.get("learner"), dict):
-        return {**config, "learner": {"precision": "fp32", "threads": 0, **config["learner"]}}
+        added = {"precision": "fp32", "threads": 0, "optimizer": "rmsprop", "reward_scale": 1.0}
+        return {**config, "learner": {**added, **config["learner"]}}
     return config
 
 
