@@ -14,8 +14,12 @@ from __future__ import annotations
 
 import os
 
-from vmap_cli.main import cli
-from vmap_cli.registry import Registry
+from vmap_cli.entry import configure_process
+
+configure_process()  # before torch loads, as the `vmap` command does
+
+from vmap_cli.main import cli  # noqa: E402
+from vmap_cli.registry import Registry  # noqa: E402
 
 
 def run(args: list[str]) -> None:

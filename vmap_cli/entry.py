@@ -14,9 +14,14 @@ of its quiet speed with the default, 0.64 with PASSIVE, which costs about 15 % o
 """
 
 
-def main() -> None:
+def configure_process() -> None:
+    """What must be set before torch loads (call it before importing any of vmap's modules)."""
     if OMP_WAIT_POLICY is not None:
         os.environ.setdefault("OMP_WAIT_POLICY", OMP_WAIT_POLICY)
+
+
+def main() -> None:
+    configure_process()
     try:
         from vmap_cli.main import cli  # torch and friends load here
 
