@@ -30,7 +30,7 @@ lint: install
 
 bench: install
 	$(BIN)/python bench/env_speed.py
-	$(BIN)/python bench/train_speed.py --async
+	$(BIN)/python bench/train_speed.py --async --busy
 
 clean:
 	rm -rf $(VENV) build *.egg-info

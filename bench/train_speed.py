@@ -31,7 +31,14 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 CHILD = "--child"
-BASELINE = {"precision": "fp32", "channels_last": False, "acting_copy": False, "threads": 0, "omp_wait": None}
+BASELINE = {
+    "precision": "fp32",
+    "channels_last": False,
+    "acting_copy": False,
+    "threads": 0,
+    "omp_wait": None,
+    "gomp_spin": None,
+}
 """v0.1: fp32, NCHW, acting with the learning model, a thread per core, OpenMP's default wait policy."""
 
 
@@ -46,6 +53,8 @@ VARIANTS = {  # --variants: what the defaults were chosen from
     "bf16 channels-last, acting copy": variant(),
     "the same, 1 thread": variant(threads=1),
     "the same, OpenMP passive wait": variant(omp_wait="PASSIVE"),
+    "the same, spin 10,000 then sleep": variant(gomp_spin="10000"),
+    "the same, spin 100,000 then sleep": variant(gomp_spin="100000"),
 }
 
 
@@ -134,10 +143,12 @@ class Child:
 
     def __init__(self, settings: dict) -> None:
         env = {**os.environ, "PYTHONPATH": str(ROOT)}
-        env.pop("OMP_WAIT_POLICY", None)
-        env.pop("VMAP_THREADS", None)
+        for name in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT", "VMAP_THREADS"):
+            env.pop(name, None)
         if settings["omp_wait"] is not None:
             env["OMP_WAIT_POLICY"] = settings["omp_wait"]
+        if settings["gomp_spin"] is not None:
+            env["GOMP_SPINCOUNT"] = settings["gomp_spin"]
         args = [sys.executable, __file__, CHILD, json.dumps(settings)]
         self.proc = subprocess.Popen(args, env=env, cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
         self.info = json.loads(self.proc.stdout.readline())
