@@ -286,3 +286,15 @@ def test_stopping_a_sweep_stops_its_runs_and_starts_no_more(tmp_path: Path, sign
     rows = json.loads(vmap_process("runs", "list", "--json", "--runs-dir", runs_dir).stdout)
     assert [r["status"] for r in rows] == ["interrupted"]  # the queued two never started
     assert "vmap train --resume" in (tmp_path / "sweep.log").read_text()
+
+
+def test_the_vmap_command_sets_openmps_passive_wait_unless_the_user_chose(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Beside another CPU-bound process, OpenMP's default spinning cost a run 3/4 of its speed (bench --busy)."""
+    from vmap_cli import entry
+
+    monkeypatch.delenv("OMP_WAIT_POLICY", raising=False)
+    entry.configure_process()
+    assert os.environ["OMP_WAIT_POLICY"] == "PASSIVE"
+    monkeypatch.setenv("OMP_WAIT_POLICY", "ACTIVE")
+    entry.configure_process()
+    assert os.environ["OMP_WAIT_POLICY"] == "ACTIVE"
