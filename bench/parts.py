@@ -1,0 +1,70 @@
+"""What each part of a sync update costs, interleaved in one process: the figures behind the defaults.
+
+Times, in ms (medians of 20 interleaved slices, 2 threads): the weight copy into the acting
+model, an inference of 16 observations on the NCHW acting copy, on the channels-last learning
+model and on v0.1's NCHW model, and the training pass (forward, backward, RMSProp on 80
+observations) in bf16 channels-last and in v0.1's fp32 NCHW.
+
+    python bench/parts.py [--threads 2] [--slices 20]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from collections.abc import Callable
+
+import torch
+
+from agents import network
+from agents.config import LearnerConfig
+from agents.learner import apply_gradients, make_optimizer
+from agents.loss import a3c_loss
+from envs.config import make_config
+from envs.observe import observation_shape
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--slices", type=int, default=20)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    game, cfg = make_config("two-agent"), LearnerConfig()
+    shape = observation_shape(game)
+    learn, act = network.make_model(game, channels_last=True), network.make_model(game, channels_last=False)
+    base = network.make_model(game, channels_last=False)
+    learn_opt, base_opt = make_optimizer(learn.parameters(), cfg), make_optimizer(base.parameters(), cfg)
+    infer = torch.randint(0, 256, (16, *shape), dtype=torch.uint8)
+    batch = torch.randint(0, 256, (80, *shape), dtype=torch.uint8)
+    actions, returns = torch.randint(0, 5, (80, 2)), torch.randn(80)
+
+    def train(model: torch.nn.Module, optimizer: torch.optim.Optimizer, bf16: bool) -> None:
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+            logits, values = model(batch)
+        loss, _ = a3c_loss(logits.float(), values.float(), actions, returns, 1.0, 0.01)
+        apply_gradients(model, optimizer, loss, cfg)
+
+    parts: dict[str, tuple[Callable[[], object], int]] = {
+        "weight copy into the acting model": (lambda: act.load_state_dict(learn.state_dict()), 10),
+        "inference of 16, NCHW acting copy": (lambda: act(infer), 10),
+        "inference of 16, channels-last model": (lambda: learn(infer), 10),
+        "inference of 16, v0.1 (NCHW fp32)": (lambda: base(infer), 10),
+        "training pass, bf16 channels-last": (lambda: train(learn, learn_opt, True), 3),
+        "training pass, v0.1 (fp32 NCHW)": (lambda: train(base, base_opt, False), 3),
+    }
+    times: dict[str, list[float]] = {name: [] for name in parts}
+    for _ in range(args.slices):
+        for name, (fn, n) in parts.items():
+            with torch.no_grad() if "training" not in name else torch.enable_grad():
+                started = time.perf_counter()
+                for _ in range(n):
+                    fn()
+                times[name].append((time.perf_counter() - started) / n * 1000)
+    for name, values in times.items():
+        print(f"{name:40s} {statistics.median(values):7.2f} ms")
+
+
+if __name__ == "__main__":
+    main()
