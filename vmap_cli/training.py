@@ -249,9 +249,10 @@ def run_training(
                             recorder.flush(trainer.step)
                         if trainer.step < target:  # stopped between two checkpoints
                             break
+                        stopped_by_its_update = stop_asked()  # asked later: at the next update boundary
                         with clock("checkpoints"):
                             _save(registry, record, trainer)
-                        if stop_asked():  # stopped by the update that reached it: evaluated when resumed
+                        if stopped_by_its_update:  # the update that reached it was stopped: evaluated on resume
                             break
                     record_frames = index % config.run.frames_every == 0 or index == len(targets) - 1
                     with clock("evaluations"):
