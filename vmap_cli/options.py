@@ -63,7 +63,7 @@ def _shown(value: Any) -> Any:
 def _option(cls: type, f: dataclasses.Field, flag: str, dest: str) -> Decorator:
     kind = typing.get_type_hints(cls)[f.name]
     required = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
-    default_text = "" if required else f" [default: {_shown(f.default)}]"
+    default_text = "" if required or f.default is None else f" [default: {_shown(f.default)}]"
     help_text = f"{field_docs(cls).get(f.name, '')}{default_text}"
     common: dict[str, Any] = {"default": None, "help": help_text, "required": required}
     if "choices" in f.metadata:
