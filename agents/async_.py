@@ -31,6 +31,8 @@ from agents.trainer import StopCheck, UpdateHook, trainer_state
 from envs.config import GameConfig
 
 _POLL_SECONDS = 0.005
+_DRAIN_SECONDS = 10.0
+"""The longest wait for finished updates' metrics (a worker that died after its update sends none)."""
 
 
 def share_optimizer_state(optimizer: torch.optim.Optimizer) -> None:
@@ -60,6 +62,7 @@ def _worker(
     model: torch.nn.Module,
     optimizer: torch.optim.RMSprop,
     step: Any,
+    finished: Any,
     target: Any,
     stop: Any,
     busy: Any,
@@ -86,6 +89,7 @@ def _worker(
             record = actor.update(local, optimizer, step.value, shared=model)  # Hogwild: no lock
             with step.get_lock():
                 step.value += cfg.t_max * games
+                finished.value += 1  # under the same lock: the parent drains until it has this many
                 now = step.value
             record["train/worker"] = rank
             metrics.put((now, record))
@@ -109,12 +113,14 @@ class AsyncTrainer:
         share_optimizer_state(self.optimizer)
         ctx = tmp.get_context("spawn")
         self._step = ctx.Value("q", 0)
+        self._finished = ctx.Value("q", 0, lock=False)  # updates done; written under _step's lock
         self._target = ctx.Value("q", 0)
         self._busy = ctx.Value("i", 0)
         self._stop = ctx.Event()
         self._metrics: mp.Queue = ctx.Queue()
         self._ctx = ctx
         self._procs: list[Any] = []
+        self._resumed_updates = 0  # updates counted in a checkpoint this trainer resumed from
         self._on_update: UpdateHook | None = None
         self.updates = 0
 
@@ -131,6 +137,7 @@ class AsyncTrainer:
                 self.model,
                 self.optimizer,
                 self._step,
+                self._finished,
                 self._target,
                 self._stop,
                 self._busy,
@@ -158,7 +165,7 @@ class AsyncTrainer:
                     done = self._step.value >= self._target.value and self._busy.value == 0
                 if done:
                     break
-            self._drain(on_update, timeout=0.0)
+            self._drain_all(on_update)
         except BaseException:
             self._pause()  # Ctrl-C or a failing hook: let the updates in flight land, start none
             raise
@@ -171,7 +178,13 @@ class AsyncTrainer:
                 if self._busy.value == 0:
                     break
             time.sleep(_POLL_SECONDS)
-        self._drain(self._on_update, timeout=0.0)
+        self._drain_all(self._on_update)
+
+    def _drain_all(self, on_update: UpdateHook | None) -> None:
+        """Every finished update's metrics: a queue's put reaches the pipe a moment after the worker goes idle."""
+        deadline = time.monotonic() + _DRAIN_SECONDS
+        while self.updates < self._finished.value + self._resumed_updates and time.monotonic() < deadline:
+            self._drain(on_update, timeout=_POLL_SECONDS)
 
     def _drain(self, on_update: UpdateHook | None, timeout: float) -> None:
         try:
@@ -200,6 +213,7 @@ class AsyncTrainer:
                     value.copy_(saved[index][key])
         self._step.value = int(state["step"])
         self.updates = int(state["updates"])
+        self._resumed_updates = self.updates - self._finished.value  # all drained: updates == this + finished
 
     def close(self) -> None:
         self._stop.set()
