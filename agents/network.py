@@ -15,7 +15,7 @@ All parameters are shared between the robots; actor head i is robot i's policy.
 The learning model's pixel torsos run in the channels-last memory format
 (:data:`CHANNELS_LAST`), which oneDNN's training kernels prefer on these CPUs, while the
 acting copies stay NCHW, faster for inference at 16 to 50 observations (measured in
-bench/train_speed.py); the weights are the same numbers, laid out differently.
+bench/parts.py); the weights are the same numbers, laid out differently.
 """
 
 from __future__ import annotations
