@@ -142,7 +142,8 @@ def expand(cfg: SweepConfig, train_values: dict[str, dict[str, Any]]) -> list[Jo
     """Every cell of the grid as ``vmap train`` arguments, each cell's config validated now, before any run."""
     extra = tuple(to_args(train_values))
     jobs = []
-    for preset, algo, er, seed in itertools.product(cfg.presets, cfg.algos, cfg.error_rates, range(1, cfg.seeds + 1)):
+    # Seed-major: a sweep stopped half-way has the first seeds of every cell, not every seed of a few.
+    for seed, preset, algo, er in itertools.product(range(1, cfg.seeds + 1), cfg.presets, cfg.algos, cfg.error_rates):
         cell = {"run": {"preset": preset, "algo": algo}, "game": {"error_rate": er}, "learner": {"seed": seed}}
         config = resolve(
             cli_values={s: {**train_values.get(s, {}), **cell.get(s, {})} for s in ("run", "game", "learner")}
