@@ -2,7 +2,8 @@
 
 * ``distribution-<run>``: every evaluation episode's total reward per checkpoint (Figs. 8, 10).
 * ``mean``: mean total reward and standard error per checkpoint, one line per run (Figs. 9, 11).
-* ``sweep-<preset>``: one panel per error rate, one line per algorithm, mean over seeds (Figs. 12, 13).
+* ``sweep-<preset>``: one panel per error rate, one line per algorithm: the mean over seeds with
+  its 95 % bootstrap interval across seeds (:mod:`vmap_cli.stats`; no band for one seed) (Figs. 12, 13).
 
 Each figure is written as PNG and SVG. The scripted policy's ceiling, which every run
 logs on ``/ceiling`` at its start, is drawn as a dashed line.
@@ -21,6 +22,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from vmap_cli.evaluations import RunEvaluations  # noqa: E402
+from vmap_cli.stats import seed_curve  # noqa: E402
 
 COLOURS = {"a3c": "tab:red", "vma3c": "tab:blue"}
 
@@ -141,15 +143,7 @@ def plot_sweep(curves: list[RunCurve], out: Path) -> list[Path]:
                 if c.error_rate == er:
                     groups[c.algo].append(c)
             for algo, runs in sorted(groups.items()):
-                steps, means, errs = _seed_mean(runs)
-                _line(
-                    ax,
-                    steps,
-                    means,
-                    errs,
-                    f"{algo.upper()} ({len(runs)} seed{'s' if len(runs) > 1 else ''})",
-                    COLOURS.get(algo),
-                )
+                draw_seed_curve(ax, runs, algo.upper(), COLOURS.get(algo))
             _ceiling(ax, [c for c in mine if c.error_rate == er])
             _millions(ax)
             ax.set_title(f"ER = {er:g}")
@@ -160,12 +154,14 @@ def plot_sweep(curves: list[RunCurve], out: Path) -> list[Path]:
     return paths
 
 
-def _seed_mean(runs: list[RunCurve]) -> tuple[list[int], list[float], list[float]]:
-    """Mean over seeds at the checkpoints all seeds reached; error: the pooled standard error."""
-    common = sorted(set.intersection(*(set(r.steps) for r in runs)))
-    means, errs = [], []
-    for step in common:
-        episodes = np.concatenate([r.episodes[r.steps.index(step)] for r in runs])
-        means.append(float(episodes.mean()))
-        errs.append(float(episodes.std(ddof=1) / np.sqrt(episodes.size)) if episodes.size > 1 else 0.0)
-    return common, means, errs
+def draw_seed_curve(ax: plt.Axes, runs: list[RunCurve], label: str, colour: str | None) -> None:
+    """Mean over seeds per checkpoint, with the 95 % bootstrap band across seeds (none for one seed)."""
+    curve = seed_curve([(r.steps, r.means) for r in runs])
+    means = np.asarray([i.mean for i in curve.intervals])
+    n = curve.seeds
+    text = f"{label} ({n} seeds, 95 % CI)" if n > 1 else f"{label} (1 seed, no interval)"
+    lines = ax.plot(curve.steps, means, marker="o", markersize=3, label=text, color=colour)
+    if n > 1:
+        low = [i.low for i in curve.intervals]
+        high = [i.high for i in curve.intervals]
+        ax.fill_between(curve.steps, low, high, alpha=0.25, color=lines[0].get_color())
