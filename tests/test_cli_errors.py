@@ -141,7 +141,7 @@ def test_eval_errors(cli_trained_copy: Trained, tmp_path: Path) -> None:
     corrupt.write_bytes(os.urandom(4096))
     assert_user_error(run_cli("eval", "--checkpoint", corrupt, *runs), "corrupt checkpoint", "corrupt.pt")
 
-    video = tmp_path / "out.gif"
+    video = tmp_path / "out.webm"
     assert_user_error(run_cli("eval", "--policy", "scripted", "--video", video, *runs), "--video", ".mp4")
     assert not video.exists()
 

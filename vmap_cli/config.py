@@ -30,9 +30,12 @@ from agents.config import SEED_LIMIT, LearnerConfig, check_device_name
 from agents.evaluate import POLICIES
 from envs.config import PRESETS, GameConfig, check_error_rate, make_config
 from envs.validation import ConfigError, check_names, check_types, fail
+from vmap_cli.video import VIDEO_SUFFIXES
 
 ALGOS = {"a3c": "none", "vma3c": "holder"}
 """An algorithm is the learner with a map mode: A3C sees no map, VMA3C the holder picture."""
+KEEP_CHECKPOINTS = ("all", "last", "models")
+"""Which checkpoints a run keeps (see :func:`vmap_cli.training.keep_checkpoints`)."""
 
 
 @dataclass(frozen=True)
@@ -49,6 +52,9 @@ class RunConfig:
     """Evaluate with the heads' argmax instead of sampling from them."""
     frames_every: int = 5
     """Log the frames of one evaluation episode at every n-th checkpoint (and the last)."""
+    keep_checkpoints: str = dataclasses.field(default="models", metadata={"choices": KEEP_CHECKPOINTS})
+    """Which checkpoints stay on disk: models (the latest full; older ones rewritten model-only, which evaluate but do
+    not resume, under half the size), last (the latest only) or all (every one full)."""
 
     def __post_init__(self) -> None:
         check_types(self)
@@ -58,7 +64,6 @@ class RunConfig:
 
 
 SECTIONS: dict[str, type] = {"run": RunConfig, "game": GameConfig, "learner": LearnerConfig}
-VIDEO_SUFFIXES = (".mp4", ".avi")
 
 
 def check_writable_file(flag: str, path: Path, suffixes: tuple[str, ...]) -> None:
@@ -93,7 +98,7 @@ class EvalConfig:
     seed: int = 0
     """Seed of the evaluation games."""
     video: str | None = None
-    """Write the first episode to this file (.mp4 or .avi)."""
+    """Write the first episode to this file (.mp4: H.264, .gif, or .avi: MJPEG)."""
     device: str = "cpu"
     """Torch device for the network."""
 
