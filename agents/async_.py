@@ -23,6 +23,7 @@ from typing import Any
 import torch
 import torch.multiprocessing as tmp
 
+from agents.checkpoint import require_full
 from agents.config import LearnerConfig
 from agents.learner import ActorLearner, make_optimizer
 from agents.network import make_model
@@ -203,6 +204,7 @@ class AsyncTrainer:
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Continue from a checkpoint: weights and RMSProp statistics copied into shared memory."""
+        require_full(state)
         with torch.no_grad():
             for name, tensor in self.model.state_dict().items():
                 tensor.copy_(state["model"][name])

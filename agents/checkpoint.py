@@ -10,6 +10,11 @@ never leaves half a checkpoint, and read with ``torch.load(weights_only=True)``,
 unpickles no code. numpy arrays are
 stored as tensors (the safe loader refuses numpy objects) behind a ``{"__numpy__": tensor}``
 marker and turned back on load.
+
+A checkpoint is of one of two kinds (``kind`` in it; none: ``full``): ``full``, all of the
+above, from which a run resumes; or ``model`` (:func:`model_only`), the network's weights,
+the step and update counts and the config, which evaluates like a full one (2.7 MB of a 5.9 MB
+checkpoint: the RMSProp statistics are as large as the weights) but cannot be resumed from.
 """
 
 from __future__ import annotations
@@ -28,7 +33,10 @@ import torch
 FORMAT_VERSION = 2
 """2: the payload sealed with its SHA-256; 1 (vmap 0.1): the payload alone."""
 REQUIRED_KEYS = ("model", "optimizer", "step", "updates", "config")
-"""What every checkpoint holds; a sync runner's also holds ``env`` and ``rng.actions``."""
+"""What every full checkpoint holds; a sync runner's also holds ``env`` and ``rng.actions``."""
+MODEL_KEYS = ("model", "step", "updates", "config")
+"""What a model-only checkpoint holds: enough to evaluate it, not to resume from it."""
+KINDS = ("full", "model")
 
 
 class CheckpointError(ValueError):
@@ -90,6 +98,26 @@ def save_checkpoint(path: str | Path, payload: dict[str, Any]) -> Path:
     return atomic_write(path, lambda f: torch.save(sealed, f))
 
 
+def checkpoint_kind(state: dict[str, Any]) -> str:
+    """``full`` (resumable) or ``model`` (weights only); a checkpoint without ``kind`` is full."""
+    return str(state.get("kind", "full"))
+
+
+def model_only(state: dict[str, Any]) -> dict[str, Any]:
+    """The model-only checkpoint of a checkpoint's ``state``: its weights, step, updates and config."""
+    return {"kind": "model", **{key: state[key] for key in MODEL_KEYS}}
+
+
+def require_full(state: dict[str, Any], path: str | Path | None = None) -> None:
+    """Refuse to resume from a model-only checkpoint (it has no optimizer, games or random states)."""
+    if checkpoint_kind(state) != "full":
+        where = f"checkpoint {path}" if path is not None else "this checkpoint"
+        raise CheckpointError(
+            f"cannot resume from {where}: it is model-only, for evaluation "
+            "(no optimizer, games or random states; see --keep-checkpoints)"
+        )
+
+
 def _safe_load(source: Any, path: Path, map_location: str | torch.device) -> Any:
     """``torch.load(weights_only=True)``; whatever it raises for a damaged or foreign file is a CheckpointError."""
     try:
@@ -120,7 +148,10 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
         raw = _safe_load(io.BytesIO(content), path, map_location)
     if not isinstance(raw, dict) or raw.get("format") not in (1, FORMAT_VERSION):
         raise CheckpointError(f"corrupt checkpoint {path}: not a vmap checkpoint (format {FORMAT_VERSION})")
-    missing = [key for key in REQUIRED_KEYS if key not in raw]
+    kind = raw.get("kind", "full")
+    if kind not in KINDS:
+        raise CheckpointError(f"corrupt checkpoint {path}: unknown kind {kind!r} (allowed: {', '.join(KINDS)})")
+    missing = [key for key in (REQUIRED_KEYS if kind == "full" else MODEL_KEYS) if key not in raw]
     if missing:
         raise CheckpointError(f"corrupt checkpoint {path}: not a vmap checkpoint (no {missing[0]!r} in it)")
     config = raw["config"]

@@ -11,6 +11,7 @@ from typing import Any
 
 import torch
 
+from agents.checkpoint import require_full
 from agents.config import LearnerConfig
 from agents.devices import resolve_device
 from agents.learner import ActorLearner, make_optimizer
@@ -50,6 +51,7 @@ class SyncTrainer:
         return state
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
+        require_full(state)
         self.model.load_state_dict(state["model"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.step, self.updates = int(state["step"]), int(state["updates"])

@@ -37,8 +37,9 @@ def test_train_writes_a_complete_run(cli_trained: Trained) -> None:
     record = read_record(run_dir)
     assert record["status"] == "finished" and record["steps"] == 800
     assert [c["step"] for c in record["checkpoints"]] == [400, 800]
+    assert [c["kind"] for c in record["checkpoints"]] == ["model", "full"]  # --keep-checkpoints models, the default
     assert sorted(p.name for p in (run_dir / "checkpoints").iterdir()) == [
-        "step-000000400.pt",
+        "step-000000400-model.pt",
         "step-000000800.pt",
     ]
     assert f"run {cli_trained.run_id}: finished at step 800" in cli_trained.output

@@ -243,11 +243,14 @@ def test_two_processes_writing_one_registry_lose_nothing(tmp_path: Path) -> None
 
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
-def test_stopping_a_sweep_stops_its_runs_and_starts_no_more(tmp_path: Path, signum: int) -> None:
-    """Ctrl-C (to the whole process group, as a terminal sends it) or SIGTERM (to the sweep alone)."""
+def test_stopping_a_sweep_stops_its_runs_and_the_same_command_finishes_it(tmp_path: Path, signum: int) -> None:
+    """Ctrl-C (to the whole process group, as a terminal sends it) or SIGTERM (to the sweep alone);
+    then the same command again: every cell once, the interrupted run resumed, not restarted."""
     runs_dir = tmp_path / "runs"
     args = [
         "sweep",
+        "--name",
+        "e3",
         "--er",
         "0.01,0.02,0.03",
         "--algo",
@@ -285,7 +288,21 @@ def test_stopping_a_sweep_stops_its_runs_and_starts_no_more(tmp_path: Path, sign
             os.killpg(proc.pid, signal.SIGKILL)
     rows = json.loads(vmap_process("runs", "list", "--json", "--runs-dir", runs_dir).stdout)
     assert [r["status"] for r in rows] == ["interrupted"]  # the queued two never started
-    assert "vmap train --resume" in (tmp_path / "sweep.log").read_text()
+    assert "vmap sweep --name e3" in (tmp_path / "sweep.log").read_text()
+    interrupted = rows[0]
+
+    status = json.loads(vmap_process("sweep", "--name", "e3", "--status", "--json", "--runs-dir", runs_dir).stdout)
+    assert [c["state"] for c in status] == ["interrupted", "missing", "missing"]
+    again = vmap_process(*args, timeout=300)
+    assert again.returncode == 0, again.stderr
+    assert "3 cells, 0 done or running, 3 to run" in again.stdout
+    rows = json.loads(vmap_process("runs", "list", "--json", "--runs-dir", runs_dir).stdout)
+    assert sorted(r["error_rate"] for r in rows) == [0.01, 0.02, 0.03] and {r["status"] for r in rows} == {"finished"}
+    assert interrupted["id"] in {r["id"] for r in rows}  # resumed in place
+    resumed = next(r for r in rows if r["id"] == interrupted["id"])
+    assert resumed["steps"] == 3200
+    third = vmap_process(*args)
+    assert "3 done or running, 0 to run" in third.stdout and len(run_dirs(runs_dir)) == 3
 
 
 def test_the_vmap_command_sets_openmps_passive_wait_unless_the_user_chose(monkeypatch: pytest.MonkeyPatch) -> None:

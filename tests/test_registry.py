@@ -192,9 +192,15 @@ def test_sweeps_group_runs(tmp_path: Path) -> None:
     reg = Registry(tmp_path)
     spec = {"preset": ["two-agent"], "algo": ["a3c", "vma3c"], "error_rate": [0.01, 0.02]}
     sweep = reg.create_sweep(spec, name="e3")
-    assert sweep != reg.create_sweep(spec, name="e3")
+    assert sweep == "e3" and reg.create_sweep(spec) != reg.create_sweep(spec)
+    with pytest.raises(RegistryError, match="exists already"):
+        reg.create_sweep(spec, name="e3")
+    with pytest.raises(RegistryError, match="invalid --name"):
+        reg.create_sweep(spec, name="../e3")
     assert reg.get_sweep(sweep)["spec"] == spec and reg.is_sweep(sweep) and not reg.is_sweep("sweep-nope")
     assert json.loads((tmp_path / "sweeps" / f"{sweep}.json").read_text())["spec"] == spec  # the file is the truth
+    reg.update_sweep(sweep, {**spec, "seeds": 3})
+    assert reg.get_sweep(sweep)["spec"]["seeds"] == 3 and reg.get_sweep(sweep)["name"] == "e3"
     in_sweep = make_run(reg, sweep=sweep)
     make_run(reg, seed=2)
     assert [r.id for r in reg.list(sweep=sweep)] == [in_sweep.id]

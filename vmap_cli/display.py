@@ -32,6 +32,23 @@ def print_runs(rows: Sequence[RunRow]) -> None:
     Console(width=160).print(table)
 
 
+def print_cells(cells: Sequence[Any]) -> None:
+    """A sweep's grid (:class:`vmap_cli.sweep.Cell`): each cell's state and its run."""
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table()
+    for column in ("preset", "algo", "ER", "seed", "state", "run", "steps", "best"):
+        table.add_column(column, justify="right" if column in ("ER", "seed", "steps", "best") else "left")
+    for cell in cells:
+        job, run = cell.job, cell.run
+        best = f"{run.best_mean:.1f}" if run is not None and run.best_mean is not None else "-"
+        steps = f"{run.steps:,}" if run is not None else "-"
+        row = (job.preset, job.algo, f"{job.error_rate:g}", str(job.seed), cell.state, run.id if run else "-")
+        table.add_row(*row, steps, best)
+    Console(width=160).print(table)
+
+
 def print_evaluation(summary: dict[str, Any], game: GameConfig) -> None:
     from rich.console import Console
     from rich.table import Table

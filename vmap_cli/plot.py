@@ -18,6 +18,7 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
+matplotlib.rcParams["svg.hashsalt"] = "vmap"  # the same ids in every SVG of the same figure
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
@@ -59,11 +60,12 @@ def curve_of(label: str, preset: str, algo: str, error_rate: float, found: RunEv
     )
 
 
-def _save(fig: plt.Figure, out: Path, name: str) -> list[Path]:
+def save_figure(fig: plt.Figure, out: Path, name: str) -> list[Path]:
+    """PNG and SVG, byte-identical for the same data (no date in the SVG, fixed SVG ids)."""
     out.mkdir(parents=True, exist_ok=True)
     paths = [out / f"{name}.png", out / f"{name}.svg"]
     for path in paths:
-        fig.savefig(path, dpi=120, bbox_inches="tight")
+        fig.savefig(path, dpi=120, bbox_inches="tight", metadata={"Date": None} if path.suffix == ".svg" else None)
     plt.close(fig)
     return paths
 
@@ -74,7 +76,7 @@ def _ceiling(ax: plt.Axes, curves: list[RunCurve]) -> None:
         ax.axhline(value, linestyle="--", color="grey", linewidth=1, label="scripted ceiling" if i == 0 else None)
 
 
-def _millions(ax: plt.Axes) -> None:
+def millions_axis(ax: plt.Axes) -> None:
     ax.set_xlabel("training steps (millions)")
     ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda x, _: f"{x / 1e6:g}"))
 
@@ -94,12 +96,12 @@ def plot_distribution(curve: RunCurve, out: Path, name: str) -> list[Path]:
         )
         ax.set_xlim(0, curve.steps[-1] * 1.03)
     _ceiling(ax, [curve])
-    _millions(ax)
+    millions_axis(ax)
     ax.set_ylabel("total reward per episode")
     ax.set_title(f"Reward distribution per checkpoint: {curve.label}")
     if curve.ceiling is not None:
         ax.legend(loc="lower right")
-    return _save(fig, out, name)
+    return save_figure(fig, out, name)
 
 
 def plot_means(curves: list[RunCurve], out: Path, name: str = "mean", title: str | None = None) -> list[Path]:
@@ -115,11 +117,11 @@ def plot_means(curves: list[RunCurve], out: Path, name: str = "mean", title: str
             COLOURS.get(curve.algo) if len({c.algo for c in curves}) == len(curves) else None,
         )
     _ceiling(ax, curves)
-    _millions(ax)
+    millions_axis(ax)
     ax.set_ylabel("mean total reward")
     ax.set_title(title or "Mean total reward per checkpoint")
     ax.legend(loc="best")
-    return _save(fig, out, name)
+    return save_figure(fig, out, name)
 
 
 def _line(
@@ -143,20 +145,21 @@ def plot_sweep(curves: list[RunCurve], out: Path) -> list[Path]:
                 if c.error_rate == er:
                     groups[c.algo].append(c)
             for algo, runs in sorted(groups.items()):
-                draw_seed_curve(ax, runs, algo.upper(), COLOURS.get(algo))
+                draw_seed_curve(ax, [(r.steps, r.means) for r in runs], algo.upper(), COLOURS.get(algo))
             _ceiling(ax, [c for c in mine if c.error_rate == er])
-            _millions(ax)
+            millions_axis(ax)
             ax.set_title(f"ER = {er:g}")
         axes[0][0].set_ylabel("mean total reward")
         axes[0][-1].legend(loc="best", fontsize=8)
         fig.suptitle(f"Robustness to the error rate: {preset}", y=1.04)
-        paths += _save(fig, out, f"sweep-{preset}")
+        paths += save_figure(fig, out, f"sweep-{preset}")
     return paths
 
 
-def draw_seed_curve(ax: plt.Axes, runs: list[RunCurve], label: str, colour: str | None) -> None:
-    """Mean over seeds per checkpoint, with the 95 % bootstrap band across seeds (none for one seed)."""
-    curve = seed_curve([(r.steps, r.means) for r in runs])
+def draw_seed_curve(ax: plt.Axes, runs: list[tuple[list[int], list[float]]], label: str, colour: str | None) -> None:
+    """Mean over seeds (runs as steps, means) per checkpoint, with the 95 % bootstrap band across seeds
+    (none for one seed)."""
+    curve = seed_curve(runs)
     means = np.asarray([i.mean for i in curve.intervals])
     n = curve.seeds
     text = f"{label} ({n} seeds, 95 % CI)" if n > 1 else f"{label} (1 seed, no interval)"

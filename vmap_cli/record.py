@@ -3,7 +3,9 @@
 The record holds the run's :class:`~vmap_cli.config.Config` once; what the index lists of a
 run (preset, algo, error rate, seed, device) is read from it, never stored beside it.
 Version 1 records (vmap 0.1), which also stored those fields, still load: the copies are
-dropped and their process start time, measured then in clock ticks, is forgotten.
+dropped and their process start time, measured then in clock ticks, is forgotten. A run
+setting added since (``keep_checkpoints``) gets, in a record without it, the value that says
+what that run did (:data:`ADDED_RUN_SETTINGS`).
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from agents.checkpoint import KINDS as CHECKPOINT_KINDS
 from envs.validation import ConfigError
 from vmap_cli.config import Config
 
@@ -21,6 +24,8 @@ RECORD_VERSION = 2
 """Version of the run.json layout, stored in it as ``record_version``."""
 V1_COPIES = ("preset", "algo", "error_rate", "seed", "device")
 """What version 1 stored beside its config."""
+ADDED_RUN_SETTINGS = {"keep_checkpoints": "all"}
+"""Run settings added to version 2 records since it was first written: what a record without them did."""
 
 
 class RegistryError(Exception):
@@ -61,7 +66,10 @@ class RunRecord:
     """``commit`` and ``dirty``, see :func:`vmap_cli.provenance.code_version`."""
     versions: dict[str, str | None] = field(default_factory=dict)
     checkpoints: list[dict[str, Any]] = field(default_factory=list)
-    """One entry per checkpoint: ``path`` (relative to the run folder), ``step``, ``sha256``, ``size``."""
+    """One entry per checkpoint: ``path`` (relative to the run folder), ``step``, ``sha256``, ``size`` and ``kind``.
+
+    ``kind`` is ``full`` (resumable) or ``model`` (weights only, see ``--keep-checkpoints``); an
+    entry without one, written before it existed, is full."""
     evaluations: list[dict[str, Any]] = field(default_factory=list)
     """One per evaluated checkpoint: ``step``, ``mean``, ``stderr``, ``agent_means``, ``episode_rewards``.
 
@@ -120,6 +128,7 @@ class RunRecord:
         if version == 1:
             values["pid_start"], values["record_version"] = None, RECORD_VERSION
             data = {**data, "config": _v1_config(data["config"])}
+        data = {**data, "config": _added_run_settings(data["config"])}
         try:
             values["config"] = Config.from_dict(data["config"])
         except ConfigError as exc:
@@ -153,6 +162,13 @@ def _v1_config(config: Any) -> Any:
     return config
 
 
+def _added_run_settings(config: Any) -> Any:
+    """A record written before a run setting existed did what its value for them says (every checkpoint kept)."""
+    if isinstance(config, dict) and isinstance(config.get("run"), dict):
+        return {**config, "run": {**ADDED_RUN_SETTINGS, **config["run"]}}
+    return config
+
+
 def _number(value: Any) -> bool:
     return isinstance(value, int | float) and not isinstance(value, bool)
 
@@ -167,13 +183,14 @@ def _is_evaluation(entry: Any) -> bool:
 
 
 def _is_entry(entry: Any) -> bool:
-    """A checkpoint entry: path, step, SHA-256 and size, each of its type."""
+    """A checkpoint entry: path, step, SHA-256, size and kind (none: full), each of its type."""
     return (
         isinstance(entry, dict)
         and isinstance(entry.get("path"), str)
         and isinstance(entry.get("step"), int)
         and isinstance(entry.get("sha256"), str)
         and isinstance(entry.get("size"), int)
+        and entry.get("kind", "full") in CHECKPOINT_KINDS
     )
 
 

@@ -8,7 +8,7 @@ Layout under the root (``runs/`` by default)::
       <run_id>/
         run.json                   the run record (:class:`~vmap_cli.record.RunRecord`): the truth
         config.toml                the record's config in TOML, for ``vmap train --config``
-        checkpoints/               checkpoint files, registered in run.json with step and SHA-256
+        checkpoints/               checkpoint files, registered in run.json with step, SHA-256 and kind
         log.mcap, log-1.mcap ...   the MCAP log (see :mod:`vmap_cli.log`)
 
 The run folders and the sweep files are the truth; :meth:`Registry.reindex` rebuilds the index
@@ -39,6 +39,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from agents.checkpoint import KINDS as CHECKPOINT_KINDS
 from agents.checkpoint import atomic_write
 from vmap_cli import provenance
 from vmap_cli.config import Config
@@ -47,6 +48,8 @@ from vmap_cli.logrecover import recover_log
 from vmap_cli.record import STATUSES, CorruptRecord, RegistryError, RunRecord, RunRow, UnknownRun
 
 RUN_ID_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
+CHECKPOINT_NAME_RE = re.compile(r"^step-\d+(-model)?\.pt$")
+"""How the training names its checkpoint files: ``step-000400000.pt``, ``step-000400000-model.pt``."""
 ABANDONED_AFTER_S = 600
 """A ``.new-*`` folder with no record yet, this old, belongs to a creator that died."""
 
@@ -67,6 +70,13 @@ def atomic_write_json(path: Path, data: Any) -> None:
     """Write ``data`` as JSON to ``path`` so that readers see the old or the new file, never half of one."""
     text = json.dumps(data, indent=2, allow_nan=False) + "\n"
     atomic_write(path, lambda f: f.write(text.encode()))
+
+
+def _plain_json(spec: Any) -> None:
+    try:
+        json.dumps(spec, allow_nan=False)
+    except (TypeError, ValueError) as exc:
+        raise RegistryError(f"sweep spec is not plain JSON: {exc}") from exc
 
 
 def sha256_file(path: Path) -> str:
@@ -354,23 +364,82 @@ class Registry:
         return len(records)
 
     # Checkpoints ----------------------------------------------------------------------------
-    def add_checkpoint(self, run_id: str, path: str | Path, step: int) -> dict[str, Any]:
-        """Register checkpoint file ``path`` of step ``step`` with its SHA-256; returns its entry."""
+    def add_checkpoint(self, run_id: str, path: str | Path, step: int, kind: str = "full") -> dict[str, Any]:
+        """Register checkpoint file ``path`` of step ``step`` (``kind``: full or model); returns its entry."""
         with self.index.write() as conn:
             record = self.get(run_id)
-            file = self._checkpoint_file(record, path)
-            if not file.is_file():
-                raise RegistryError(f"no checkpoint file {file}")
-            entry = {
-                "path": self._checkpoint_name(record, file),
-                "step": int(step),
-                "sha256": sha256_file(file),
-                "size": file.stat().st_size,
-            }
+            entry = self._entry(record, path, step, kind)
             record.checkpoints = [c for c in record.checkpoints if c["path"] != entry["path"]] + [entry]
             record.checkpoints.sort(key=lambda c: c["step"])
             self._save(conn, record)
         return entry
+
+    def replace_checkpoint(self, run_id: str, step: int, path: str | Path, kind: str) -> dict[str, Any]:
+        """Make file ``path`` the checkpoint of step ``step`` in place of the registered one, then delete that one.
+
+        The new file is registered before the old one goes: a crash in between leaves an
+        unregistered file (:meth:`drop_unregistered_checkpoints` clears it), never a step without one.
+        """
+        with self.index.write() as conn:
+            record = self.get(run_id)
+            old = next((c for c in record.checkpoints if c["step"] == step), None)
+            if old is None:
+                raise RegistryError(f"run {run_id} has no checkpoint at step {step}")
+            entry = self._entry(record, path, step, kind)
+            record.checkpoints = sorted(
+                [c for c in record.checkpoints if c is not old and c["path"] != entry["path"]] + [entry],
+                key=lambda c: c["step"],
+            )
+            self._save(conn, record)
+            if old["path"] != entry["path"]:
+                self._delete_checkpoint_file(record, old["path"])
+        return entry
+
+    def drop_checkpoint(self, run_id: str, step: int) -> None:
+        """Unregister the checkpoint of step ``step`` (run.json first), then delete its file."""
+        with self.index.write() as conn:
+            record = self.get(run_id)
+            dropped = [c for c in record.checkpoints if c["step"] == step]
+            record.checkpoints = [c for c in record.checkpoints if c["step"] != step]
+            self._save(conn, record)
+            for entry in dropped:
+                self._delete_checkpoint_file(record, entry["path"])
+
+    def drop_unregistered_checkpoints(self, run_id: str) -> list[str]:
+        """Delete the files of vmap's naming in the run's ``checkpoints/`` that run.json does not list.
+
+        What a crash between registering a checkpoint's replacement and deleting the replaced
+        file leaves; returns their names.
+        """
+        with self.index.write():
+            record = self.get(run_id)
+            registered = {self._checkpoint_file(record, c["path"]).resolve() for c in record.checkpoints}
+            dropped = []
+            for file in sorted((record.path / "checkpoints").glob("step-*.pt")):
+                if CHECKPOINT_NAME_RE.match(file.name) and file.resolve() not in registered:
+                    file.unlink(missing_ok=True)
+                    dropped.append(file.name)
+        return dropped
+
+    def _entry(self, record: RunRecord, path: str | Path, step: int, kind: str) -> dict[str, Any]:
+        if kind not in CHECKPOINT_KINDS:
+            raise RegistryError(f"unknown checkpoint kind {kind!r}; one of {', '.join(CHECKPOINT_KINDS)}")
+        file = self._checkpoint_file(record, path)
+        if not file.is_file():
+            raise RegistryError(f"no checkpoint file {file}")
+        return {
+            "path": self._checkpoint_name(record, file),
+            "step": int(step),
+            "sha256": sha256_file(file),
+            "size": file.stat().st_size,
+            "kind": kind,
+        }
+
+    def _delete_checkpoint_file(self, record: RunRecord, path: str) -> None:
+        """Delete a checkpoint file the run no longer lists, if it lies in the run's folder (not one elsewhere)."""
+        file = self._checkpoint_file(record, path)
+        if file.resolve().is_relative_to(record.path.resolve()):
+            file.unlink(missing_ok=True)
 
     def checkpoint(self, run_id: str, step: int | None = None) -> tuple[Path, dict[str, Any]] | None:
         """The file and entry of run ``run_id``'s checkpoint at ``step`` (None: the latest), its SHA-256 checked.
@@ -413,23 +482,39 @@ class Registry:
 
     # Sweeps ---------------------------------------------------------------------------------
     def create_sweep(self, spec: dict[str, Any], name: str | None = None) -> str:
-        """Write a sweep's file with its spec (plain JSON); returns its id, to pass to :meth:`create_run`."""
-        try:
-            json.dumps(spec, allow_nan=False)
-        except (TypeError, ValueError) as exc:
-            raise RegistryError(f"sweep spec is not plain JSON: {exc}") from exc
+        """Write a sweep's file with its spec (plain JSON); returns its id, to pass to :meth:`create_run`.
+
+        A named sweep's id is its name (``vmap sweep --name e3`` continues sweep ``e3``); an
+        unnamed one gets ``sweep-<UTC time>``.
+        """
+        _plain_json(spec)
+        if name is not None and not RUN_ID_RE.match(name):
+            raise RegistryError(
+                f"invalid --name {name!r}: letters, digits, '.', '_' and '-', starting with a letter or digit"
+            )
         now = _now()
-        base = f"sweep-{now:%Y%m%d-%H%M%S}" + (f"-{_slug(name)}" if name else "")
         folder = self.root / "sweeps"
         folder.mkdir(exist_ok=True)
         with self.index.write():  # the lock: two sweeps started in one second get two ids
-            sweep_id = base
-            while (folder / f"{sweep_id}.json").exists():
-                sweep_id = f"{base}-{secrets.token_hex(2)}"
+            if name is not None:
+                if (folder / f"{name}.json").exists():
+                    raise RegistryError(f"sweep {name!r} exists already in {self.root}")
+                sweep_id = name
+            else:
+                sweep_id = base = f"sweep-{now:%Y%m%d-%H%M%S}"
+                while (folder / f"{sweep_id}.json").exists():
+                    sweep_id = f"{base}-{secrets.token_hex(2)}"
             atomic_write_json(
                 folder / f"{sweep_id}.json", {"id": sweep_id, "created": _iso(now), "name": name, "spec": spec}
             )
         return sweep_id
+
+    def update_sweep(self, sweep_id: str, spec: dict[str, Any]) -> None:
+        """Replace a sweep's spec (its grid grew), keeping its id, name and creation time."""
+        _plain_json(spec)
+        with self.index.write():
+            data = self.get_sweep(sweep_id)
+            atomic_write_json(self.root / "sweeps" / f"{sweep_id}.json", {**data, "spec": spec})
 
     def get_sweep(self, sweep_id: str) -> dict[str, Any]:
         """A sweep's ``id``, ``created``, ``name`` and ``spec``, from its file."""

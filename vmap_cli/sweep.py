@@ -27,6 +27,7 @@ from envs.validation import check_number, check_types, fail
 from vmap_cli.budget import check_run
 from vmap_cli.config import ALGOS, resolve
 from vmap_cli.options import to_args
+from vmap_cli.record import RunRow
 
 BACKENDS = ("local",)
 MAX_RUNS = 1_000
@@ -72,8 +73,8 @@ def parse_choice_list(text: str, allowed: Sequence[str], name: str) -> list[str]
 class SweepConfig:
     """The grid of a sweep and how it runs; every other training setting is passed to each run."""
 
-    er: str
-    """Error rates: a range 0.02..0.05, a list 0.01,0.03 or one value."""
+    er: str | None = None
+    """Error rates: a range 0.02..0.05, a list 0.01,0.03 or one value (a named sweep's, when not given)."""
     step: float | None = None
     """Step of an --er range [0.01 when not given]."""
     algo: str = "a3c,vma3c"
@@ -86,9 +87,13 @@ class SweepConfig:
     """Runs in parallel."""
     backend: str = dataclasses.field(default="local", metadata={"choices": BACKENDS})
     """Where runs execute: local subprocesses (a cluster backend plugs in here)."""
+    name: str | None = None
+    """Name of the sweep: the same command again continues it (finished cells kept, stopped ones resumed)."""
 
     def __post_init__(self) -> None:
         check_types(self)
+        if self.er is None and self.name is None:
+            fail("--er", None, "give the error rates (e.g. --er 0.01..0.05), or --name of a sweep to continue")
         for name in ("seeds", "workers"):
             if getattr(self, name) < 1:
                 fail(f"--{name}", getattr(self, name), "must be >= 1")
@@ -99,7 +104,7 @@ class SweepConfig:
 
     @property
     def error_rates(self) -> list[float]:
-        return parse_float_list(self.er, self.step)
+        return parse_float_list(self.er, self.step) if self.er is not None else []
 
     @property
     def algos(self) -> list[str]:
@@ -118,6 +123,15 @@ class SweepConfig:
         grid = {"er": self.error_rates, "algo": self.algos, "preset": self.presets, "seeds": self.seeds}
         return {**grid, "train": {s: v for s, v in train_values.items() if v}}
 
+    def grown(self, recorded: dict[str, Any]) -> SweepConfig:
+        """This grid joined with a recorded sweep's: a continued sweep only ever adds cells."""
+        ers = sorted({*recorded["er"], *self.error_rates})
+        algos = [*recorded["algo"], *(a for a in (self.algos if self.er else []) if a not in recorded["algo"])]
+        presets = [*recorded["preset"], *(p for p in (self.presets if self.er else []) if p not in recorded["preset"])]
+        seeds = max(int(recorded["seeds"]), self.seeds)
+        er = ",".join(repr(e) for e in ers)
+        return dataclasses.replace(self, er=er, step=None, algo=",".join(algos), preset=",".join(presets), seeds=seeds)
+
 
 @dataclass(frozen=True)
 class Job:
@@ -132,6 +146,50 @@ class Job:
     @property
     def label(self) -> str:
         return f"{self.preset} {self.algo} er={self.error_rate:g} seed={self.seed}"
+
+    @property
+    def key(self) -> tuple[str, str, float, int]:
+        return cell_key(self.preset, self.algo, self.error_rate, self.seed)
+
+
+def cell_key(preset: str, algo: str, error_rate: float, seed: int) -> tuple[str, str, float, int]:
+    """What names a cell of a grid; the error rate rounded, since 0.01 * 3 is not 0.03."""
+    return preset, algo, round(float(error_rate), 9), int(seed)
+
+
+CELL_STATES = ("finished", "running", "interrupted", "failed", "missing")
+
+
+@dataclass(frozen=True)
+class Cell:
+    """A cell of a sweep and its state: its best run (finished first, then the latest), or none yet."""
+
+    job: Job
+    run: RunRow | None
+
+    @property
+    def state(self) -> str:
+        return self.run.status if self.run is not None else "missing"
+
+    def to_run(self) -> Job | None:
+        """The job that completes this cell: none when finished or running elsewhere; a resume when stopped."""
+        if self.state in ("finished", "running"):
+            return None
+        if self.run is not None:  # interrupted, or failed (killed): continue from its last checkpoint
+            return dataclasses.replace(self.job, args=("--resume", self.run.id))
+        return self.job
+
+
+def cells_of(jobs: Sequence[Job], rows: Sequence[RunRow]) -> list[Cell]:
+    """Each job with the sweep's run for it: a finished one if any, else the most recent."""
+    runs: dict[tuple[str, str, float, int], list[RunRow]] = {}
+    for row in rows:
+        runs.setdefault(cell_key(row.preset, row.algo, row.error_rate, row.seed), []).append(row)
+    cells = []
+    for job in jobs:
+        mine = sorted(runs.get(job.key, []), key=lambda r: (r.status == "finished", r.created))
+        cells.append(Cell(job, mine[-1] if mine else None))
+    return cells
 
 
 GRID_AXES = (("run", "preset"), ("run", "algo"), ("game", "error_rate"), ("learner", "seed"))

@@ -7,6 +7,9 @@ episodes' frames go to the MCAP log, the scripted ceiling first. SIGINT and SIGT
 flag that the trainer asks between updates: a checkpoint of that moment is written, the log
 closed, the run marked ``interrupted``, and ``vmap train --resume RUN`` continues from there
 (in sync mode exactly as if nothing had happened).
+
+After each checkpoint is saved and registered, the older ones are kept as the run's
+``keep_checkpoints`` says (:func:`keep_checkpoints`): all full, rewritten model-only, or deleted.
 """
 
 from __future__ import annotations
@@ -21,7 +24,15 @@ from typing import Any
 import numpy as np
 import torch
 
-from agents.checkpoint import check_compatible, load_checkpoint, save_checkpoint
+from agents.checkpoint import (
+    CheckpointError,
+    check_compatible,
+    checkpoint_kind,
+    load_checkpoint,
+    model_only,
+    require_full,
+    save_checkpoint,
+)
 from agents.evaluate import EvalResult, evaluate, model_policy, scripted_policy
 from agents.network import make_model
 from agents.precision import resolve_threads
@@ -30,7 +41,7 @@ from vmap_cli.config import Config
 from vmap_cli.log import RunLog
 from vmap_cli.logformat import plain, segment_paths
 from vmap_cli.logread import read_log
-from vmap_cli.record import RunRecord
+from vmap_cli.record import RegistryError, RunRecord
 from vmap_cli.registry import Registry
 
 TRAIN_LOG_EVERY = 20
@@ -169,6 +180,7 @@ def check_resumable(registry: Registry, run_id: str, config: Config) -> dict[str
         return None
     path, _ = found
     state = load_checkpoint(path, map_location="cpu")
+    require_full(state, path)  # the latest is always full; a model-only one was put there by hand
     check_compatible(state, config.game.to_dict(), path)  # e.g. a checkpoint copied from another run
     return state
 
@@ -192,11 +204,48 @@ def open_log(record: RunRecord, resume_step: int | None) -> RunLog:
     return RunLog.open(record.path) if resume_step is None else RunLog.append(record.path, resume_step=resume_step)
 
 
-def _save(registry: Registry, record: RunRecord, trainer: Trainer) -> Path:
+def _save(registry: Registry, record: RunRecord, trainer: Trainer, keep: str) -> Path:
+    """Save and register the trainer's checkpoint (full), then thin out the older ones as ``keep`` says."""
     path = record.path / "checkpoints" / f"step-{trainer.step:09d}.pt"
     save_checkpoint(path, trainer.state_dict())
     registry.add_checkpoint(record.id, path, trainer.step)
+    keep_checkpoints(registry, record.id, keep)
     return path
+
+
+def model_path(path: Path) -> Path:
+    """Where the model-only rewrite of checkpoint ``path`` goes: ``step-000400000-model.pt`` beside it."""
+    return path if path.stem.endswith("-model") else path.with_name(f"{path.stem}-model{path.suffix}")
+
+
+def keep_checkpoints(registry: Registry, run_id: str, keep: str) -> None:
+    """Keep the run's latest checkpoint full and its older ones as ``keep`` says.
+
+    ``all``: as they are. ``last``: each older one is unregistered, then deleted. ``models``:
+    each older full one is rewritten model-only into a new file, which is registered in its
+    place before the full one is deleted. So a crash at any point leaves every step with a
+    checkpoint, at worst one more full one (or an unregistered file, deleted by the next call).
+    The latest is never touched: a resumption needs it, and it is written and registered
+    before this is called. An older checkpoint that fails its SHA-256 or its seal is left as
+    it is, to be reported where it is used.
+    """
+    if keep == "all":
+        return
+    entries = sorted(registry.get(run_id).checkpoints, key=lambda e: e["step"])
+    for entry in entries[:-1]:
+        if keep == "last":
+            registry.drop_checkpoint(run_id, entry["step"])
+        elif entry.get("kind", "full") == "full":
+            try:
+                found = registry.checkpoint(run_id, entry["step"])
+                state = load_checkpoint(found[0]) if found is not None else None
+            except (RegistryError, CheckpointError):
+                continue
+            if state is None or checkpoint_kind(state) != "full":
+                continue
+            slim = save_checkpoint(model_path(found[0]), model_only(state))
+            registry.replace_checkpoint(run_id, entry["step"], slim, "model")
+    registry.drop_unregistered_checkpoints(run_id)
 
 
 def run_training(
@@ -251,7 +300,7 @@ def run_training(
                             break
                         stopped_by_its_update = stop_asked()  # asked later: at the next update boundary
                         with clock("checkpoints"):
-                            _save(registry, record, trainer)
+                            _save(registry, record, trainer, config.run.keep_checkpoints)
                         if stopped_by_its_update:  # the update that reached it was stopped: evaluated on resume
                             break
                     record_frames = index % config.run.frames_every == 0 or index == len(targets) - 1
@@ -268,7 +317,7 @@ def run_training(
                     finished = trainer.step >= targets[-1]
                 if not finished and trainer.step > registry.get(record.id).steps:  # stopped: keep this moment
                     with clock("checkpoints"):
-                        _save(registry, record, trainer)
+                        _save(registry, record, trainer, config.run.keep_checkpoints)
                 log.metrics("/timing", trainer.step, {f"seconds/{k}": v for k, v in clock.seconds.items()})
             status = "finished" if finished else "interrupted"  # after the log is closed, footer and all
             return registry.update(record.id, status=status, steps=trainer.step, wall_time=wall_time())
