@@ -186,6 +186,26 @@ class Config:
         threads = 1 if learner.mode == "async" else resolve_threads(learner.threads)  # a worker: one thread
         return dataclasses.replace(self, learner=learner.replace(precision=precision, threads=threads))
 
+    def reproduction_notices(self) -> list[str]:
+        """Why this machine cannot retrain a recorded config to the bit, if it cannot (for --config)."""
+        from agents.devices import resolve_device
+        from agents.precision import hardware_bf16
+
+        notices = []
+        learner = self.learner
+        cores = len(os.sched_getaffinity(0))
+        if learner.threads > cores:
+            notices.append(
+                f"the config asks for {learner.threads} torch threads and this process may use {cores} cores: "
+                "the numbers match, the run is slower"
+            )
+        if learner.precision == "bf16" and not hardware_bf16(resolve_device(learner.device)):
+            notices.append(
+                "the config trains in bf16 and this machine has no bf16 hardware: torch emulates it (slower), "
+                "and its results may differ from the recording machine's"
+            )
+        return notices
+
     def to_toml(self) -> str:
         """TOML has no null: a None (e.g. no reward clipping) is written as the string "none"."""
         data = self.to_dict()

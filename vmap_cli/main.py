@@ -18,7 +18,9 @@ from agents.checkpoint import CheckpointError
 from agents.learner import TrainingDiverged
 from envs.validation import ConfigError
 from vmap_cli.commands.evaluate import evaluate_command
+from vmap_cli.commands.export import export
 from vmap_cli.commands.plot import plot
+from vmap_cli.commands.report import report
 from vmap_cli.commands.runs import runs
 from vmap_cli.commands.sweep import sweep
 from vmap_cli.commands.train import train
@@ -57,9 +59,11 @@ def cli() -> None:
       vmap eval --checkpoint RUN --steps 10000
       vmap sweep --er 0.02..0.05 --algo a3c,vma3c --preset two-agent --seeds 3 --workers 2
       vmap plot RUN OTHER_RUN --out figures/
+      vmap export SWEEP --out results/e3
+      vmap report results/e3 --out docs/e3
       vmap runs list --algo vma3c
     """
 
 
-for _command in (train, evaluate_command, sweep, plot, runs):
+for _command in (train, evaluate_command, sweep, plot, export, report, runs):
     cli.add_command(_command)

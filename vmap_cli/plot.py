@@ -156,13 +156,16 @@ def plot_sweep(curves: list[RunCurve], out: Path) -> list[Path]:
     return paths
 
 
-def draw_seed_curve(ax: plt.Axes, runs: list[tuple[list[int], list[float]]], label: str, colour: str | None) -> None:
+def draw_seed_curve(
+    ax: plt.Axes, runs: list[tuple[list[int], list[float]]], label: str, colour: str | None, say_seeds: bool = True
+) -> None:
     """Mean over seeds (runs as steps, means) per checkpoint, with the 95 % bootstrap band across seeds
     (none for one seed)."""
     curve = seed_curve(runs)
     means = np.asarray([i.mean for i in curve.intervals])
     n = curve.seeds
     text = f"{label} ({n} seeds, 95 % CI)" if n > 1 else f"{label} (1 seed, no interval)"
+    text = text if say_seeds else label
     lines = ax.plot(curve.steps, means, marker="o", markersize=3, label=text, color=colour)
     if n > 1:
         low = [i.low for i in curve.intervals]

@@ -229,8 +229,9 @@ class LocalBackend:
         return [*train, "--runs-dir", self.runs_dir, "--sweep", self.sweep_id, "--quiet"]
 
     def run(self, jobs: Sequence[Job], on_done: Callable[[Job, int], None]) -> list[int]:
-        threads = max(1, (os.cpu_count() or 1) // self.workers)
-        env = {**os.environ, "OMP_NUM_THREADS": str(threads), "VMAP_THREADS": str(threads)}
+        # the cores shared out, unless the user chose a thread count ($VMAP_THREADS)
+        threads = os.environ.get("VMAP_THREADS") or str(max(1, (os.cpu_count() or 1) // self.workers))
+        env = {**os.environ, "OMP_NUM_THREADS": threads, "VMAP_THREADS": threads}
         running: set[subprocess.Popen] = set()
         stopping = threading.Event()
         lock = threading.Lock()

@@ -62,6 +62,8 @@ def train(
         resolve_device(config.learner.device)  # a device this machine lacks: refused before anything is made
         check_run(config)  # sizes this machine cannot hold, too
         config = config.for_this_machine()  # precision and threads as they will be used, recorded
+        for notice in config.reproduction_notices() if config_file else []:
+            click.echo(f"Notice: {notice}", err=True)
         registry = open_registry(runs_dir, create=True)
         record = registry.create_run(config, sweep=sweep_id, files={"config.toml": config.to_toml()})
     if not quiet:

@@ -1,0 +1,59 @@
+"""``vmap export``: runs and sweeps as a small results folder (CSV + configs) to commit."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from vmap_cli.commands.context import open_registry
+from vmap_cli.options import runs_dir_option
+from vmap_cli.record import RunRecord
+from vmap_cli.registry import Registry
+
+
+@click.command("export")
+@click.argument("ids", nargs=-1, required=True)
+@click.option("--out", type=click.Path(file_okay=False), required=True, help="The results folder to write or add to.")
+@runs_dir_option
+def export(ids: tuple[str, ...], out: str, runs_dir: str) -> None:
+    """Write runs and sweeps as a results folder: runs.csv, evaluations.csv, configs/RUN.toml.
+
+    A few hundred KB for a sweep, small enough to commit: `vmap report` reads it with no
+    runs/ at all, and `vmap train --config DIR/configs/RUN.toml` retrains a run (to the bit
+    in sync mode on the same kind of machine). Exporting into an existing folder adds the
+    runs, replacing the rows of runs exported before. Checkpoints are not needed.
+
+    \b
+    Examples:
+      vmap export SWEEP --out results/e3
+      vmap export RUN OTHER_RUN --out results/e1
+    """
+    from vmap_cli.results import result_of, write_results
+
+    registry = open_registry(runs_dir)
+    records = records_of(registry, ids)
+    results = []
+    for record in records:
+        result, damage = result_of(record)
+        if damage:
+            click.echo(f"Warning: {damage}", err=True)
+        if record.status != "finished":
+            click.echo(f"Note: run {record.id} is {record.status} at step {record.steps:,}", err=True)
+        results.append(result)
+    folder = write_results(Path(out), results)
+    size = sum(p.stat().st_size for p in folder.rglob("*") if p.is_file())
+    click.echo(f"{folder}: {len(results)} runs exported ({size / 1024:.0f} KB in all)")
+
+
+def records_of(registry: Registry, ids: tuple[str, ...]) -> list[RunRecord]:
+    """The runs named: run ids as they are, sweep ids as their runs; each once."""
+    records: dict[str, RunRecord] = {}
+    for ident in ids:
+        if registry.is_sweep(ident):
+            for row in registry.list(sweep=ident):
+                records.setdefault(row.id, registry.get(row.id))
+        else:
+            record = registry.get(ident)
+            records.setdefault(record.id, record)
+    return list(records.values())

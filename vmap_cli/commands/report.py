@@ -1,0 +1,63 @@
+"""``vmap report``: the tables and figures across seeds, from results folders, sweeps or runs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from envs.validation import fail
+from vmap_cli.display import echo_json
+from vmap_cli.options import json_option, runs_dir_option
+
+
+@click.command("report")
+@click.argument("sources", nargs=-1, required=True)
+@click.option("--out", type=click.Path(file_okay=False), required=True, help="Folder for report.md and figures/.")
+@runs_dir_option
+@json_option
+def report(sources: tuple[str, ...], out: str, runs_dir: str, as_json: bool) -> None:
+    """Tables (mean and 95 % CI over seeds) and figures of runs, per preset, method and ER.
+
+    A SOURCE is an exported results folder (vmap export), a sweep or a run of --runs-dir.
+    Writes OUT/report.md, OUT/report.json and OUT/figures/ (PNG and SVG); a report from an
+    exported folder alone equals the one from the runs it came from.
+
+    \b
+    Examples:
+      vmap report results/e3 --out docs/e3
+      vmap report SWEEP --out reports/today --json
+    """
+    from vmap_cli.report import write_report
+
+    results = load_sources(sources, runs_dir)
+    if not results:
+        fail("report", " ".join(sources), "no run to report on")
+    found = write_report(results, Path(out), list(sources))
+    if as_json:
+        echo_json(found)
+    else:
+        click.echo(f"{Path(out) / 'report.md'}: {found['runs']} runs, {len(found['experiments'])} experiment(s)")
+
+
+def load_sources(sources: tuple[str, ...], runs_dir: str) -> list:
+    """Every run of the sources, each once: folders with runs.csv read alone, ids from the registry."""
+    from vmap_cli.commands.context import open_registry
+    from vmap_cli.commands.export import records_of
+    from vmap_cli.results import read_results, result_of
+
+    results, ids = {}, []
+    for source in sources:
+        if (Path(source) / "runs.csv").is_file():
+            for r in read_results(Path(source)):
+                results.setdefault(r.id, r)
+        else:
+            ids.append(source)
+    if ids:
+        registry = open_registry(runs_dir)
+        for record in records_of(registry, tuple(ids)):
+            result, damage = result_of(record)
+            if damage:
+                click.echo(f"Warning: {damage}", err=True)
+            results.setdefault(result.id, result)
+    return list(results.values())

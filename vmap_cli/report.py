@@ -1,0 +1,256 @@
+"""``vmap report``: tables and figures across seeds, from committed results or from runs.
+
+Runs are grouped into experiments (a preset and a training budget), methods (the algorithm
+and every setting that differs from its defaults, e.g. ``VMA3C entropy_beta=0.03``) and error
+rates; each cell's seeds give the statistics of :mod:`vmap_cli.stats`. Everything is computed
+from :class:`~vmap_cli.results.RunResult` alone, so a report from an exported folder equals
+the report from the registry it was exported from.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import defaultdict
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vmap_cli.config import resolve
+from vmap_cli.results import RunResult
+from vmap_cli.stats import (
+    final_performance,
+    probability_of_improvement,
+    seed_interval,
+    steps_to_threshold,
+)
+
+THRESHOLDS = (0.9, 0.95)
+"""Fractions of the scripted ceiling whose first reaching is reported per seed."""
+IGNORED = {
+    ("learner", "seed"),
+    ("learner", "threads"),
+    ("learner", "device"),
+    ("learner", "total_steps"),
+    ("run", "keep_checkpoints"),
+    ("run", "frames_every"),
+    ("learner", "checkpoints"),
+    ("run", "eval_steps"),
+}
+"""Not part of a method: the seed, the machine's share, the protocol (the experiment's), what is kept on disk."""
+PAPER = {
+    ("two-agent", "vma3c", 0.01): "~500 (the optimum) by ~1 M of 4 M steps (Figs. 8, 9)",
+    ("two-agent", "a3c", 0.01): "poor: the pick-up robot stuck after picking (Figs. 8, 9)",
+    ("three-agent", "vma3c", 0.01): "up to ~900, varying widely (Figs. 10, 11)",
+    ("three-agent", "a3c", 0.01): "at most ~300 (Figs. 10, 11)",
+}
+PAPER_E3 = {"vma3c": "high whatever the ER (Figs. 12, 13)", "a3c": "poor, rising with ER (Figs. 12, 13)"}
+
+
+def method_of(result: RunResult) -> str:
+    """The algorithm, and each setting that differs from what ``vmap train --algo`` would use."""
+    config = result.config
+    default = resolve(
+        cli_values={
+            "run": {"preset": config.run.preset, "algo": config.run.algo},
+            "game": {"error_rate": config.game.error_rate},
+        }
+    ).to_dict()
+    mine = config.to_dict()
+    changes = []
+    for section, values in mine.items():
+        for key, value in values.items():
+            if (section, key) in IGNORED:
+                continue
+            if key == "precision" and value == "bf16" and default[section][key] == "auto":
+                continue  # auto resolves to bf16 on these CPUs: the default
+            if value != default[section][key]:
+                changes.append(f"{key}={value}")
+    return " ".join([config.run.algo.upper(), *changes])
+
+
+def paper_claim(preset: str, algo: str, error_rate: float) -> str:
+    if (preset, algo, round(error_rate, 6)) in PAPER:
+        return PAPER[(preset, algo, round(error_rate, 6))]
+    return PAPER_E3.get(algo, "-") if error_rate > 0.01 else "-"
+
+
+@dataclass
+class Cell:
+    """The seeds of one method at one error rate of one experiment."""
+
+    method: str
+    algo: str
+    error_rate: float
+    runs: list[RunResult]
+
+    def summary(self) -> dict[str, Any]:
+        finals = [final_performance(r.means) for r in self.runs if r.means]
+        lasts = [r.means[-1] for r in self.runs if r.means]
+        agents = self.runs[0].row["agents"].split()
+        robot_finals = np.mean(
+            [np.mean([e["agent_means"] for e in r.evaluations[-5:]], axis=0) for r in self.runs if r.evaluations],
+            axis=0,
+        )
+        ceilings = [r.row["ceiling_mean"] for r in self.runs if r.row["ceiling_mean"] is not None]
+        ceiling = float(np.mean(ceilings)) if ceilings else None
+        randoms = [r.row["random_mean"] for r in self.runs if r.row["random_mean"] is not None]
+        reach = {}
+        for fraction in THRESHOLDS:
+            if ceiling is None:
+                continue
+            per_seed = {r.row["seed"]: steps_to_threshold(r.steps, r.means, fraction * ceiling) for r in self.runs}
+            reach[f"{fraction:g}"] = per_seed
+        final = seed_interval(finals) if finals else None
+        return {
+            "method": self.method,
+            "algo": self.algo,
+            "error_rate": self.error_rate,
+            "seeds": sorted(r.row["seed"] for r in self.runs),
+            "runs": [r.id for r in self.runs],
+            "final": final.to_json() if final else None,
+            "last": seed_interval(lasts).to_json() if lasts else None,
+            "robots": dict(zip(agents, (float(v) for v in np.atleast_1d(robot_finals)), strict=False)),
+            "ceiling": ceiling,
+            "random": float(np.mean(randoms)) if randoms else None,
+            "fraction_of_ceiling": final.mean / ceiling if final and ceiling else None,
+            "steps_to": reach,
+            "total_steps": [r.row["steps"] for r in self.runs],
+            "paper": paper_claim(self.runs[0].row["preset"], self.algo, self.error_rate),
+        }
+
+
+ExperimentKey = tuple[str, int, int, int]
+"""preset, training budget, checkpoints, evaluation steps: a protocol on a layout."""
+
+
+def experiments_of(results: list[RunResult]) -> dict[ExperimentKey, list[Cell]]:
+    """Each experiment's cells, ordered by method then error rate."""
+    grouped: dict[ExperimentKey, dict[tuple[str, float], list[RunResult]]] = defaultdict(lambda: defaultdict(list))
+    for r in results:
+        run = r.config.run
+        key = (r.row["preset"], int(r.row["total_steps"]), r.config.learner.checkpoints, run.eval_steps)
+        grouped[key][(method_of(r), round(float(r.row["error_rate"]), 9))].append(r)
+    out = {}
+    for key in sorted(grouped):
+        cells = [
+            Cell(method, runs[0].row["algo"], er, sorted(runs, key=lambda r: r.row["seed"]))
+            for (method, er), runs in sorted(grouped[key].items())
+        ]
+        out[key] = cells
+    return out
+
+
+def improvements(cells: list[Cell]) -> list[dict[str, Any]]:
+    """Per error rate, P(a seed of VMA3C beats a seed of A3C) on final performance, for every
+    VMA3C method whose A3C twin (the same other settings) is there too."""
+    found = []
+    by = {(c.method, c.error_rate): c for c in cells}
+    for cell in cells:
+        if cell.algo != "vma3c":
+            continue
+        twin = by.get(("A3C" + cell.method[len("VMA3C") :], cell.error_rate))
+        if twin is None:
+            continue
+        fa = [final_performance(r.means) for r in cell.runs if r.means]
+        fb = [final_performance(r.means) for r in twin.runs if r.means]
+        if fa and fb:
+            pair = {"error_rate": cell.error_rate, "a": cell.method, "b": twin.method}
+            found.append({**pair, **probability_of_improvement(fa, fb).to_json()})
+    return found
+
+
+def build_report(results: list[RunResult]) -> dict[str, Any]:
+    """Every number of the report, as plain JSON."""
+    experiments = []
+    for (preset, budget, checkpoints, eval_steps), cells in experiments_of(results).items():
+        experiments.append(
+            {
+                "name": f"{preset}-{budget // 1000}k-c{checkpoints}-e{eval_steps}",
+                "preset": preset,
+                "total_steps": budget,
+                "checkpoints": checkpoints,
+                "eval_steps": eval_steps,
+                "cells": [c.summary() for c in cells],
+                "improvement": improvements(cells),
+            }
+        )
+    return {"runs": len(results), "experiments": experiments}
+
+
+# Markdown -------------------------------------------------------------------------------------
+def _num(value: float | None, digits: int = 1) -> str:
+    return "-" if value is None else f"{value:.{digits}f}"
+
+
+def _interval(data: dict[str, Any] | None) -> str:
+    if data is None:
+        return "-"
+    if data["low"] is None:
+        return f"{data['mean']:.1f} (1 seed)"
+    return f"{data['mean']:.1f} [{data['low']:.1f}, {data['high']:.1f}]"
+
+
+def _reach(per_seed: dict[Any, int | None]) -> str:
+    reached = [s for s in per_seed.values() if s is not None]
+    if not reached:
+        return f"0/{len(per_seed)}"
+    return f"{len(reached)}/{len(per_seed)}, median {np.median(reached) / 1e6:.2f} M"
+
+
+STATISTICS_NOTE = (
+    "Statistics: each seed is one sample. *final* is a run's mean over its last 5 checkpoints' "
+    "evaluations (50 episodes each), *last* its last checkpoint's; the table gives their mean over "
+    "seeds with a 95 % percentile bootstrap interval over seeds (scipy.stats.bootstrap, 10,000 "
+    "resamples). With 3 seeds such an interval is optimistic: it cannot show variance the seeds did "
+    "not. One seed is a point, shown as such. IQM (interquartile mean) appears from 5 seeds. "
+    "*reach 90 %* counts the seeds whose evaluation mean reached 90 % of the scripted ceiling, and "
+    "the median step at which they did. P(VMA3C > A3C) is the probability that a seed of one beats a "
+    "seed of the other on final performance (rliable's probability of improvement)."
+)
+
+
+def to_markdown(report: dict[str, Any], figures: dict[str, list[str]], sources: list[str]) -> str:
+    lines = ["# vmap report", "", f"{report['runs']} runs, from: {', '.join(sources)}.", "", STATISTICS_NOTE, ""]
+    for exp in report["experiments"]:
+        protocol = f"{exp['checkpoints']} checkpoints x {exp['eval_steps']:,} evaluation steps"
+        lines += [f"## {exp['preset']}, {exp['total_steps']:,} steps ({protocol})", ""]
+        agents = list(exp["cells"][0]["robots"]) if exp["cells"] else []
+        head = ["method", "ER", "seeds", "final [95 % CI]", "last [95 % CI]", "IQM", *agents]
+        head += ["% of ceiling", "scripted", "random", "reach 90 %", "paper"]
+        lines += ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+        for c in exp["cells"]:
+            iqm = c["final"]["iqm"] if c["final"] else None
+            share = f"{100 * c['fraction_of_ceiling']:.0f} %" if c["fraction_of_ceiling"] is not None else "-"
+            row = [c["method"], f"{c['error_rate']:g}", str(len(c["seeds"])), _interval(c["final"])]
+            row += [_interval(c["last"]), _num(iqm), *(_num(c["robots"].get(a)) for a in agents)]
+            row += [share, _num(c["ceiling"]), _num(c["random"]), _reach(c["steps_to"].get("0.9", {})), c["paper"]]
+            lines.append("| " + " | ".join(row) + " |")
+        lines.append("")
+        for imp in exp["improvement"]:
+            ci = (
+                f" [{imp['low']:.2f}, {imp['high']:.2f}]"
+                if imp["low"] is not None
+                else " (too few seeds for an interval)"
+            )
+            lines.append(f"- ER {imp['error_rate']:g}: P({imp['a']} > {imp['b']}) = {imp['mean']:.2f}{ci}")
+        if exp["improvement"]:
+            lines.append("")
+        for path in figures.get(exp["name"], []):
+            if path.endswith(".png"):
+                lines += [f"![{Path(path).stem}]({path})", ""]
+    return "\n".join(lines)
+
+
+def write_report(results: list[RunResult], out: Path, sources: list[str]) -> dict[str, Any]:
+    """report.md, report.json and figures/ under ``out``; returns the report's numbers."""
+    from vmap_cli.report_figures import draw_figures
+
+    report = build_report(results)
+    out.mkdir(parents=True, exist_ok=True)
+    figures = draw_figures(results, experiments_of(results), report, out / "figures")
+    relative = {name: [str(Path(p).relative_to(out)) for p in paths] for name, paths in figures.items()}
+    (out / "report.md").write_text(to_markdown(report, relative, sources) + "\n")
+    (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
+    return report

@@ -1,0 +1,249 @@
+"""Results that outlive the machine: a run's numbers, config and evaluations, as committed CSV files.
+
+An exported results folder holds what a result needs and nothing more::
+
+    DIR/runs.csv            one row a run (RUN_COLUMNS)
+    DIR/evaluations.csv     one row a run's checkpoint: mean, stderr, each robot's mean, the episode totals
+    DIR/configs/RUN.toml    the run's config: `vmap train --config` reproduces the run
+
+A few hundred KB for a sweep, small enough to commit. Reports (:mod:`vmap_cli.report`) read
+the same :class:`RunResult` from such a folder or from the registry, so a report made from
+committed results alone equals the one made from the runs.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import shutil
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from agents.evaluate import evaluate, random_policy
+from envs.config import GameConfig
+from vmap_cli.config import Config, read_toml, resolve
+from vmap_cli.evaluations import run_evaluations
+from vmap_cli.record import RegistryError, RunRecord
+from vmap_cli.stats import final_performance
+
+RUN_COLUMNS = (
+    "id",
+    "preset",
+    "algo",
+    "comm_map",
+    "error_rate",
+    "seed",
+    "status",
+    "total_steps",
+    "steps",
+    "best_mean",
+    "final_mean",
+    "last_mean",
+    "ceiling_mean",
+    "random_mean",
+    "agents",
+    "wall_s",
+    "commit",
+    "dirty",
+    "precision",
+    "threads",
+    "device",
+    "mode",
+    "sweep",
+)
+EVAL_COLUMNS = ("run_id", "step", "mean", "stderr", "episodes", "agent_means", "episode_rewards")
+"""``agent_means`` and ``episode_rewards`` are space-separated numbers (robots in ``agents`` order)."""
+
+
+class ResultsError(RegistryError):
+    """An exported results folder that is missing, damaged or inconsistent."""
+
+
+@dataclass
+class RunResult:
+    """One run's result: what the exported row holds, its evaluations and its config."""
+
+    row: dict[str, Any]
+    config: Config
+    evaluations: list[dict[str, Any]] = field(default_factory=list)
+
+    @property
+    def id(self) -> str:
+        return str(self.row["id"])
+
+    @property
+    def steps(self) -> list[int]:
+        return [int(e["step"]) for e in self.evaluations if e["mean"] is not None]
+
+    @property
+    def means(self) -> list[float]:
+        return [float(e["mean"]) for e in self.evaluations if e["mean"] is not None]
+
+
+_RANDOM_CACHE: dict[tuple[str, int], float] = {}
+
+
+def random_mean(game: GameConfig, steps: int) -> float:
+    """The uniform random policy's mean under the evaluation protocol (seeded: the same everywhere)."""
+    key = (repr(game), steps)
+    if key not in _RANDOM_CACHE:
+        _RANDOM_CACHE[key] = evaluate(game, lambda env: random_policy(env, 0), steps=steps, seed=0).mean
+    return _RANDOM_CACHE[key]
+
+
+def result_of(record: RunRecord) -> tuple[RunResult, str | None]:
+    """A registry run as a result (and what is wrong with its log, if anything)."""
+    found = run_evaluations(record)
+    evaluations = [
+        {
+            "step": int(e["step"]),
+            "mean": e.get("mean"),
+            "stderr": e.get("stderr"),
+            "episodes": len(e.get("episode_rewards") or []),
+            "agent_means": list(e.get("agent_means") or []),
+            "episode_rewards": list(e.get("episode_rewards") or []),
+        }
+        for e in found.evaluations
+    ]
+    means = [e["mean"] for e in evaluations if e["mean"] is not None]
+    config = record.config
+    row = {
+        "id": record.id,
+        "preset": record.preset,
+        "algo": record.algo,
+        "comm_map": config.game.comm_map,
+        "error_rate": record.error_rate,
+        "seed": record.seed,
+        "status": record.status,
+        "total_steps": config.learner.total_steps,
+        "steps": record.steps,
+        "best_mean": record.best_mean,
+        "final_mean": final_performance(means),
+        "last_mean": means[-1] if means else None,
+        "ceiling_mean": found.ceiling,
+        "random_mean": random_mean(config.game, config.run.eval_steps),
+        "agents": " ".join(config.game.agent_names),
+        "wall_s": record.wall_time,
+        "commit": record.code.get("commit"),
+        "dirty": record.code.get("dirty"),
+        "precision": config.learner.precision,
+        "threads": config.learner.threads,
+        "device": config.learner.device,
+        "mode": config.learner.mode,
+        "sweep": record.sweep,
+    }
+    return RunResult(row, config, evaluations), found.damage
+
+
+# Writing --------------------------------------------------------------------------------------
+def _csv_text(columns: tuple[str, ...], rows: list[dict[str, Any]]) -> str:
+    out = io.StringIO()
+    writer = csv.DictWriter(out, fieldnames=columns, lineterminator="\n")
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({k: _cell(row.get(k)) for k in columns})
+    return out.getvalue()
+
+
+def _cell(value: Any) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, list):
+        return " ".join(repr(float(v)) for v in value)
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)
+
+
+def write_results(out: Path, results: list[RunResult]) -> Path:
+    """Write (or merge into) the results folder ``out``: rows of these runs replace earlier ones.
+
+    The folder is built beside ``out`` and swapped in, so a failure never leaves half a folder.
+    """
+    kept = [
+        r for r in (read_results(out) if (out / "runs.csv").exists() else []) if r.id not in {n.id for n in results}
+    ]
+    every = sorted(kept + results, key=lambda r: r.id)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
+    try:
+        (tmp / "configs").mkdir()
+        (tmp / "runs.csv").write_text(_csv_text(RUN_COLUMNS, [r.row for r in every]))
+        rows = [{"run_id": r.id, **e} for r in every for e in r.evaluations]
+        (tmp / "evaluations.csv").write_text(_csv_text(EVAL_COLUMNS, rows))
+        for r in every:
+            (tmp / "configs" / f"{r.id}.toml").write_text(r.config.to_toml())
+        if out.exists():
+            old = out.with_name(f".{out.name}-old-{tmp.name[-8:]}")
+            out.rename(old)
+            tmp.rename(out)
+            shutil.rmtree(old)
+        else:
+            tmp.rename(out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return out
+
+
+# Reading --------------------------------------------------------------------------------------
+INT_COLUMNS = {"seed", "total_steps", "steps", "threads"}
+FLOAT_COLUMNS = {"error_rate", "best_mean", "final_mean", "last_mean", "ceiling_mean", "random_mean", "wall_s"}
+
+
+def _value(column: str, text: str) -> Any:
+    if text == "":
+        return None
+    if column in INT_COLUMNS:
+        return int(text)
+    if column in FLOAT_COLUMNS:
+        return float(text)
+    if column == "dirty":
+        return text == "True"
+    return text
+
+
+def _numbers(text: str) -> list[float]:
+    return [float(v) for v in text.split()] if text else []
+
+
+def read_results(folder: Path) -> list[RunResult]:
+    """The runs of an exported results folder; a damaged file is a :class:`ResultsError` naming it."""
+    runs_csv, evals_csv = folder / "runs.csv", folder / "evaluations.csv"
+    for path in (runs_csv, evals_csv):
+        if not path.is_file():
+            raise ResultsError(f"not a results folder: {path} is missing (vmap export writes it)")
+    try:
+        with open(runs_csv, newline="") as stream:
+            reader = csv.DictReader(stream)
+            if tuple(reader.fieldnames or ()) != RUN_COLUMNS:
+                raise ResultsError(f"{runs_csv}: unexpected columns {reader.fieldnames}")
+            rows = [{k: _value(k, v) for k, v in row.items()} for row in reader]
+        with open(evals_csv, newline="") as stream:
+            reader = csv.DictReader(stream)
+            if tuple(reader.fieldnames or ()) != EVAL_COLUMNS:
+                raise ResultsError(f"{evals_csv}: unexpected columns {reader.fieldnames}")
+            evaluations: dict[str, list[dict[str, Any]]] = {}
+            for e in reader:
+                evaluations.setdefault(e["run_id"], []).append(
+                    {
+                        "step": int(e["step"]),
+                        "mean": float(e["mean"]) if e["mean"] else None,
+                        "stderr": float(e["stderr"]) if e["stderr"] else None,
+                        "episodes": int(e["episodes"]),
+                        "agent_means": _numbers(e["agent_means"]),
+                        "episode_rewards": _numbers(e["episode_rewards"]),
+                    }
+                )
+    except (ValueError, KeyError, TypeError) as exc:
+        raise ResultsError(f"damaged results folder {folder}: {exc}") from None
+    results = []
+    for row in rows:
+        config_path = folder / "configs" / f"{row['id']}.toml"
+        if not config_path.is_file():
+            raise ResultsError(f"damaged results folder {folder}: no {config_path.name} in configs/")
+        config = resolve(read_toml(config_path))
+        results.append(RunResult(row, config, sorted(evaluations.get(row["id"], []), key=lambda e: e["step"])))
+    return results
