@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 TORCH_PIN := torch==2.13.0
 STAMP := $(VENV)/.installed
 
-.PHONY: install run test lint bench clean
+.PHONY: install run test lint bench results-report clean
 
 $(STAMP): pyproject.toml Makefile
 	$(PYTHON) -m venv $(VENV)
@@ -31,6 +31,10 @@ lint: install
 bench: install
 	$(BIN)/python bench/env_speed.py
 	$(BIN)/python bench/train_speed.py --async --busy
+
+# docs/report and the README's across-seed tables, from the committed results/
+results-report: install
+	$(BIN)/python scripts/readme_results.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info

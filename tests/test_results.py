@@ -97,6 +97,19 @@ def test_export_merges_into_an_existing_folder(swept: Path, tmp_path: Path) -> N
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # nothing half-written left
 
 
+def test_finished_only_leaves_out_unfinished_runs(swept: Path, tmp_path: Path) -> None:
+    runs_copy = tmp_path / "runs"
+    shutil.copytree(swept, runs_copy)
+    registry = Registry(runs_copy)
+    ids = [r.id for r in registry.list(sweep="fix")]
+    registry.update(ids[0], status="interrupted")
+    out = tmp_path / "results"
+    assert run_cli("export", "fix", "--out", out, "--finished-only", "--runs-dir", runs_copy).exit_code == 0
+    assert sorted(r.id for r in read_results(out)) == sorted(ids[1:])
+    nothing = run_cli("export", ids[0], "--out", tmp_path / "none", "--finished-only", "--runs-dir", runs_copy)
+    assert nothing.exit_code == 2 and "no finished run" in nothing.stderr and not (tmp_path / "none").exists()
+
+
 def test_an_exported_config_retrains_its_run_exactly(swept: Path, tmp_path: Path) -> None:
     out = tmp_path / "results"
     assert run_cli("export", "fix", "--out", out, "--runs-dir", swept).exit_code == 0

@@ -211,36 +211,53 @@ STATISTICS_NOTE = (
 )
 
 
+def experiment_markdown(exp: dict[str, Any], level: str = "##") -> list[str]:
+    """An experiment's heading, table and P(VMA3C > A3C) lines."""
+    protocol = f"{exp['checkpoints']} checkpoints x {exp['eval_steps']:,} evaluation steps"
+    lines = [f"{level} {exp['preset']}, {exp['total_steps']:,} steps ({protocol})", ""]
+    agents = list(exp["cells"][0]["robots"]) if exp["cells"] else []
+    head = ["method", "ER", "seeds", "final [95 % CI]", "last [95 % CI]", "IQM", *agents]
+    head += ["% of ceiling", "scripted", "random", "reach 90 %", "paper"]
+    lines += ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+    for c in exp["cells"]:
+        iqm = c["final"]["iqm"] if c["final"] else None
+        share = f"{100 * c['fraction_of_ceiling']:.0f} %" if c["fraction_of_ceiling"] is not None else "-"
+        row = [c["method"], f"{c['error_rate']:g}", str(len(c["seeds"])), _interval(c["final"])]
+        row += [_interval(c["last"]), _num(iqm), *(_num(c["robots"].get(a)) for a in agents)]
+        row += [share, _num(c["ceiling"]), _num(c["random"]), _reach(c["steps_to"].get("0.9", {})), c["paper"]]
+        lines.append("| " + " | ".join(row) + " |")
+    lines.append("")
+    for imp in exp["improvement"]:
+        ci = f" [{imp['low']:.2f}, {imp['high']:.2f}]" if imp["low"] is not None else " (too few seeds for an interval)"
+        lines.append(f"- ER {imp['error_rate']:g}: P({imp['a']} > {imp['b']}) = {imp['mean']:.2f}{ci}")
+    if exp["improvement"]:
+        lines.append("")
+    return lines
+
+
+def summary_markdown(report: dict[str, Any]) -> str:
+    """Every experiment's table, without the figures: what the README's Results section shows."""
+    return "\n".join(line for exp in report["experiments"] for line in experiment_markdown(exp, "####")).strip()
+
+
 def to_markdown(report: dict[str, Any], figures: dict[str, list[str]], sources: list[str]) -> str:
     lines = ["# vmap report", "", f"{report['runs']} runs, from: {', '.join(sources)}.", "", STATISTICS_NOTE, ""]
     for exp in report["experiments"]:
-        protocol = f"{exp['checkpoints']} checkpoints x {exp['eval_steps']:,} evaluation steps"
-        lines += [f"## {exp['preset']}, {exp['total_steps']:,} steps ({protocol})", ""]
-        agents = list(exp["cells"][0]["robots"]) if exp["cells"] else []
-        head = ["method", "ER", "seeds", "final [95 % CI]", "last [95 % CI]", "IQM", *agents]
-        head += ["% of ceiling", "scripted", "random", "reach 90 %", "paper"]
-        lines += ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
-        for c in exp["cells"]:
-            iqm = c["final"]["iqm"] if c["final"] else None
-            share = f"{100 * c['fraction_of_ceiling']:.0f} %" if c["fraction_of_ceiling"] is not None else "-"
-            row = [c["method"], f"{c['error_rate']:g}", str(len(c["seeds"])), _interval(c["final"])]
-            row += [_interval(c["last"]), _num(iqm), *(_num(c["robots"].get(a)) for a in agents)]
-            row += [share, _num(c["ceiling"]), _num(c["random"]), _reach(c["steps_to"].get("0.9", {})), c["paper"]]
-            lines.append("| " + " | ".join(row) + " |")
-        lines.append("")
-        for imp in exp["improvement"]:
-            ci = (
-                f" [{imp['low']:.2f}, {imp['high']:.2f}]"
-                if imp["low"] is not None
-                else " (too few seeds for an interval)"
-            )
-            lines.append(f"- ER {imp['error_rate']:g}: P({imp['a']} > {imp['b']}) = {imp['mean']:.2f}{ci}")
-        if exp["improvement"]:
-            lines.append("")
+        lines += experiment_markdown(exp)
         for path in figures.get(exp["name"], []):
             if path.endswith(".png"):
                 lines += [f"![{Path(path).stem}]({path})", ""]
     return "\n".join(lines)
+
+
+README_BEGIN, README_END = "<!-- report:begin -->", "<!-- report:end -->"
+
+
+def splice_readme(text: str, report: dict[str, Any]) -> str:
+    """``text`` with the block between the report markers replaced by the summary of ``report``."""
+    head, rest = text.split(README_BEGIN, 1)
+    _, tail = rest.split(README_END, 1)
+    return f"{head}{README_BEGIN}\n{summary_markdown(report)}\n{README_END}{tail}"
 
 
 def write_report(results: list[RunResult], out: Path, sources: list[str]) -> dict[str, Any]:

@@ -14,6 +14,9 @@ from vmap_cli.plot import COLOURS, draw_seed_curve, millions_axis, save_figure
 from vmap_cli.report import Cell, ExperimentKey
 from vmap_cli.results import RunResult
 
+MAX_PANELS = 5
+"""Distribution figures show at most this many seeds, one panel each."""
+
 
 def colours_of(methods: list[str]) -> dict[str, str]:
     """One colour per method in every figure: the paper's two for the default methods."""
@@ -106,7 +109,7 @@ def draw_steps_to_threshold(name: str, summaries: list[dict[str, Any]], out: Pat
 
 def draw_distributions(name: str, cell: Cell, out: Path) -> list[Path]:
     """Figs. 8, 10: every evaluation episode's total per checkpoint, one panel per seed."""
-    runs: list[RunResult] = cell.runs
+    runs: list[RunResult] = cell.runs[:MAX_PANELS]
     fig, axes = plt.subplots(1, len(runs), figsize=(5 * len(runs), 3.4), sharey=True, squeeze=False)
     for ax, run in zip(axes[0], runs, strict=True):
         evals = [e for e in run.evaluations if e["episode_rewards"]]
@@ -118,7 +121,8 @@ def draw_distributions(name: str, cell: Cell, out: Path) -> list[Path]:
         millions_axis(ax)
         ax.set_title(f"seed {run.row['seed']}", fontsize=9)
     axes[0][0].set_ylabel("total reward per episode")
-    fig.suptitle(f"{cell.method}, ER {cell.error_rate:g}: reward distribution per checkpoint", y=1.03)
+    shown = f" (the first {len(runs)} of {len(cell.runs)} seeds)" if len(runs) < len(cell.runs) else ""
+    fig.suptitle(f"{cell.method}, ER {cell.error_rate:g}: reward distribution per checkpoint{shown}", y=1.03)
     slug = cell.method.lower().replace(" ", "_").replace("=", "-")
     return save_figure(fig, out, f"{name}-distribution-{slug}-er{cell.error_rate:g}")
 

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import click
 
+from envs.validation import fail
 from vmap_cli.commands.context import open_registry
 from vmap_cli.options import runs_dir_option
 from vmap_cli.record import RunRecord
@@ -15,8 +16,9 @@ from vmap_cli.registry import Registry
 @click.command("export")
 @click.argument("ids", nargs=-1, required=True)
 @click.option("--out", type=click.Path(file_okay=False), required=True, help="The results folder to write or add to.")
+@click.option("--finished-only", is_flag=True, help="Leave out runs not finished yet (a sweep still running).")
 @runs_dir_option
-def export(ids: tuple[str, ...], out: str, runs_dir: str) -> None:
+def export(ids: tuple[str, ...], out: str, finished_only: bool, runs_dir: str) -> None:
     """Write runs and sweeps as a results folder: runs.csv, evaluations.csv, configs/RUN.toml.
 
     A few hundred KB for a sweep, small enough to commit: `vmap report` reads it with no
@@ -28,11 +30,16 @@ def export(ids: tuple[str, ...], out: str, runs_dir: str) -> None:
     Examples:
       vmap export SWEEP --out results/e3
       vmap export RUN OTHER_RUN --out results/e1
+      vmap export SWEEP --out results/e3 --finished-only    # a batch of a sweep still running
     """
     from vmap_cli.results import result_of, write_results
 
     registry = open_registry(runs_dir)
     records = records_of(registry, ids)
+    if finished_only:
+        records = [r for r in records if r.status == "finished"]
+        if not records:
+            fail("export", " ".join(ids), "no finished run among them (leave out --finished-only to export them)")
     results = []
     for record in records:
         result, damage = result_of(record)
