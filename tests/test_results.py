@@ -4,6 +4,7 @@ and an exported config retrains its run to the same evaluations (sync mode, the 
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import shutil
 from pathlib import Path
@@ -86,6 +87,18 @@ def test_one_seed_is_reported_as_a_point(swept: Path, tmp_path: Path) -> None:
     (cell,) = found["experiments"][0]["cells"]
     assert cell["final"]["low"] is None and "one seed" in cell["final"]["note"]
     assert "(1 seed)" in (tmp_path / "one" / "report.md").read_text()
+
+
+def test_a_seed_run_twice_counts_once(swept: Path, tmp_path: Path) -> None:
+    out = tmp_path / "results"
+    assert run_cli("export", "fix", "--out", out, "--runs-dir", swept).exit_code == 0
+    results = read_results(out)
+    twin = dataclasses.replace(results[0], row={**results[0].row, "id": "zzz-rerun"})
+    from vmap_cli.report import build_report
+
+    cells = build_report([*results, twin])["experiments"][0]["cells"]
+    assert [c["seeds"] for c in cells] == [[1, 2], [1, 2]]
+    assert "zzz-rerun" in {run for c in cells for run in c["runs"]}  # the later of the two
 
 
 def test_export_merges_into_an_existing_folder(swept: Path, tmp_path: Path) -> None:

@@ -135,11 +135,21 @@ def experiments_of(results: list[RunResult]) -> dict[ExperimentKey, list[Cell]]:
     out = {}
     for key in sorted(grouped):
         cells = [
-            Cell(method, runs[0].row["algo"], er, sorted(runs, key=lambda r: r.row["seed"]))
+            Cell(method, runs[0].row["algo"], er, one_per_seed(runs))
             for (method, er), runs in sorted(grouped[key].items())
         ]
         out[key] = cells
     return out
+
+
+def one_per_seed(runs: list[RunResult]) -> list[RunResult]:
+    """A cell's runs, one per seed: a seed run twice (a rerun, two exports) is one sample, not two.
+
+    The finished run wins, then the latest (run ids start with their UTC creation time)."""
+    best: dict[int, RunResult] = {}
+    for r in sorted(runs, key=lambda r: (r.row["status"] == "finished", r.id)):
+        best[int(r.row["seed"])] = r
+    return [best[seed] for seed in sorted(best)]
 
 
 def improvements(cells: list[Cell]) -> list[dict[str, Any]]:
