@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import sqlite3
 import time
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -134,3 +134,53 @@ class RunIndex:
         with self.connect() as conn:
             rows = conn.execute(f"SELECT * FROM runs {where} ORDER BY created, id", params).fetchall()
         return [{c: row[c] for c in COLUMNS} for row in rows]
+
+
+class FolderIndex:
+    """No index file: every query reads the run folders. For the compute nodes of a cluster
+    (``vmap sweep --index I``), whose runs dir is a network filesystem: SQLite's WAL needs every
+    process on one host (sqlite.org: "WAL does not work over a network filesystem").
+
+    Writes need no lock there: a cell's process is the only writer of its run folder, and a new
+    folder's id is claimed by an atomic rename. The login node's next command adds the new
+    folders to its index (:meth:`vmap_cli.registry.Registry.reconcile`).
+    """
+
+    needs_rebuild: str | None = None
+    path = None
+
+    def __init__(self, root: Path, load_row: Callable[[str], dict[str, Any] | None]) -> None:
+        self.root, self.load_row = root, load_row
+
+    @contextmanager
+    def write(self) -> Iterator[None]:
+        yield None
+
+    @staticmethod
+    def upsert(conn: None, row: dict[str, Any]) -> None:
+        """Nothing to write: the folder is the row."""
+
+    @staticmethod
+    def delete(conn: None, run_id: str) -> bool:
+        return False
+
+    @staticmethod
+    def has(conn: None, run_id: str) -> bool:
+        return False  # the registry checks the folder itself
+
+    def replace_all(self, rows: Iterable[dict[str, Any]]) -> None:
+        """Nothing to rebuild."""
+
+    def query(self, filters: dict[str, Any], error_rate: float | None = None) -> list[dict[str, Any]]:
+        """The runs whose folders match every given filter, oldest first (corrupt records left out)."""
+        rows = []
+        for child in self.root.iterdir():
+            if child.name.startswith(".") or not (child / "run.json").is_file():
+                continue
+            row = self.load_row(child.name)
+            if row is None or any(v is not None and row.get(k) != v for k, v in filters.items()):
+                continue
+            if error_rate is not None and abs(row["error_rate"] - float(error_rate)) >= 1e-12:
+                continue
+            rows.append(row)
+        return sorted(rows, key=lambda r: (r["created"], r["id"]))

@@ -43,7 +43,7 @@ from agents.checkpoint import KINDS as CHECKPOINT_KINDS
 from agents.checkpoint import atomic_write
 from vmap_cli import provenance
 from vmap_cli.config import Config
-from vmap_cli.index import RunIndex
+from vmap_cli.index import FolderIndex, RunIndex
 from vmap_cli.logrecover import recover_log
 from vmap_cli.record import STATUSES, CorruptRecord, RegistryError, RunRecord, RunRow, UnknownRun
 
@@ -91,8 +91,11 @@ def sha256_file(path: Path) -> str:
 class Registry:
     """Run folders, sweep files and their index under ``root``; safe to use from several processes at once."""
 
-    def __init__(self, root: str | Path = "runs", create: bool = True) -> None:
-        """Open the registry at ``root``, creating it if ``create`` (else a missing one is an error)."""
+    def __init__(self, root: str | Path = "runs", create: bool = True, index: bool = True) -> None:
+        """Open the registry at ``root``, creating it if ``create`` (else a missing one is an error).
+
+        ``index=False``: no SQLite index, the folders read instead (:class:`~vmap_cli.index.FolderIndex`),
+        for a cluster's compute nodes."""
         if str(root) == "":
             raise RegistryError("invalid --runs-dir '': give a folder, e.g. runs")
         self.root = Path(root).absolute()  # run paths stay valid if the cwd changes
@@ -106,7 +109,7 @@ class Registry:
             raise RegistryError(f"invalid --runs-dir {str(root)!r}: cannot create it ({exc.strerror})") from None
         if not os.access(self.root, os.W_OK | os.X_OK):
             raise RegistryError(f"invalid --runs-dir {str(root)!r}: this user may not write there")
-        self.index = RunIndex(self.root / "index.sqlite")
+        self.index = RunIndex(self.root / "index.sqlite") if index else FolderIndex(self.root, self._row)
         self.notices: list[str] = []
         """What a user should know about this registry (an index rebuilt from the folders)."""
         if self.index.needs_rebuild is not None:
@@ -162,6 +165,13 @@ class Registry:
             shutil.rmtree(record.path if renamed else tmp, ignore_errors=True)
             raise
         return record
+
+    def _row(self, run_id: str) -> dict[str, Any] | None:
+        """A run folder's index row (None for a corrupt record: reported by whoever reads it)."""
+        try:
+            return self.get(run_id).index_row()
+        except RegistryError:
+            return None
 
     def _folder(self, run_id: str) -> Path:
         """The folder of ``run_id``, refusing ids that are not a plain folder name (``..``, ``a/b``)."""

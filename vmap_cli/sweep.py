@@ -221,12 +221,13 @@ class Backend(Protocol):
 class LocalBackend:
     """Subprocesses on this machine, ``workers`` at a time, the cores shared out between them."""
 
-    def __init__(self, workers: int, runs_dir: str, sweep_id: str) -> None:
-        self.workers, self.runs_dir, self.sweep_id = workers, runs_dir, sweep_id
+    def __init__(self, workers: int, runs_dir: str, sweep_id: str, extra: tuple[str, ...] = ()) -> None:
+        """``extra``: more ``vmap train`` arguments for every run (``--no-index`` on a compute node)."""
+        self.workers, self.runs_dir, self.sweep_id, self.extra = workers, runs_dir, sweep_id, extra
 
     def _command(self, job: Job) -> list[str]:
         train = [sys.executable, "-m", "vmap_cli", "train", *job.args]
-        return [*train, "--runs-dir", self.runs_dir, "--sweep", self.sweep_id, "--quiet"]
+        return [*train, "--runs-dir", self.runs_dir, "--sweep", self.sweep_id, "--quiet", *self.extra]
 
     def run(self, jobs: Sequence[Job], on_done: Callable[[Job, int], None]) -> list[int]:
         # the cores shared out, unless the user chose a thread count ($VMAP_THREADS)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shlex
 import signal
 from typing import Any
 
@@ -19,6 +20,8 @@ from vmap_cli.options import (
     take_values,
     to_args,
 )
+from vmap_cli.record import RegistryError
+from vmap_cli.registry import Registry
 from vmap_cli.sweep import CELL_STATES, GRID_AXES, Backend, Cell, Job, LocalBackend, SweepConfig, cells_of, expand
 
 
@@ -27,10 +30,22 @@ from vmap_cli.sweep import CELL_STATES, GRID_AXES, Backend, Cell, Job, LocalBack
 @click.option(
     "--status", "show_status", is_flag=True, help="Print the named sweep's grid with each cell's state; run nothing."
 )
+@click.option(
+    "--list", "list_cells", is_flag=True, help="Print the cells, one a line: index, state, vmap train command."
+)
+@click.option(
+    "--index",
+    "cell_index",
+    type=int,
+    default=None,
+    help="Run cell I alone (an array job's task), writing no SQLite index: for a cluster's compute node.",
+)
 @runs_dir_option
 @json_option
 @config_options(exclude=GRID_AXES, rename={("learner", "workers"): "async-workers"})
-def sweep(runs_dir: str, as_json: bool, show_status: bool, **kwargs: Any) -> None:
+def sweep(
+    runs_dir: str, as_json: bool, show_status: bool, list_cells: bool, cell_index: int | None, **kwargs: Any
+) -> None:
     """The paper's robustness experiment (E3): one run per preset x algo x ER x seed.
 
     Every `vmap train` option but the grid's own (--preset, --algo, --error-rate, --seed)
@@ -46,10 +61,19 @@ def sweep(runs_dir: str, as_json: bool, show_status: bool, **kwargs: Any) -> Non
       vmap sweep --er 0.02..0.05 --algo a3c,vma3c --preset two-agent,three-agent
       vmap sweep --name e3 --er 0.01..0.05 --seeds 3 --workers 2 --steps 1000000
       vmap sweep --name e3                     # continue it (or --status: where it stands)
+      vmap sweep --name e3 --list              # array jobs: one line a cell; then, per task,
+      vmap sweep --name e3 --index $SLURM_ARRAY_TASK_ID
     """
     train_values = take_config_values(kwargs)
     cfg = SweepConfig(**take_values(SweepConfig, kwargs))
-    registry = open_registry(runs_dir, create=not show_status)
+    if (list_cells or cell_index is not None) and cfg.name is None:
+        flag = "--list" if list_cells else "--index"
+        fail(
+            flag,
+            cell_index if cell_index is not None else True,
+            "array jobs need --name: every task finds its sweep by it",
+        )
+    registry = open_registry(runs_dir, create=not show_status, index=cell_index is None)
     existing = registry.get_sweep(cfg.name) if cfg.name and registry.is_sweep(cfg.name) else None
     if existing is not None:
         train_values = same_settings(cfg.name, existing["spec"], train_values)
@@ -57,13 +81,21 @@ def sweep(runs_dir: str, as_json: bool, show_status: bool, **kwargs: Any) -> Non
     elif show_status or cfg.er is None:
         fail("--name", cfg.name, f"no sweep of that name in {registry.root} (vmap runs list shows the sweeps' runs)")
     jobs = expand(cfg, train_values)  # every cell's config validated before anything is made
+    if cell_index is not None and not 0 <= cell_index < len(jobs):
+        fail("--index", cell_index, f"the grid has {len(jobs)} cells: 0..{len(jobs) - 1} (see --list)")
     if existing is None:
-        sweep_id = registry.create_sweep(cfg.spec(train_values), name=cfg.name)
+        sweep_id = create_or_join(registry, cfg.spec(train_values), cfg.name)
     else:
         sweep_id = existing["id"]
     cells = cells_of(jobs, registry.list(sweep=sweep_id))
     if show_status:
         show_cells(sweep_id, cells, as_json)
+        return
+    if list_cells:
+        print_commands(cells, runs_dir, sweep_id, as_json)
+        return
+    if cell_index is not None:
+        run_one_cell(cells, cell_index, runs_dir, sweep_id)
         return
     if existing is not None and existing["spec"] != cfg.spec(train_values):
         registry.update_sweep(sweep_id, cfg.spec(train_values))
@@ -97,6 +129,52 @@ def sweep(runs_dir: str, as_json: bool, show_status: bool, **kwargs: Any) -> Non
         click.echo(f"plot it: vmap plot {sweep_id} --runs-dir {runs_dir}")
     if any(codes):
         raise SystemExit(1)
+
+
+def create_or_join(registry: Registry, spec: dict[str, Any], name: str | None) -> str:
+    """A new sweep, or (array tasks starting together) the one another task made a moment ago."""
+    try:
+        return registry.create_sweep(spec, name=name)
+    except RegistryError:
+        if name is not None and registry.is_sweep(name) and registry.get_sweep(name)["spec"] == spec:
+            return name
+        raise
+
+
+def cell_command(job: Job, runs_dir: str, sweep_id: str) -> str:
+    return shlex.join(["vmap", "train", *job.args, "--runs-dir", runs_dir, "--sweep", sweep_id])
+
+
+def print_commands(cells: list[Cell], runs_dir: str, sweep_id: str, as_json: bool) -> None:
+    """Each cell's index, state and the `vmap train` command that completes it (resumes a stopped one)."""
+    rows = []
+    for i, cell in enumerate(cells):
+        job = cell.to_run() or cell.job
+        rows.append(
+            {"index": i, **cell_json(cell.job), "state": cell.state, "command": cell_command(job, runs_dir, sweep_id)}
+        )
+    if as_json:
+        echo_json(rows)
+        return
+    for row in rows:
+        click.echo(f"{row['index']}\t{row['state']}\t{row['command']}")
+
+
+def run_one_cell(cells: list[Cell], index: int, runs_dir: str, sweep_id: str) -> None:
+    """An array task: cell ``index`` alone (kept if finished, resumed if stopped), no SQLite index written."""
+    cell = cells[index]
+    job = cell.to_run()
+    if job is None:
+        click.echo(f"cell {index} ({cell.job.label}): {cell.state}, run {cell.run.id if cell.run else '-'}")
+        return
+    click.echo(f"cell {index} ({cell.job.label}): {'resuming ' + cell.run.id if cell.run else 'starting'}")
+    signal.signal(signal.SIGTERM, signal.default_int_handler)  # a scheduler's SIGTERM: checkpoint and stop
+    try:
+        (code,) = LocalBackend(1, runs_dir, sweep_id, extra=("--no-index",)).run([job], lambda job, code: None)
+    except KeyboardInterrupt:
+        raise SystemExit(130) from None
+    if code:
+        raise SystemExit(code)
 
 
 def same_settings(name: str, recorded: dict[str, Any], given: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:

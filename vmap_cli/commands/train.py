@@ -27,10 +27,17 @@ from vmap_cli.options import config_options, runs_dir_option, take_config_values
 @click.option("--resume", "resume_id", default=None, help="Continue run RUN from its last checkpoint.")
 @runs_dir_option
 @click.option("--sweep", "sweep_id", default=None, hidden=True)
+@click.option("--no-index", "no_index", is_flag=True, hidden=True)  # vmap sweep --index: a compute node
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 @config_options()
 def train(
-    config_file: str | None, resume_id: str | None, runs_dir: str, sweep_id: str | None, quiet: bool, **kwargs: Any
+    config_file: str | None,
+    resume_id: str | None,
+    runs_dir: str,
+    sweep_id: str | None,
+    no_index: bool,
+    quiet: bool,
+    **kwargs: Any,
 ) -> None:
     """Train A3C or VMA3C in a new run of the registry, or resume one.
 
@@ -51,7 +58,7 @@ def train(
     if resume_id is not None:
         if config_file or any(cli_values.values()):
             raise ConfigError("invalid --resume with other settings: a resumed run keeps its recorded config")
-        registry = open_registry(runs_dir)
+        registry = open_registry(runs_dir, index=not no_index)
         config = registry.get(resume_id).config
         check_resumable(registry, resume_id, config)  # a damaged checkpoint is refused with the record untouched
         record = registry.reopen(resume_id)
@@ -64,7 +71,7 @@ def train(
         config = config.for_this_machine()  # precision and threads as they will be used, recorded
         for notice in config.reproduction_notices() if config_file else []:
             click.echo(f"Notice: {notice}", err=True)
-        registry = open_registry(runs_dir, create=True)
+        registry = open_registry(runs_dir, create=True, index=not no_index)
         record = registry.create_run(config, sweep=sweep_id, files={"config.toml": config.to_toml()})
     if not quiet:
         click.echo(f"run {record.id}: {config.label}")

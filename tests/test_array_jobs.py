@@ -1,0 +1,55 @@
+"""Array jobs (sbatch --array): `vmap sweep --name N --list` and `--index I` round trip, and a
+compute node writes run folders only, never the SQLite index."""
+
+from __future__ import annotations
+
+import json
+import shlex
+from pathlib import Path
+
+from conftest import TINY, run_cli, run_dirs
+
+GRID = ("--name", "arr", "--er", "0.01,0.02", "--algo", "vma3c", *TINY)
+
+
+def listed(runs_dir: Path) -> list[dict]:
+    result = run_cli("sweep", *GRID, "--list", "--json", "--runs-dir", runs_dir)
+    assert result.exit_code == 0, result.output
+    return json.loads(result.stdout)
+
+
+def test_list_then_index_runs_each_cell_once_without_the_index(tmp_path: Path) -> None:
+    runs_dir = tmp_path / "shared"
+    for i in (1, 0):  # tasks in any order, the sweep made by the first
+        result = run_cli("sweep", *GRID, "--index", str(i), "--runs-dir", runs_dir)
+        assert result.exit_code == 0, result.output
+    assert not (runs_dir / "index.sqlite").exists()  # the compute nodes wrote run folders alone
+    assert len(run_dirs(runs_dir)) == 2
+    again = run_cli("sweep", *GRID, "--index", "0", "--runs-dir", runs_dir)  # a resubmitted task
+    assert again.exit_code == 0 and "finished" in again.output and len(run_dirs(runs_dir)) == 2
+    # the login node: its next command indexes what the tasks made
+    rows = json.loads(run_cli("runs", "list", "--sweep", "arr", "--json", "--runs-dir", runs_dir).stdout)
+    assert sorted(r["error_rate"] for r in rows) == [0.01, 0.02] and {r["status"] for r in rows} == {"finished"}
+    cells = listed(runs_dir)
+    assert [(c["index"], c["error_rate"], c["state"]) for c in cells] == [(0, 0.01, "finished"), (1, 0.02, "finished")]
+
+
+def test_the_listed_command_is_the_cell(tmp_path: Path) -> None:
+    runs_dir = tmp_path / "runs"
+    cells = listed(runs_dir)
+    assert [c["state"] for c in cells] == ["missing", "missing"]
+    argv = shlex.split(cells[1]["command"])
+    assert argv[:2] == ["vmap", "train"] and "--sweep" in argv and argv[argv.index("--error-rate") + 1] == "0.02"
+    result = run_cli(*argv[1:], "--quiet")
+    assert result.exit_code == 0, result.output
+    assert [c["state"] for c in listed(runs_dir)] == ["missing", "finished"]
+    text = run_cli("sweep", *GRID, "--list", "--runs-dir", runs_dir).stdout.splitlines()
+    assert text[0].startswith("0\tmissing\tvmap train ") and text[1].startswith("1\tfinished\t")
+
+
+def test_array_jobs_need_a_name_and_a_cell_of_the_grid(tmp_path: Path) -> None:
+    unnamed = run_cli("sweep", "--er", "0.01", "--index", "0", "--runs-dir", tmp_path / "runs")
+    assert unnamed.exit_code == 2 and "--name" in unnamed.stderr
+    outside = run_cli("sweep", *GRID, "--index", "2", "--runs-dir", tmp_path / "runs")
+    assert outside.exit_code == 2 and "0..1" in outside.stderr
+    assert not (tmp_path / "runs" / "sweeps").exists()  # refused before anything was made
