@@ -29,7 +29,8 @@ from vmap_cli.config import ALGOS, resolve
 from vmap_cli.options import to_args
 from vmap_cli.record import RunRow
 
-BACKENDS = ("local",)
+BACKENDS = ("local", "ray")
+STORAGES = ("shared", "ship")
 MAX_RUNS = 1_000
 """The largest grid a sweep starts: above it, a typo (``--step 1e-5``) rather than a plan."""
 
@@ -86,15 +87,29 @@ class SweepConfig:
     workers: int = 1
     """Runs in parallel."""
     backend: str = dataclasses.field(default="local", metadata={"choices": BACKENDS})
-    """Where runs execute: local subprocesses (a cluster backend plugs in here)."""
+    """Where runs execute: local subprocesses, or Ray tasks (pip install -e '.[ray]')."""
+    address: str | None = None
+    """Ray: the cluster (auto, HOST:PORT or ray://HOST:PORT); not given: a local Ray instance."""
+    cpus_per_run: int = 1
+    """Ray: CPUs (and torch threads) each run takes."""
+    storage: str = dataclasses.field(default="shared", metadata={"choices": STORAGES})
+    """Ray: 'shared' (every node sees --runs-dir) or 'ship' (runs train on the node's disk and are sent back)."""
     name: str | None = None
     """Name of the sweep: the same command again continues it (finished cells kept, stopped ones resumed)."""
 
     def __post_init__(self) -> None:
         check_types(self)
+        if self.backend != "ray":
+            for flag, value, default in (
+                ("--address", self.address, None),
+                ("--cpus-per-run", self.cpus_per_run, 1),
+                ("--storage", self.storage, "shared"),
+            ):
+                if value != default:
+                    fail(flag, value, "goes with --backend ray")
         if self.er is None and self.name is None:
             fail("--er", None, "give the error rates (e.g. --er 0.01..0.05), or --name of a sweep to continue")
-        for name in ("seeds", "workers"):
+        for name in ("seeds", "workers", "cpus_per_run"):
             if getattr(self, name) < 1:
                 fail(f"--{name}", getattr(self, name), "must be >= 1")
         for er in self.error_rates:

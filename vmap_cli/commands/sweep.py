@@ -20,6 +20,7 @@ from vmap_cli.options import (
     take_values,
     to_args,
 )
+from vmap_cli.ray_backend import RayBackend, import_ray
 from vmap_cli.record import RegistryError
 from vmap_cli.registry import Registry
 from vmap_cli.sweep import CELL_STATES, GRID_AXES, Backend, Cell, Job, LocalBackend, SweepConfig, cells_of, expand
@@ -66,6 +67,8 @@ def sweep(
     """
     train_values = take_config_values(kwargs)
     cfg = SweepConfig(**take_values(SweepConfig, kwargs))
+    if cfg.backend == "ray":
+        import_ray()  # not installed: one line saying how, before anything is made
     if (list_cells or cell_index is not None) and cfg.name is None:
         flag = "--list" if list_cells else "--index"
         fail(
@@ -115,13 +118,16 @@ def sweep(
     # SIGTERM (a scheduler stopping the sweep) is handled like Ctrl-C: the runs checkpoint.
     signal.signal(signal.SIGTERM, signal.default_int_handler)
     try:
-        backend: Backend = LocalBackend(cfg.workers, runs_dir, sweep_id)
+        backend = make_backend(cfg, registry, runs_dir, sweep_id)
         codes = backend.run(todo, on_done)
     except KeyboardInterrupt:
         again = f"vmap sweep --name {sweep_id} --runs-dir {runs_dir}"
         click.echo(f"sweep {sweep_id} interrupted: continue it with {again}", err=True)
         raise SystemExit(130) from None
+    registry.reconcile()  # runs made by workers that write no index
     rows = registry.list(sweep=sweep_id)
+    if isinstance(backend, RayBackend) and not as_json:
+        print_outcomes(backend.outcomes)
     if as_json:
         echo_json([r.to_json() for r in rows])
     else:
@@ -129,6 +135,23 @@ def sweep(
         click.echo(f"plot it: vmap plot {sweep_id} --runs-dir {runs_dir}")
     if any(codes):
         raise SystemExit(1)
+
+
+def make_backend(cfg: SweepConfig, registry: Registry, runs_dir: str, sweep_id: str) -> Backend:
+    if cfg.backend == "ray":
+        ship = cfg.storage == "ship"
+        return RayBackend(cfg.address, cfg.cpus_per_run, runs_dir, registry.get_sweep(sweep_id), ship)
+    return LocalBackend(cfg.workers, runs_dir, sweep_id)
+
+
+def print_outcomes(outcomes: dict[str, dict[str, Any]]) -> None:
+    """The Ray sweep's cells: where each ran, after how many attempts, and why one failed."""
+    for label, o in outcomes.items():
+        state = "finished" if o["code"] == 0 else f"failed (exit {o['code']}): {o.get('error') or '-'}"
+        tries = o.get("attempt", 1)
+        again = f", {tries - 1} retr{'y' if tries == 2 else 'ies'} after a lost worker" if tries > 1 else ""
+        resumed = ", resumed from its checkpoint" if o.get("resumed") else ""
+        click.echo(f"{label}: {state} on {o.get('node', '?')}{again}{resumed}")
 
 
 def create_or_join(registry: Registry, spec: dict[str, Any], name: str | None) -> str:
