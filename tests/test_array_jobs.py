@@ -53,3 +53,24 @@ def test_array_jobs_need_a_name_and_a_cell_of_the_grid(tmp_path: Path) -> None:
     outside = run_cli("sweep", *GRID, "--index", "2", "--runs-dir", tmp_path / "runs")
     assert outside.exit_code == 2 and "0..1" in outside.stderr
     assert not (tmp_path / "runs" / "sweeps").exists()  # refused before anything was made
+
+
+def test_the_live_table_shows_each_cell_from_the_run_folders(tmp_path: Path) -> None:
+    from rich.console import Console
+
+    from vmap_cli.sweep_progress import SweepProgress
+
+    runs_dir = tmp_path / "shared"
+    assert run_cli("sweep", *GRID, "--index", "0", "--runs-dir", runs_dir).exit_code == 0
+    cells = listed(runs_dir)
+    from vmap_cli.sweep import Job
+
+    jobs = [Job(c["preset"], c["algo"], c["error_rate"], c["seed"], ()) for c in cells]
+    progress = SweepProgress(str(runs_dir), "arr", jobs, 800, enabled=False)
+    rows = progress.rows()
+    assert [(r["state"], r["steps"]) for r in rows] == [("finished", 800), ("missing", 0)]
+    assert rows[0]["node"] and rows[0]["latest"] is not None
+    console = Console(record=True, width=200)
+    console.print(progress.table())
+    text = console.export_text()
+    assert "1/2 finished" in text and "800 / 800" in text and "0 / 800" in text

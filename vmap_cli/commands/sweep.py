@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import shlex
 import signal
+import sys
 from typing import Any
 
 import click
 
 from envs.validation import fail
 from vmap_cli.commands.context import open_registry
+from vmap_cli.config import resolve
 from vmap_cli.display import echo_json, print_cells, print_runs
 from vmap_cli.options import (
     config_options,
@@ -24,6 +26,7 @@ from vmap_cli.ray_backend import RayBackend, import_ray
 from vmap_cli.record import RegistryError
 from vmap_cli.registry import Registry
 from vmap_cli.sweep import CELL_STATES, GRID_AXES, Backend, Cell, Job, LocalBackend, SweepConfig, cells_of, expand
+from vmap_cli.sweep_progress import SweepProgress
 
 
 @click.command("sweep")
@@ -117,9 +120,12 @@ def sweep(
 
     # SIGTERM (a scheduler stopping the sweep) is handled like Ctrl-C: the runs checkpoint.
     signal.signal(signal.SIGTERM, signal.default_int_handler)
+    total_steps = resolve(cli_values=train_values).learner.total_steps
+    live = sys.stderr.isatty() and not as_json  # a terminal: the live table; a log file: one line a cell
     try:
         backend = make_backend(cfg, registry, runs_dir, sweep_id)
-        codes = backend.run(todo, on_done)
+        with SweepProgress(runs_dir, sweep_id, [c.job for c in cells], total_steps, enabled=live):
+            codes = backend.run(todo, on_done)
     except KeyboardInterrupt:
         again = f"vmap sweep --name {sweep_id} --runs-dir {runs_dir}"
         click.echo(f"sweep {sweep_id} interrupted: continue it with {again}", err=True)
