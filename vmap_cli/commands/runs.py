@@ -7,6 +7,7 @@ from pathlib import Path
 import click
 
 from envs.config import PRESETS, check_error_rate
+from envs.validation import fail
 from vmap_cli.commands.context import open_registry
 from vmap_cli.config import ALGOS
 from vmap_cli.display import echo_json, print_runs
@@ -150,3 +151,32 @@ def runs_reindex(runs_dir: str) -> None:
     """
     count = open_registry(runs_dir).reindex()
     click.echo(f"index rebuilt: {count} runs")
+
+
+@runs.command("save-model")
+@click.argument("spec", metavar="RUN[:STEP]")
+@click.option("--out", type=click.Path(dir_okay=False), required=True, help="The model file to write (.pt).")
+@runs_dir_option
+def runs_save_model(spec: str, out: str, runs_dir: str) -> None:
+    """Write a run's checkpoint as weights alone (a few MB: no optimizer, no games) and its config beside it.
+
+    `vmap eval --checkpoint FILE` plays it anywhere; FILE.toml (the run's config) retrains it.
+
+    \b
+    Examples:
+      vmap runs save-model RUN --out models/two-agent-vma3c.pt
+      vmap runs save-model RUN:500000 --out models/halfway.pt
+    """
+    from agents.checkpoint import load_checkpoint, model_only, save_checkpoint
+    from vmap_cli.commands.evaluate import find_checkpoint
+
+    path = Path(out)
+    if path.suffix != ".pt":
+        fail("--out", out, "a model file ends in .pt")
+    if spec.endswith(".pt") or Path(spec).is_file():
+        fail("save-model", spec, "give a run of the registry, RUN or RUN:STEP (its config goes beside the model)")
+    source, run_id = find_checkpoint(spec, runs_dir)
+    save_checkpoint(path, model_only(load_checkpoint(source)))
+    config_toml = path.with_suffix(".toml")
+    config_toml.write_text(open_registry(runs_dir).get(run_id.partition(":")[0]).config.to_toml())
+    click.echo(f"{path} ({path.stat().st_size / 1e6:.1f} MB) and {config_toml}, from {source}")
