@@ -55,6 +55,16 @@ def test_a_ray_sweep_equals_the_local_one(local_ray, local_backend_runs, tmp_pat
         assert (row.path / "log.mcap").is_file() and (row.path / "config.toml").is_file()
 
 
+def test_a_cell_that_fails_for_its_own_reason_is_reported_not_retried(local_ray, tmp_path: Path) -> None:
+    diverging = ("--reward-scale", "1e300", "--reward-clip", "none")  # a NaN gradient: the run's own fault
+    args = ("sweep", "--er", "0.01", "--algo", "vma3c", *TINY, *diverging, "--backend", "ray")
+    result = run_cli(*args, "--runs-dir", tmp_path / "runs")
+    assert result.exit_code == 1
+    assert "failed (exit 2): Error: training diverged" in result.output and "retr" not in result.output
+    (row,) = Registry(tmp_path / "runs").list()
+    assert row.status == "failed"
+
+
 def test_a_lost_node_costs_one_checkpoint_interval(tmp_path: Path) -> None:
     """Two 1-CPU worker nodes; the node training a cell is removed mid-run: Ray retries the
     task on the other node, which resumes the run from its last checkpoint."""
