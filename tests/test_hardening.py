@@ -255,6 +255,8 @@ def test_7_ctrl_c_during_start_up_is_a_clean_exit(tmp_path):
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        # as from a terminal: a suite started in the background (nohup ... &) passes SIGINT ignored
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     time.sleep(0.3)  # inside the imports (torch takes about a second)
     proc.send_signal(signal.SIGINT)

@@ -19,6 +19,7 @@ Ray does not retry it, and the sweep reports it.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import signal
@@ -32,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from envs.validation import ConfigError
+from vmap_cli import provenance
 from vmap_cli.registry import Registry, atomic_write_json
 from vmap_cli.sweep import Job, cells_of
 
@@ -201,13 +203,33 @@ class RayBackend:
         self.outcomes: dict[str, dict[str, Any]] = {}
         """Each cell's last result: node, attempt, resumed, code, run, error."""
 
+    def _stop_local_runs(self, jobs: list[Job], timeout: float = 180) -> None:
+        """After a cancel, the runs of ``jobs`` on this host get SIGINT (checkpoint and stop), and are
+        waited for, so that shutting Ray down does not kill one mid-checkpoint. (ray.cancel's
+        KeyboardInterrupt does not reach a task blocked in a child process's wait reliably; runs on
+        other hosts are stopped by Ray's shutdown and resume from their last checkpoint.)"""
+        registry = Registry(self.runs_dir, create=True, index=False)
+        host = provenance.hostname()
+        mine = []
+        for cell in cells_of(jobs, registry.list(sweep=self.sweep_file["id"])):
+            if cell.state == "running" and cell.run is not None and cell.run.hostname == host and cell.run.pid:
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(cell.run.pid, signal.SIGINT)
+                    mine.append(cell.run.id)
+        deadline = time.monotonic() + timeout
+        while mine and time.monotonic() < deadline:
+            mine = [run_id for run_id in mine if registry.get(run_id).status == "running"]
+            time.sleep(0.5)
+
     def run(self, jobs: Sequence[Job], on_done: Callable[[Job, int], None]) -> list[int]:
         ray = import_ray()
         from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
         started_here = not ray.is_initialized()
         if started_here:
+            previous = signal.getsignal(signal.SIGTERM)
             ray.init(address=self.address, include_dashboard=False, log_to_driver=False, configure_logging=False)
+            signal.signal(signal.SIGTERM, previous)  # Ray's own handler aborts: a scheduler's SIGTERM must checkpoint
         try:
             here = NodeAffinitySchedulingStrategy(ray.get_runtime_context().get_node_id(), soft=False)
             collector = (
@@ -222,7 +244,10 @@ class RayBackend:
             pending = list(refs)
             try:
                 while pending:
-                    done, pending = ray.wait(pending, num_returns=1)
+                    # a timeout, so that Python runs the SIGINT/SIGTERM handler (a blocking wait never returns to it)
+                    done, pending = ray.wait(pending, num_returns=1, timeout=1.0)
+                    if not done:
+                        continue
                     job = refs[done[0]]
                     try:
                         outcome = ray.get(done[0])
@@ -233,12 +258,8 @@ class RayBackend:
                     on_done(job, outcome["code"])
             except KeyboardInterrupt:
                 for ref in pending:
-                    ray.cancel(ref, force=False)  # the tasks stop their runs with a checkpoint
-                for ref in pending:
-                    try:
-                        ray.get(ref, timeout=120)
-                    except Exception:  # noqa: BLE001, S112 - cancelled or lost: the run is checkpointed or resumable
-                        continue
+                    ray.cancel(ref, force=False)  # KeyboardInterrupt in the task: it SIGINTs its run
+                self._stop_local_runs([refs[ref] for ref in pending])
                 raise
             return [codes[job.label] for job in jobs]
         finally:
