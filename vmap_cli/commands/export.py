@@ -50,7 +50,8 @@ def export(ids: tuple[str, ...], out: str, finished_only: bool, runs_dir: str) -
         results.append(result)
     folder = write_results(Path(out), results)
     size = sum(p.stat().st_size for p in folder.rglob("*") if p.is_file())
-    click.echo(f"{folder}: {len(results)} runs exported ({size / 1024:.0f} KB in all)")
+    noun = "run" if len(results) == 1 else "runs"
+    click.echo(f"{folder}: {len(results)} {noun} exported ({size / 1024:.0f} KB in the folder)")
 
 
 def records_of(registry: Registry, ids: tuple[str, ...]) -> list[RunRecord]:
