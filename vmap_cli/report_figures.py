@@ -21,7 +21,8 @@ MAX_PANELS = 5
 def colours_of(methods: list[str]) -> dict[str, str]:
     """One colour per method in every figure: the paper's two for the default methods."""
     others = [m for m in sorted(set(methods)) if m.lower() not in COLOURS]
-    palette = [c for c in plt.get_cmap("tab10").colors if c not in ("tab:red", "tab:blue")]
+    taken = {matplotlib.colors.to_rgb(c) for c in COLOURS.values()}
+    palette = [c for c in plt.get_cmap("tab10").colors if matplotlib.colors.to_rgb(c) not in taken]
     found = {m: COLOURS[m.lower()] for m in methods if m.lower() in COLOURS}
     found.update({m: matplotlib.colors.to_hex(palette[(i + 2) % len(palette)]) for i, m in enumerate(others)})
     return found
