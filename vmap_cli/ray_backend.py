@@ -35,7 +35,7 @@ from typing import Any
 from envs.validation import ConfigError
 from vmap_cli import provenance
 from vmap_cli.registry import Registry, atomic_write_json
-from vmap_cli.sweep import Job, cells_of
+from vmap_cli.sweep import Cell, Job, cells_of
 
 RAY_MISSING = "the ray backend needs Ray: pip install -e '.[ray]' (or pip install 'ray>=2.9')"
 MAX_RETRIES = 3
@@ -49,6 +49,12 @@ def import_ray() -> Any:
     except ImportError:
         raise ConfigError(f"invalid --backend ray: {RAY_MISSING}") from None
     return ray
+
+
+def cell_in(root: str | Path, sweep_id: str, job: Job) -> Cell:
+    """The cell of ``job`` with its run as the folders under ``root`` hold it (no index read)."""
+    (cell,) = cells_of([job], Registry(root, create=True, index=False).list(sweep=sweep_id))
+    return cell
 
 
 def die_with_parent() -> None:
@@ -101,8 +107,7 @@ class RunCollector:
 
     def fetch(self, job: Job) -> tuple[dict[str, Any], str | None, dict[str, bytes]]:
         """The sweep's file, and the cell's run as the driver holds it (id and files; none yet: None, {})."""
-        registry = Registry(self.root, create=True, index=False)
-        (cell,) = cells_of([job], registry.list(sweep=self.sweep_file["id"]))
+        cell = cell_in(self.root, self.sweep_file["id"], job)
         if cell.run is None:
             return self.sweep_file, None, {}
         return self.sweep_file, cell.run.id, run_files(cell.run.path, latest_only=True)
@@ -123,12 +128,11 @@ def cell_task(job: Job, runs_dir: str, sweep_id: str, threads: int, collector: A
             atomic_write_json(local / "sweeps" / f"{sweep_id}.json", sweep_file)
             if run_id is not None:
                 write_files(local / run_id, files)
-        registry = Registry(root, create=True, index=False)
-        (cell,) = cells_of([job], registry.list(sweep=sweep_id))
+        cell = cell_in(root, sweep_id, job)
         if attempt > 1 and cell.run is not None and cell.run.status == "running":
             # Ray retries a task only when its worker died, and the run died with it (PDEATHSIG)
-            registry.update(cell.run.id, status="failed")
-            (cell,) = cells_of([job], registry.list(sweep=sweep_id))
+            Registry(root, create=True, index=False).update(cell.run.id, status="failed")
+            cell = cell_in(root, sweep_id, job)
         todo = cell.to_run()
         base = {"node": node, "attempt": attempt, "resumed": cell.run is not None and todo is not None}
         if todo is None:
@@ -152,7 +156,7 @@ def cell_task(job: Job, runs_dir: str, sweep_id: str, threads: int, collector: A
         err_file.seek(0)
         err = err_file.read()
         err_file.close()
-        (after,) = cells_of([job], Registry(root, create=True, index=False).list(sweep=sweep_id))
+        after = cell_in(root, sweep_id, job)
         run = after.run.id if after.run else None
         if shipper:
             shipper.ship(final=True)
@@ -171,7 +175,7 @@ class Shipper:
         self.shipped: tuple[str, ...] = ()
 
     def _run(self) -> Path | None:
-        (cell,) = cells_of([self.job], Registry(self.root, create=True, index=False).list(sweep=self.sweep_id))
+        cell = cell_in(self.root, self.sweep_id, self.job)
         return cell.run.path if cell.run else None
 
     def ship_if_checkpointed(self) -> None:
