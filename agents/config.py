@@ -7,6 +7,7 @@ import re
 from dataclasses import dataclass
 from typing import Any
 
+from agents.curriculum import Schedule, check_schedule
 from envs.validation import check_number, check_types, fail
 
 MODES = ("sync", "async")
@@ -45,6 +46,10 @@ class LearnerConfig:
     """Multiply the team reward of a step by this before clipping (e.g. 0.1 with --reward-clip none)."""
     reward_clip: float | None = 1.0
     """Clip the team reward of a step to [-c, c] (the authors' release: 1); None: no clipping."""
+    er_schedule: Schedule = ()
+    """Error-rate curriculum: STEP:ER points, linear between, ending at --error-rate (evaluations always use it),
+    e.g. 0:0.01,250000:0.01,500000:0.05, or with a last STEP alone (...,500000) the run's own ER, for sweeps; empty:
+    train at --error-rate throughout (the paper)."""
     loss_reduction: str = dataclasses.field(default="sum", metadata={"choices": REDUCTIONS})
     """'sum' the loss over the batch (GA3C, what the paper's lr and eps were tuned for) or 'mean'."""
     num_envs: int = 16
@@ -81,6 +86,7 @@ class LearnerConfig:
 
 def _validate(c: LearnerConfig) -> None:
     check_types(c)
+    object.__setattr__(c, "er_schedule", check_schedule("er_schedule", c.er_schedule))
     check_number("reward_scale", c.reward_scale, low=0, low_open=True)
     for name in ("rms_eps", "max_grad_norm"):
         check_number(name, getattr(c, name), low=0, low_open=True)

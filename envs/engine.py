@@ -50,6 +50,8 @@ class MilkFactoryEngine:
             raise ValueError(f"invalid num_games={num_games!r}: must be >= 1")
         self.config = config
         self.num_games = num_games
+        self.error_rate = config.error_rate
+        """Failure probability per step: the config's, unless a training curriculum moves it (agents.curriculum)."""
         c = config
         self.pos = np.zeros((num_games, c.n_robots, 2), dtype=np.int64)
         self.carrying = np.zeros((num_games, c.n_pickup), dtype=bool)
@@ -116,7 +118,7 @@ class MilkFactoryEngine:
                 else:
                     rewards[:, robot] += self._repair(robot, acting)
         self._advance_bottles(active)
-        self.failed |= (self._failure_uniforms(active) < c.error_rate) & active[:, None]
+        self.failed |= (self._failure_uniforms(active) < self.error_rate) & active[:, None]
         self.t += active
         self.score += rewards.sum(axis=1)
         return rewards, (self.t >= c.max_steps) & active

@@ -15,7 +15,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from envs.config import GameConfig, make_config
+from envs.config import GameConfig, check_error_rate, make_config
 from envs.game import BatchedMilkFactory
 from envs.observe import observation_space
 from envs.render import colour_frame, colour_renderer
@@ -144,6 +144,11 @@ class MilkFactoryVectorEnv(VectorEnv):
         self.game.load_state_dict(state["game"])
         self._needs_reset = np.asarray(state["needs_reset"], dtype=bool).copy()
         self._seeded = bool(state["seeded"])
+
+    def set_error_rate(self, error_rate: float) -> None:
+        """Change the failure probability of every game from the next step on (a training curriculum)."""
+        check_error_rate("error_rate", error_rate)
+        self.game.engine.error_rate = float(error_rate)
 
     def current_obs(self) -> np.ndarray:
         """The latest observation of every game (the internal buffer; copy it to keep it)."""

@@ -27,6 +27,7 @@ from typing import Any
 import tomli_w
 
 from agents.config import SEED_LIMIT, LearnerConfig, check_device_name
+from agents.curriculum import close_schedule, schedule_text
 from agents.evaluate import POLICIES
 from envs.config import PRESETS, GameConfig, check_error_rate, make_config
 from envs.validation import ConfigError, check_names, check_types, fail
@@ -147,6 +148,15 @@ class Config:
             )
         if self.learner.mode == "async" and self.learner.device != "cpu":
             fail("device", self.learner.device, "async mode runs its Hogwild workers on the cpu")
+        schedule = learner.er_schedule
+        if schedule and schedule[-1][1] != self.game.error_rate:
+            fail(
+                "er_schedule",
+                schedule_text(schedule),
+                f"must end at the run's error rate {self.game.error_rate:g}, the one its checkpoints are evaluated at",
+            )
+        if schedule and schedule[-1][0] > learner.total_steps:
+            fail("er_schedule", schedule_text(schedule), f"its last step is past the budget ({learner.total_steps:,})")
 
     def to_dict(self) -> dict[str, dict[str, Any]]:
         """The serialised form: plain JSON values, every field of every section."""
@@ -284,5 +294,8 @@ def resolve(
     if "boxes" in game_values:
         game_values["boxes"] = _boxes(game_values["boxes"])
     game = make_config(run.preset, **game_values)
-    learner = LearnerConfig(**{k: _none(v) for k, v in merged["learner"].items()})
+    learner_values = {k: _none(v) for k, v in merged["learner"].items()}
+    if "er_schedule" in learner_values:
+        learner_values["er_schedule"] = close_schedule(learner_values["er_schedule"], game.error_rate)
+    learner = LearnerConfig(**learner_values)
     return Config(run, game, learner)

@@ -16,6 +16,8 @@ from typing import Any
 
 import click
 
+from agents.curriculum import parse_schedule, schedule_text
+from envs.validation import ConfigError
 from vmap_cli.config import SECTIONS, field_docs
 
 Decorator = Callable[[Any], Any]
@@ -54,7 +56,18 @@ def _parse_optional_float(ctx: click.Context, param: click.Parameter, value: str
         raise click.BadParameter(f"{value!r}: a number, or 'none'") from None
 
 
-def _shown(value: Any) -> Any:
+def _parse_er_schedule(ctx: click.Context, param: click.Parameter, value: str | None) -> Any:
+    if value is None:
+        return None
+    try:
+        return parse_schedule(value)
+    except ConfigError as exc:
+        raise click.BadParameter(str(exc).removeprefix("invalid --er-schedule ")) from None
+
+
+def _shown(name: str, value: Any) -> Any:
+    if name == "er_schedule":
+        return schedule_text(value)  # '0:0.01,500000:0.05'
     if isinstance(value, tuple) and value and isinstance(value[0], tuple):
         return " ".join(",".join(str(v) for v in item) for item in value)  # boxes: '4,0 4,4'
     return value
@@ -63,7 +76,7 @@ def _shown(value: Any) -> Any:
 def _option(cls: type, f: dataclasses.Field, flag: str, dest: str) -> Decorator:
     kind = typing.get_type_hints(cls)[f.name]
     required = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
-    default_text = "" if required or f.default is None else f" [default: {_shown(f.default)}]"
+    default_text = "" if required or f.default is None else f" [default: {_shown(f.name, f.default)}]"
     help_text = f"{field_docs(cls).get(f.name, '')}{default_text}"
     common: dict[str, Any] = {"default": None, "help": help_text, "required": required}
     if "choices" in f.metadata:
@@ -76,6 +89,8 @@ def _option(cls: type, f: dataclasses.Field, flag: str, dest: str) -> Decorator:
         return click.option(f"--{flag}", dest, callback=_parse_optional_float, **common)
     if f.name == "boxes":
         return click.option(f"--{flag}", dest, callback=_parse_boxes, **common)
+    if f.name == "er_schedule":
+        return click.option(f"--{flag}", dest, callback=_parse_er_schedule, **common)
     return click.option(f"--{flag}", dest, type=str, **common)
 
 
@@ -134,5 +149,5 @@ def to_args(values: dict[str, dict[str, Any]]) -> list[str]:
             if isinstance(value, bool):
                 args.append(f"--{flag}" if value else f"--no-{flag}")
             else:
-                args += [f"--{flag}", str(_shown(value))]
+                args += [f"--{flag}", str(_shown(name, value))]
     return args

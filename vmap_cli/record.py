@@ -4,7 +4,7 @@ The record holds the run's :class:`~vmap_cli.config.Config` once; what the index
 run (preset, algo, error rate, seed, device) is read from it, never stored beside it.
 Version 1 records (vmap 0.1), which also stored those fields, still load: the copies are
 dropped and their process start time, measured then in clock ticks, is forgotten. A run
-setting added since (``keep_checkpoints``) gets, in a record without it, the value that says
+setting added since (``keep_checkpoints``, ``er_schedule``) gets, in a record without it, the value that says
 what that run did (:data:`ADDED_RUN_SETTINGS`).
 """
 
@@ -26,6 +26,8 @@ V1_COPIES = ("preset", "algo", "error_rate", "seed", "device")
 """What version 1 stored beside its config."""
 ADDED_RUN_SETTINGS = {"keep_checkpoints": "all"}
 """Run settings added to version 2 records since it was first written: what a record without them did."""
+ADDED_LEARNER_SETTINGS = {"er_schedule": []}
+"""Learner settings added to version 2 records since: what a record without them did (no curriculum)."""
 
 
 class RegistryError(Exception):
@@ -163,9 +165,11 @@ def _v1_config(config: Any) -> Any:
 
 
 def _added_run_settings(config: Any) -> Any:
-    """A record written before a run setting existed did what its value for them says (every checkpoint kept)."""
+    """A record written before a setting existed did what its value for them says (every checkpoint kept, ...)."""
     if isinstance(config, dict) and isinstance(config.get("run"), dict):
-        return {**config, "run": {**ADDED_RUN_SETTINGS, **config["run"]}}
+        config = {**config, "run": {**ADDED_RUN_SETTINGS, **config["run"]}}
+    if isinstance(config, dict) and isinstance(config.get("learner"), dict):
+        config = {**config, "learner": {**ADDED_LEARNER_SETTINGS, **config["learner"]}}
     return config
 
 

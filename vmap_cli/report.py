@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.curriculum import schedule_text
 from vmap_cli.config import resolve
 from vmap_cli.results import RunResult
 from vmap_cli.stats import (
@@ -66,7 +67,7 @@ def method_of(result: RunResult) -> str:
             if key == "precision" and value == "bf16" and default[section][key] == "auto":
                 continue  # auto resolves to bf16 on these CPUs: the default
             if value != default[section][key]:
-                changes.append(f"{key}={value}")
+                changes.append(f"{key}={schedule_text(value) if key == 'er_schedule' else value}")
     return " ".join([config.run.algo.upper(), *changes])
 
 
