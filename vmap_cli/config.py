@@ -160,11 +160,9 @@ class Config:
 
     def to_dict(self) -> dict[str, dict[str, Any]]:
         """The serialised form: plain JSON values, every field of every section."""
-        return {
-            "run": dataclasses.asdict(self.run),
-            "game": self.game.to_dict(),
-            "learner": dataclasses.asdict(self.learner),
-        }
+        learner = dataclasses.asdict(self.learner)
+        learner["er_schedule"] = [list(point) for point in self.learner.er_schedule]
+        return {"run": dataclasses.asdict(self.run), "game": self.game.to_dict(), "learner": learner}
 
     @classmethod
     def from_dict(cls, data: Any) -> Config:
