@@ -16,7 +16,7 @@ import numpy as np
 
 from envs.validation import check_choice, check_names, check_number, check_types, fail
 
-COMM_MAPS = ("none", "holder", "separate")
+COMM_MAPS = ("none", "holder", "separate", "blank")
 OBSERVATIONS = ("pixels", "grid")
 
 
@@ -43,7 +43,8 @@ class GameConfig:
     max_steps: int = 200
     """Episode length; ending there is a truncation, not a terminal state."""
     comm_map: str = dataclasses.field(default="holder", metadata={"choices": COMM_MAPS})
-    """Visual communication map: 'none' (A3C), 'holder' (one picture) or 'separate' (one per robot)."""
+    """Visual communication map: 'none' (A3C), 'holder' (one picture), 'separate' (one per robot), or 'blank' (a
+    control for A3C: the holder's picture, its band always empty)."""
     map_all: bool = False
     """Map every robot; the default is the paper's condensed rule (pick-up robots only)."""
     status_on_robots: bool = False
@@ -82,8 +83,18 @@ class GameConfig:
 
     @property
     def band_rows(self) -> int:
-        """Tile rows of the holder band below the grid in the agents' picture (0 unless ``holder``)."""
-        return self.map_rows if self.comm_map == "holder" else 0
+        """Tile rows of the holder band below the grid in the agents' picture (0 unless ``holder`` or ``blank``).
+
+        ``blank`` draws the band and leaves it empty: the grid's rows shrink to make room for it
+        (14 px a tile in two-agent against 17 px with no map), so an A3C that sees it differs
+        from VMA3C in information only, not in the scale of its picture.
+        """
+        return self.map_rows if self.comm_map in ("holder", "blank") else 0
+
+    @property
+    def shows_status(self) -> bool:
+        """Whether the map carries the mapped robots' status (holder, separate), not nothing (none, blank)."""
+        return self.comm_map in ("holder", "separate")
 
     @property
     def agent_names(self) -> tuple[str, ...]:

@@ -37,7 +37,7 @@ from envs.render import (
 
 def grid_planes(cfg: GameConfig) -> int:
     """Planes of the symbolic observation: bottles, boxes, one per robot, two per mapped robot."""
-    mapped = cfg.n_mapped if cfg.comm_map != "none" else 0
+    mapped = cfg.n_mapped if cfg.shows_status else 0
     status = cfg.n_robots * 2 if cfg.status_on_robots else 0
     return 2 + cfg.n_robots + 2 * mapped + status
 
@@ -138,7 +138,7 @@ class Observer:
         for robot in range(cfg.n_robots):
             planes[games, 2 + robot, engine.pos[:, robot, 0], engine.pos[:, robot, 1]] = 1
         plane = 2 + cfg.n_robots
-        if cfg.comm_map != "none":
+        if cfg.shows_status:
             for robot in range(cfg.n_mapped):
                 planes[:, plane] = (status[:, robot] == BUSY)[:, None, None]
                 planes[:, plane + 1] = (status[:, robot] == FAILED)[:, None, None]

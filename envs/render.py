@@ -248,7 +248,7 @@ class TileLayout:
         for robot in range(cfg.n_robots):
             tile = tiles[:, robot]
             codes[games, tile] = robot_code(robot, look[:, robot], self.is_box[tile])
-        if self.band_rows:
+        if self.band_rows and cfg.comm_map != "blank":
             start = cfg.height * cfg.width
             codes[:, start : start + cfg.n_mapped] = slot_codes(cfg, status)
         return codes

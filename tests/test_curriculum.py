@@ -98,6 +98,22 @@ def test_a_run_resumed_mid_ramp_equals_an_uninterrupted_one():
         trainer.close()
 
 
+def test_a_schedule_that_stays_at_the_runs_error_rate_trains_exactly_as_none():
+    """So a curriculum method at the ER it starts from is the paper's run, bit for bit (ER 0.01 of the grid)."""
+    game = make_config("two-agent", observation="grid", error_rate=0.05, max_steps=40)
+    plain = SyncTrainer(game, LearnerConfig(total_steps=200, num_envs=2, t_max=5, seed=2))
+    flat = SyncTrainer(
+        game, LearnerConfig(total_steps=200, num_envs=2, t_max=5, seed=2, er_schedule=((0, 0.05), (100, 0.05)))
+    )
+    plain.train(200)
+    flat.train(200)
+    for key, value in plain.model.state_dict().items():
+        assert torch.equal(value, flat.model.state_dict()[key]), key
+    assert_same_tree(plain.actor.env.state_dict(), flat.actor.env.state_dict())
+    plain.close()
+    flat.close()
+
+
 def test_vmap_train_records_the_schedule_and_evaluates_at_the_runs_error_rate(tmp_path):
     runs = tmp_path / "runs"
     args = ["train", "--observation", "grid", "--steps", "800", "--checkpoints", "1", "--eval-steps", "200"]

@@ -10,6 +10,7 @@ from helpers import ACT, set_state
 import envs
 from envs.game import BatchedMilkFactory
 from envs.render import tile_edges
+from envs.validation import ConfigError
 
 # Four games of three-agent that differ only in the pick-up robots' status:
 #   0 idle/idle, 1 busy/idle, 2 failed/idle, 3 failed and carrying/busy.
@@ -66,6 +67,25 @@ def test_holder_status_changes_only_the_band():
     for a in range(4):
         for b in range(a + 1, 4):
             assert not np.array_equal(band[a], band[b]), (a, b)  # every status vector has its own band
+
+
+def test_blank_holder_is_the_holder_picture_with_an_empty_band_whatever_the_status():
+    """The control of the holder's scale: its picture when every robot is idle, in every game."""
+    blank, holder = pictures(comm_map="blank"), pictures(comm_map="holder")
+    assert blank.shape == holder.shape
+    for g in range(4):
+        np.testing.assert_array_equal(blank[g], holder[0])  # game 0: all idle, so the holder's band is empty
+    assert not np.array_equal(holder[1], holder[0])
+
+
+def test_blank_holder_is_a3cs_and_vma3c_refuses_it():
+    from vmap_cli.config import resolve
+
+    assert resolve(cli_values={"run": {"algo": "a3c"}, "game": {"comm_map": "blank"}}).game.band_rows == 1
+    with pytest.raises(ConfigError, match="VMA3C needs a map"):
+        resolve(cli_values={"run": {"algo": "vma3c"}, "game": {"comm_map": "blank"}})
+    with pytest.raises(ConfigError, match="A3C sees no map"):
+        resolve(cli_values={"run": {"algo": "a3c"}, "game": {"comm_map": "holder"}})
 
 
 def test_holder_slot_i_shows_robot_i():
@@ -128,13 +148,13 @@ def test_map_all_maps_the_mechanic_too():
     assert not np.array_equal(frames[2][slot2], frames[0][slot2])  # a repair to do
 
 
-@pytest.mark.parametrize("comm_map", ["none", "holder", "separate"])
+@pytest.mark.parametrize("comm_map", ["none", "holder", "separate", "blank"])
 def test_grid_observation_hides_status_except_in_the_map_planes(comm_map):
     planes = pictures(comm_map=comm_map, observation="grid")  # (G, C, H, W)
     n_robots = 3
     for g in range(1, 4):
         np.testing.assert_array_equal(planes[g, : 2 + n_robots], planes[0, : 2 + n_robots])
-    if comm_map == "none":
+    if comm_map in ("none", "blank"):
         assert planes.shape[1] == 2 + n_robots
         np.testing.assert_array_equal(planes[1], planes[0])
     else:

@@ -131,10 +131,11 @@ class Config:
     learner: LearnerConfig
 
     def __post_init__(self) -> None:
-        if self.run.algo == "a3c" and self.game.comm_map != "none":
-            fail(f"comm_map={self.game.comm_map!r} for algo", "a3c", "A3C sees no map (use --algo vma3c for a map)")
-        if self.run.algo == "vma3c" and self.game.comm_map == "none":
-            fail("comm_map='none' for algo", "vma3c", "VMA3C needs a map (holder or separate)")
+        if self.run.algo == "a3c" and self.game.shows_status:
+            allowed = "A3C sees no map (none, or blank for the control; --algo vma3c for a map)"
+            fail(f"comm_map={self.game.comm_map!r} for algo", "a3c", allowed)
+        if self.run.algo == "vma3c" and not self.game.shows_status:
+            fail(f"comm_map={self.game.comm_map!r} for algo", "vma3c", "VMA3C needs a map (holder or separate)")
         if self.run.eval_steps < self.game.max_steps:
             fail("eval_steps", self.run.eval_steps, f"at least one episode ({self.game.max_steps} steps)")
         learner = self.learner
