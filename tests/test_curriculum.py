@@ -150,3 +150,20 @@ def test_a_sweep_passes_one_open_schedule_to_every_cell(tmp_path):
     assert result.exit_code == 0, result.output
     lines = result.output.strip().splitlines()
     assert len(lines) == 2 and all("--er-schedule 0:0.01,400 " in line for line in lines)
+    again = CliRunner().invoke(cli, args)  # the same command continues the named sweep (it was refused once)
+    assert again.exit_code == 0 and again.output == result.output, again.output
+    other = CliRunner().invoke(cli, [a.replace("0:0.01,400", "0:0.02,400") for a in args])
+    assert (
+        other.exit_code == 2
+        and "this sweep was made with" in other.output
+        and "--er-schedule 0:0.01,400" in other.output
+    )
+
+
+def test_a_sweep_with_boxes_continues_with_the_same_boxes(tmp_path):
+    args = ["sweep", "--name", "wide", "--er", "0.02", "--algo", "vma3c", "--steps", "800", "--checkpoints", "1"]
+    args += ["--boxes", "4,0 4,4", "--runs-dir", str(tmp_path / "runs"), "--list"]
+    first, again = CliRunner().invoke(cli, args), CliRunner().invoke(cli, args)
+    assert first.exit_code == again.exit_code == 0 and first.output == again.output
+    continued = CliRunner().invoke(cli, ["sweep", "--name", "wide", "--runs-dir", str(tmp_path / "runs"), "--list"])
+    assert continued.exit_code == 0 and "--boxes '4,0 4,4'" in continued.output, continued.output

@@ -68,7 +68,7 @@ def _parse_er_schedule(ctx: click.Context, param: click.Parameter, value: str | 
 def _shown(name: str, value: Any) -> Any:
     if name == "er_schedule":
         return schedule_text(value)  # '0:0.01,500000:0.05'
-    if isinstance(value, tuple) and value and isinstance(value[0], tuple):
+    if isinstance(value, tuple | list) and value and isinstance(value[0], tuple | list):
         return " ".join(",".join(str(v) for v in item) for item in value)  # boxes: '4,0 4,4'
     return value
 

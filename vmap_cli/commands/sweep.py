@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import shlex
 import signal
 import sys
@@ -208,7 +209,7 @@ def run_one_cell(cells: list[Cell], index: int, runs_dir: str, sweep_id: str) ->
 
 def same_settings(name: str, recorded: dict[str, Any], given: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
     """The training settings of a continued sweep: the recorded ones; other ones given are refused."""
-    mine = {s: v for s, v in given.items() if v}
+    mine = json.loads(json.dumps({s: v for s, v in given.items() if v}))  # as the sweep file holds them: lists
     if mine and mine != recorded.get("train", {}):
         was = " ".join(to_args(recorded.get("train", {}))) or "no option"
         fail("--name", name, f"this sweep was made with {was}: continue it with those, or name a new sweep")
