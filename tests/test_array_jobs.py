@@ -74,3 +74,13 @@ def test_the_live_table_shows_each_cell_from_the_run_folders(tmp_path: Path) -> 
     console.print(progress.table())
     text = console.export_text()
     assert "1/2 finished" in text and "800 / 800" in text and "0 / 800" in text
+
+
+def test_a_grid_grown_by_list_is_the_grid_that_later_array_tasks_see(tmp_path):
+    base = ["sweep", "--name", "grow", "--algo", "vma3c", "--runs-dir", str(tmp_path / "runs"), "--list"]
+    settings = ["--steps", "800", "--checkpoints", "1"]
+    assert run_cli(*base, "--er", "0.02", *settings).exit_code == 0
+    grown = run_cli(*base, "--er", "0.02,0.04")
+    later = run_cli(*base)  # an array task's view: the name alone
+    assert grown.exit_code == later.exit_code == 0
+    assert len(later.output.strip().splitlines()) == 2 and later.output == grown.output

@@ -94,6 +94,8 @@ def sweep(
         sweep_id = create_or_join(registry, cfg.spec(train_values), cfg.name)
     else:
         sweep_id = existing["id"]
+    if existing is not None and existing["spec"] != cfg.spec(train_values) and not show_status and cell_index is None:
+        registry.update_sweep(sweep_id, cfg.spec(train_values))  # grown: --list shows, and --index runs, the new grid
     cells = cells_of(jobs, registry.list(sweep=sweep_id))
     if show_status:
         show_cells(sweep_id, cells, as_json)
@@ -104,8 +106,6 @@ def sweep(
     if cell_index is not None:
         run_one_cell(cells, cell_index, runs_dir, sweep_id)
         return
-    if existing is not None and existing["spec"] != cfg.spec(train_values):
-        registry.update_sweep(sweep_id, cfg.spec(train_values))
     todo = [job for job in (cell.to_run() for cell in cells) if job is not None]
     kept = len(cells) - len(todo)
     click.echo(
