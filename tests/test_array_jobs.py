@@ -77,8 +77,8 @@ def test_the_live_table_shows_each_cell_from_the_run_folders(tmp_path: Path) -> 
 
 
 def test_a_grid_grown_by_list_is_the_grid_that_later_array_tasks_see(tmp_path):
-    base = ["sweep", "--name", "grow", "--algo", "vma3c", "--runs-dir", str(tmp_path / "runs"), "--list"]
-    settings = ["--steps", "800", "--checkpoints", "1"]
+    base = ["sweep", "--name", "grow", "--runs-dir", str(tmp_path / "runs"), "--list"]
+    settings = ["--algo", "vma3c", "--steps", "800", "--checkpoints", "1"]  # growing by --er keeps the algo
     assert run_cli(*base, "--er", "0.02", *settings).exit_code == 0
     grown = run_cli(*base, "--er", "0.02,0.04")
     later = run_cli(*base)  # an array task's view: the name alone

@@ -78,10 +78,10 @@ class SweepConfig:
     """Error rates: a range 0.02..0.05, a list 0.01,0.03 or one value (a named sweep's, when not given)."""
     step: float | None = None
     """Step of an --er range [0.01 when not given]."""
-    algo: str = "a3c,vma3c"
-    """Algorithms, comma-separated."""
-    preset: str = "two-agent"
-    """Presets, comma-separated."""
+    algo: str | None = None
+    """Algorithms, comma-separated [a3c,vma3c, or a named sweep's, when not given]."""
+    preset: str | None = None
+    """Presets, comma-separated [two-agent, or a named sweep's, when not given]."""
     seeds: int = 1
     """Seeds 1..N per combination."""
     workers: int = 1
@@ -123,11 +123,11 @@ class SweepConfig:
 
     @property
     def algos(self) -> list[str]:
-        return parse_choice_list(self.algo, tuple(ALGOS), "--algo")
+        return parse_choice_list(self.algo or "a3c,vma3c", tuple(ALGOS), "--algo")
 
     @property
     def presets(self) -> list[str]:
-        return parse_choice_list(self.preset, tuple(PRESETS), "--preset")
+        return parse_choice_list(self.preset or "two-agent", tuple(PRESETS), "--preset")
 
     @property
     def size(self) -> int:
@@ -141,8 +141,10 @@ class SweepConfig:
     def grown(self, recorded: dict[str, Any]) -> SweepConfig:
         """This grid joined with a recorded sweep's: a continued sweep only ever adds cells."""
         ers = sorted({*recorded["er"], *self.error_rates})
-        algos = [*recorded["algo"], *(a for a in (self.algos if self.er else []) if a not in recorded["algo"])]
-        presets = [*recorded["preset"], *(p for p in (self.presets if self.er else []) if p not in recorded["preset"])]
+        given_algos = self.algos if self.algo else []  # not given: the recorded ones, not the defaults
+        given_presets = self.presets if self.preset else []
+        algos = [*recorded["algo"], *(a for a in given_algos if a not in recorded["algo"])]
+        presets = [*recorded["preset"], *(p for p in given_presets if p not in recorded["preset"])]
         seeds = max(int(recorded["seeds"]), self.seeds)
         er = ",".join(repr(e) for e in ers)
         return dataclasses.replace(self, er=er, step=None, algo=",".join(algos), preset=",".join(presets), seeds=seeds)
