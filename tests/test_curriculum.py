@@ -167,3 +167,16 @@ def test_a_sweep_with_boxes_continues_with_the_same_boxes(tmp_path):
     assert first.exit_code == again.exit_code == 0 and first.output == again.output
     continued = CliRunner().invoke(cli, ["sweep", "--name", "wide", "--runs-dir", str(tmp_path / "runs"), "--list"])
     assert continued.exit_code == 0 and "--boxes '4,0 4,4'" in continued.output, continued.output
+
+
+def test_one_schedule_is_one_method_at_every_error_rate_in_a_report():
+    from vmap_cli.report import method_of
+    from vmap_cli.results import RunResult
+
+    def named(error_rate: float) -> str:
+        values = {"game": {"error_rate": error_rate}, "learner": {"er_schedule": parse_schedule("0:0.01,500000")}}
+        return method_of(RunResult(row={"id": "x"}, config=resolve(cli_values=values)))
+
+    assert named(0.03) == named(0.05) == "VMA3C er_schedule=0:0.01,500000"
+    fixed = resolve(cli_values={"game": {"error_rate": 0.05}, "learner": {"er_schedule": ((0, 0.05),)}})
+    assert method_of(RunResult(row={"id": "y"}, config=fixed)) == "VMA3C er_schedule=0"

@@ -38,3 +38,12 @@ def test_the_shipped_two_agent_model_plays_a_trained_team(tmp_path: Path) -> Non
     result = run_cli("eval", "--checkpoint", model, "--steps", "1000", "--json", "--runs-dir", tmp_path / "runs")
     assert result.exit_code == 0, result.output
     assert json.loads(result.stdout)["mean"] > 400
+
+
+def test_the_shipped_three_agent_model_plays_a_trained_team(tmp_path: Path) -> None:
+    """models/three-agent-vma3c.pt: the grid's three-agent VMA3C (ER 0.01, seed 1, 1 M steps; 722.8 over 50
+    episodes) scores far above the random policy's 50.8."""
+    model = ROOT / "models" / "three-agent-vma3c.pt"
+    result = run_cli("eval", "--checkpoint", model, "--steps", "1000", "--json", "--runs-dir", tmp_path / "runs")
+    assert result.exit_code == 0, result.output
+    assert json.loads(result.stdout)["mean"] > 400

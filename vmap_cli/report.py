@@ -49,6 +49,16 @@ PAPER = {
 PAPER_E3 = {"vma3c": "high whatever the ER (Figs. 12, 13)", "a3c": "poor, rising with ER (Figs. 12, 13)"}
 
 
+def _setting_text(key: str, value: Any, error_rate: float) -> str:
+    """A setting as a method name shows it: a schedule ending at the run's ER in its open form (one name, every ER)."""
+    if key == "er_schedule":
+        steps = [tuple(point) for point in value]
+        if steps[-1][1] == error_rate:
+            steps[-1] = (steps[-1][0], None)
+        return schedule_text(tuple(steps))
+    return str(value)
+
+
 def method_of(result: RunResult) -> str:
     """The algorithm, and each setting that differs from what ``vmap train --algo`` would use."""
     config = result.config
@@ -67,7 +77,7 @@ def method_of(result: RunResult) -> str:
             if key == "precision" and value == "bf16" and default[section][key] == "auto":
                 continue  # auto resolves to bf16 on these CPUs: the default
             if value != default[section][key]:
-                changes.append(f"{key}={schedule_text(value) if key == 'er_schedule' else value}")
+                changes.append(f"{key}={_setting_text(key, value, config.game.error_rate)}")
     return " ".join([config.run.algo.upper(), *changes])
 
 
