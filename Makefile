@@ -32,7 +32,7 @@ bench: install
 	$(BIN)/python bench/env_speed.py
 	$(BIN)/python bench/train_speed.py --async --busy
 
-# docs/report and the README's across-seed tables, from the committed results/
+# docs/reproduction.md and the README's across-seed tables, from the committed results/
 results-report: install
 	$(BIN)/python scripts/readme_results.py
 

@@ -1,4 +1,4 @@
-"""Regenerate docs/report and the README's across-seed tables from the committed results/.
+"""Regenerate docs/reproduction.md (+ .json, docs/figures/) and the README's across-seed tables from results/.
 
     python scripts/readme_results.py      (make results-report)
 
@@ -27,10 +27,11 @@ def committed_results() -> list:
 def main() -> None:
     results = committed_results()
     sources = [str(p.relative_to(ROOT)) for p in SOURCES]
-    report = write_report(results, ROOT / "docs" / "report", sources)
+    title = "Reproducing VMA3C: the committed results, judged against the paper's claims"
+    report = write_report(results, ROOT / "docs", sources, name="reproduction", title=title)
     readme = ROOT / "README.md"
     readme.write_text(splice_readme(readme.read_text(), report))
-    print(f"docs/report/report.md and README.md: {report['runs']} runs from {', '.join(sources)}")
+    print(f"docs/reproduction.md and README.md: {report['runs']} runs from {', '.join(sources)}")
 
 
 if __name__ == "__main__":

@@ -184,19 +184,21 @@ def improvements(cells: list[Cell]) -> list[dict[str, Any]]:
 
 def build_report(results: list[RunResult]) -> dict[str, Any]:
     """Every number of the report, as plain JSON."""
+    from vmap_cli.verdicts import judge
+
     experiments = []
     for (preset, budget, checkpoints, eval_steps), cells in experiments_of(results).items():
-        experiments.append(
-            {
-                "name": f"{preset}-{budget // 1000}k-c{checkpoints}-e{eval_steps}",
-                "preset": preset,
-                "total_steps": budget,
-                "checkpoints": checkpoints,
-                "eval_steps": eval_steps,
-                "cells": [c.summary() for c in cells],
-                "improvement": improvements(cells),
-            }
-        )
+        experiment = {
+            "name": f"{preset}-{budget // 1000}k-c{checkpoints}-e{eval_steps}",
+            "preset": preset,
+            "total_steps": budget,
+            "checkpoints": checkpoints,
+            "eval_steps": eval_steps,
+            "cells": [c.summary() for c in cells],
+            "improvement": improvements(cells),
+        }
+        experiment["verdicts"] = judge(experiment)
+        experiments.append(experiment)
     return {"runs": len(results), "experiments": experiments}
 
 
@@ -232,28 +234,45 @@ STATISTICS_NOTE = (
 )
 
 
-def experiment_markdown(exp: dict[str, Any], level: str = "##") -> list[str]:
-    """An experiment's heading, table and P(VMA3C > A3C) lines."""
-    protocol = f"{exp['checkpoints']} checkpoints x {exp['eval_steps']:,} evaluation steps"
-    lines = [f"{level} {exp['preset']}, {exp['total_steps']:,} steps ({protocol})", ""]
-    agents = list(exp["cells"][0]["robots"]) if exp["cells"] else []
+PAPER_METHODS = ("A3C", "VMA3C")
+"""The paper's two methods with every setting at its default; any other method is a variant or an ablation."""
+
+
+def _cells_table(cells: list[dict[str, Any]], agents: list[str]) -> list[str]:
     head = ["method", "ER", "seeds", "final [95 % CI]", "last [95 % CI]", "IQM", *agents]
     head += ["% of ceiling", "scripted", "random", "reach 90 %", "paper"]
-    lines += ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
-    for c in exp["cells"]:
+    lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+    for c in cells:
         iqm = c["final"]["iqm"] if c["final"] else None
         share = f"{100 * c['fraction_of_ceiling']:.0f} %" if c["fraction_of_ceiling"] is not None else "-"
         row = [c["method"], f"{c['error_rate']:g}", str(len(c["seeds"])), _interval(c["final"])]
         row += [_interval(c["last"]), _num(iqm), *(_num(c["robots"].get(a)) for a in agents)]
         row += [share, _num(c["ceiling"]), _num(c["random"]), _reach(c["steps_to"].get("0.9", {})), c["paper"]]
         lines.append("| " + " | ".join(row) + " |")
-    lines.append("")
+    return [*lines, ""]
+
+
+def experiment_markdown(exp: dict[str, Any], level: str = "##") -> list[str]:
+    """An experiment's heading, the paper's methods' table, the variants' and ablations' table, P(VMA3C > A3C)
+    and the verdicts on the paper's claims."""
+    from vmap_cli.verdicts import verdicts_markdown
+
+    protocol = f"{exp['checkpoints']} checkpoints x {exp['eval_steps']:,} evaluation steps"
+    lines = [f"{level} {exp['preset']}, {exp['total_steps']:,} steps ({protocol})", ""]
+    agents = list(exp["cells"][0]["robots"]) if exp["cells"] else []
+    paper = [c for c in exp["cells"] if c["method"] in PAPER_METHODS]
+    variants = [c for c in exp["cells"] if c["method"] not in PAPER_METHODS]
+    if paper:
+        lines += _cells_table(paper, agents)
+    if variants:
+        lines += ["Variants and ablations (every setting not named is the default):", ""]
+        lines += _cells_table(variants, agents)
     for imp in exp["improvement"]:
         ci = f" [{imp['low']:.2f}, {imp['high']:.2f}]" if imp["low"] is not None else " (too few seeds for an interval)"
         lines.append(f"- ER {imp['error_rate']:g}: P({imp['a']} > {imp['b']}) = {imp['mean']:.2f}{ci}")
     if exp["improvement"]:
         lines.append("")
-    return lines
+    return lines + verdicts_markdown(exp)
 
 
 def summary_markdown(report: dict[str, Any]) -> str:
@@ -261,8 +280,10 @@ def summary_markdown(report: dict[str, Any]) -> str:
     return "\n".join(line for exp in report["experiments"] for line in experiment_markdown(exp, "####")).strip()
 
 
-def to_markdown(report: dict[str, Any], figures: dict[str, list[str]], sources: list[str]) -> str:
-    lines = ["# vmap report", "", f"{report['runs']} runs, from: {', '.join(sources)}.", "", STATISTICS_NOTE, ""]
+def to_markdown(
+    report: dict[str, Any], figures: dict[str, list[str]], sources: list[str], title: str = "vmap report"
+) -> str:
+    lines = [f"# {title}", "", f"{report['runs']} runs, from: {', '.join(sources)}.", "", STATISTICS_NOTE, ""]
     for exp in report["experiments"]:
         lines += experiment_markdown(exp)
         for path in figures.get(exp["name"], []):
@@ -281,14 +302,16 @@ def splice_readme(text: str, report: dict[str, Any]) -> str:
     return f"{head}{README_BEGIN}\n{summary_markdown(report)}\n{README_END}{tail}"
 
 
-def write_report(results: list[RunResult], out: Path, sources: list[str]) -> dict[str, Any]:
-    """report.md, report.json and figures/ under ``out``; returns the report's numbers."""
+def write_report(
+    results: list[RunResult], out: Path, sources: list[str], name: str = "report", title: str = "vmap report"
+) -> dict[str, Any]:
+    """NAME.md, NAME.json and figures/ under ``out``; returns the report's numbers."""
     from vmap_cli.report_figures import draw_figures
 
     report = build_report(results)
     out.mkdir(parents=True, exist_ok=True)
     figures = draw_figures(results, experiments_of(results), report, out / "figures")
     relative = {name: [str(Path(p).relative_to(out)) for p in paths] for name, paths in figures.items()}
-    (out / "report.md").write_text(to_markdown(report, relative, sources) + "\n")
-    (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
+    (out / f"{name}.md").write_text(to_markdown(report, relative, sources, title) + "\n")
+    (out / f"{name}.json").write_text(json.dumps(report, indent=2) + "\n")
     return report

@@ -17,7 +17,7 @@ from vmap_cli.options import json_option, runs_dir_option
 @runs_dir_option
 @json_option
 def report(sources: tuple[str, ...], out: str, runs_dir: str, as_json: bool) -> None:
-    """Tables (mean and 95 % CI over seeds) and figures of runs, per preset, method and ER.
+    """Tables (mean and 95 % CI over seeds), figures and verdicts on the paper's claims, per preset, method and ER.
 
     A SOURCE is an exported results folder (vmap export), a sweep or a run of --runs-dir.
     Writes OUT/report.md, OUT/report.json and OUT/figures/ (PNG and SVG); a report from an

@@ -1,0 +1,79 @@
+"""The verdicts on the paper's claims (vmap_cli/verdicts.py): each rule, on cells whose answer is known."""
+
+from __future__ import annotations
+
+from vmap_cli.verdicts import judge
+
+
+def cell(method: str, er: float, mean: float, ceiling: float = 500.0, seeds: int = 3, pickup: float = 300.0) -> dict:
+    algo = method.split()[0].lower()
+    interval = {"mean": mean, "low": mean - 5 if seeds > 1 else None, "high": mean + 5 if seeds > 1 else None}
+    return {
+        "method": method,
+        "algo": algo,
+        "error_rate": er,
+        "seeds": list(range(1, seeds + 1)),
+        "final": interval,
+        "robots": {"pickup_0": pickup, "mechanic_0": 20.0},
+        "ceiling": ceiling,
+        "random": 25.0,
+        "fraction_of_ceiling": mean / ceiling,
+    }
+
+
+def verdicts(preset: str, *cells: dict) -> dict[str, str]:
+    return {v["claim"]: v["verdict"] for v in judge({"preset": preset, "cells": list(cells)})}
+
+
+def test_e1_a_high_vma3c_and_a_stuck_a3c_reproduce_the_paper():
+    found = verdicts("two-agent", cell("VMA3C", 0.01, 460.0), cell("A3C", 0.01, 30.0, pickup=10.0))
+    assert found == {
+        "VMA3C, ER 0.01: ~500, about the optimum": "reproduced",
+        "A3C, ER 0.01: poor, stuck after picking": "reproduced",
+    }
+
+
+def test_e1_levels_and_too_few_seeds():
+    assert verdicts("two-agent", cell("VMA3C", 0.01, 300.0))["VMA3C, ER 0.01: ~500, about the optimum"] == "partly"
+    assert (
+        verdicts("two-agent", cell("VMA3C", 0.01, 50.0))["VMA3C, ER 0.01: ~500, about the optimum"] == "not reproduced"
+    )
+    one = verdicts("two-agent", cell("VMA3C", 0.01, 460.0, seeds=1))
+    assert one["VMA3C, ER 0.01: ~500, about the optimum"] == "reproduced (provisional: 1 seed)"
+    learning = verdicts("two-agent", cell("A3C", 0.01, 30.0, pickup=25.0))  # its pick-up robot drops: not stuck
+    assert learning["A3C, ER 0.01: poor, stuck after picking"] == "not reproduced"
+
+
+def test_e2_a3c_near_300_reproduces_and_at_the_random_level_does_not():
+    near = verdicts("three-agent", cell("VMA3C", 0.01, 700.0, 770.0), cell("A3C", 0.01, 280.0, 770.0))
+    assert near["A3C, ER 0.01: at most ~300"] == "reproduced"
+    assert near["VMA3C ~200 % higher than A3C"] == "not reproduced"  # 700 / 280 = 2.5
+    low = verdicts("three-agent", cell("VMA3C", 0.01, 700.0, 770.0), cell("A3C", 0.01, 60.0, 770.0))
+    assert low["A3C, ER 0.01: at most ~300"] == "not reproduced" and low["VMA3C ~200 % higher than A3C"] == "reproduced"
+
+
+def test_e3_vma3c_high_at_every_er_some_or_none_and_a_better_variant_is_named():
+    high = [cell("VMA3C", er, 470.0) for er in (0.02, 0.05)]
+    assert verdicts("two-agent", *high)["two-agent: VMA3C stays high whatever the ER"] == "reproduced"
+    some = [cell("VMA3C", 0.02, 470.0), cell("VMA3C", 0.05, 100.0)]
+    assert verdicts("two-agent", *some)["two-agent: VMA3C stays high whatever the ER"] == "partly"
+    variant = cell("VMA3C er_schedule=0:0.01,600000", 0.05, 480.0)
+    (e3,) = [
+        v
+        for v in judge({"preset": "two-agent", "cells": [cell("VMA3C", 0.05, 100.0), variant]})
+        if "E3" in v["experiment"]
+    ]
+    assert e3["verdict"] == "not reproduced" and "`VMA3C er_schedule=0:0.01,600000` reaches 480.0" in e3["reason"]
+
+
+def test_e3_a3c_must_be_poor_and_rise_with_the_er():
+    rising = [cell("A3C", er, m) for er, m in ((0.01, 30.0), (0.03, 60.0), (0.05, 90.0))]
+    assert verdicts("two-agent", *rising)["two-agent: A3C stays poor, its mean rising with the ER"] == "reproduced"
+    flat = [cell("A3C", er, m) for er, m in ((0.01, 30.0), (0.03, 60.0), (0.05, 55.0))]
+    assert verdicts("two-agent", *flat)["two-agent: A3C stays poor, its mean rising with the ER"] == "partly"
+    good = [cell("A3C", er, m) for er, m in ((0.01, 30.0), (0.03, 400.0), (0.05, 300.0))]
+    assert verdicts("two-agent", *good)["two-agent: A3C stays poor, its mean rising with the ER"] == "not reproduced"
+
+
+def test_other_layouts_are_not_judged():
+    assert judge({"preset": "custom", "cells": [cell("VMA3C", 0.01, 460.0)]}) == []
