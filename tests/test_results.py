@@ -159,3 +159,32 @@ def test_a_damaged_results_folder_is_reported_not_trusted(swept: Path, tmp_path:
 def test_report_of_nothing_is_an_error(tmp_path: Path) -> None:
     result = run_cli("report", tmp_path / "nowhere", "--out", tmp_path / "rep", "--runs-dir", tmp_path / "runs")
     assert result.exit_code == 2 and result.stderr.startswith("Error:")
+
+
+def test_a_sweep_on_a_new_machine_runs_only_what_is_not_exported(swept: Path, tmp_path: Path) -> None:
+    """runs/ gone, results/ committed: the same grid with a third seed runs the third seed only."""
+    out = tmp_path / "results"
+    assert run_cli("export", "fix", "--out", out, "--runs-dir", swept).exit_code == 0
+    fresh = tmp_path / "new-machine"
+    grid = ["sweep", "--name", "fix", "--er", "0.01", "--seeds", "3", *TINY]
+    listed = run_cli(*grid, "--exported", out, "--runs-dir", fresh, "--list", "--json")
+    assert listed.exit_code == 0, listed.output
+    states = {(c["algo"], c["seed"]): c["state"] for c in json.loads(listed.stdout)}
+    assert states == {(a, s): "exported" if s < 3 else "missing" for a in ("a3c", "vma3c") for s in (1, 2, 3)}
+    ran = run_cli(*grid, "--exported", out, "--runs-dir", fresh)
+    assert ran.exit_code == 0, ran.output
+    assert sorted(r.seed for r in Registry(fresh).list(sweep="fix")) == [3, 3]
+    status = run_cli("sweep", "--name", "fix", "--exported", out, "--runs-dir", fresh, "--status", "--json")
+    assert sorted(c["state"] for c in json.loads(status.stdout)) == ["exported"] * 4 + ["finished"] * 2
+    other = run_cli(*grid, "--lr", "0.0005", "--exported", out, "--runs-dir", tmp_path / "other", "--list", "--json")
+    assert {c["state"] for c in json.loads(other.stdout)} == {"missing"}  # other settings: not this grid's results
+
+
+def test_a_damaged_exported_folder_is_one_line_and_makes_nothing(tmp_path: Path) -> None:
+    (tmp_path / "broken").mkdir()
+    runs = tmp_path / "runs"
+    result = run_cli(
+        "sweep", "--name", "x", "--er", "0.01", *TINY, "--exported", tmp_path / "broken", "--runs-dir", runs
+    )
+    assert result.exit_code == 2 and "not a results folder" in result.stderr and "Traceback" not in result.output
+    assert not runs.exists()

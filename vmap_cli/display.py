@@ -44,7 +44,8 @@ def print_cells(cells: Sequence[Any]) -> None:
         job, run = cell.job, cell.run
         best = f"{run.best_mean:.1f}" if run is not None and run.best_mean is not None else "-"
         steps = f"{run.steps:,}" if run is not None else "-"
-        row = (job.preset, job.algo, f"{job.error_rate:g}", str(job.seed), cell.state, run.id if run else "-")
+        shown = run.id if run else (cell.exported or "-")  # an exported cell: the run id in its results folder
+        row = (job.preset, job.algo, f"{job.error_rate:g}", str(job.seed), cell.state, shown)
         table.add_row(*row, steps, best)
     Console(width=160).print(table)
 

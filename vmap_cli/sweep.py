@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import json
 import os
 import signal
 import subprocess
@@ -20,14 +21,16 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from decimal import Decimal, InvalidOperation
+from pathlib import Path
 from typing import Any, Protocol
 
 from envs.config import PRESETS, check_error_rate
 from envs.validation import check_number, check_types, fail
 from vmap_cli.budget import check_run
-from vmap_cli.config import ALGOS, resolve
+from vmap_cli.config import ALGOS, Config, resolve
 from vmap_cli.options import to_args
 from vmap_cli.record import RunRow
+from vmap_cli.results import RunResult, read_results
 
 BACKENDS = ("local", "ray")
 STORAGES = ("shared", "ship")
@@ -159,6 +162,8 @@ class Job:
     error_rate: float
     seed: int
     args: tuple[str, ...]
+    config: Config | None = dataclasses.field(default=None, compare=False)
+    """The run's whole config (what an exported run must equal to count for this cell)."""
 
     @property
     def label(self) -> str:
@@ -174,23 +179,33 @@ def cell_key(preset: str, algo: str, error_rate: float, seed: int) -> tuple[str,
     return preset, algo, round(float(error_rate), 9), int(seed)
 
 
-CELL_STATES = ("finished", "running", "interrupted", "failed", "missing")
+CELL_STATES = ("finished", "exported", "running", "interrupted", "failed", "missing")
 
 
 @dataclass(frozen=True)
 class Cell:
-    """A cell of a sweep and its state: its best run (finished first, then the latest), or none yet."""
+    """A cell of a sweep and its state: its best run (finished first, then the latest), or none yet.
+
+    ``exported``: the id of a finished run with this cell's settings in an exported results
+    folder (``vmap sweep --exported DIR``): the cell is done though its run folder is gone.
+    """
 
     job: Job
     run: RunRow | None
+    exported: str | None = None
 
     @property
     def state(self) -> str:
+        if self.run is not None and self.run.status in ("finished", "running"):
+            return self.run.status
+        if self.exported is not None:
+            return "exported"
         return self.run.status if self.run is not None else "missing"
 
     def to_run(self) -> Job | None:
-        """The job that completes this cell: none when finished or running elsewhere; a resume when stopped."""
-        if self.state in ("finished", "running"):
+        """The job that completes this cell: none when finished, exported or running elsewhere; a resume when
+        stopped."""
+        if self.state in ("finished", "exported", "running"):
             return None
         if self.run is not None:  # interrupted, or failed (killed): continue from its last checkpoint
             return dataclasses.replace(self.job, args=("--resume", self.run.id))
@@ -209,6 +224,39 @@ def cells_of(jobs: Sequence[Job], rows: Sequence[RunRow]) -> list[Cell]:
     return cells
 
 
+NOT_PART_OF_A_RESULT = (("run", "keep_checkpoints"), ("run", "frames_every"), ("learner", "threads"))
+"""Settings an exported run may differ in and still be a cell's result: what is kept on disk, the machine's share."""
+
+
+def _comparable(config: Config) -> str:
+    data = config.for_this_machine().to_dict()
+    for section, key in NOT_PART_OF_A_RESULT:
+        data[section].pop(key)
+    return json.dumps(data, sort_keys=True)
+
+
+def read_exported(folders: Sequence[str]) -> list[RunResult]:
+    """The runs of exported results folders (``vmap sweep --exported``); a damaged one is a ResultsError."""
+    return [result for folder in folders for result in read_results(Path(folder))]
+
+
+def with_exported(cells: Sequence[Cell], exported: Sequence[RunResult]) -> list[Cell]:
+    """The cells with, where an exported finished run has exactly a cell's settings, that run as its result.
+
+    For a sweep continued where its run folders are gone (a new machine, a cluster's scratch):
+    what was exported counts, and only the rest runs again.
+    """
+    finished: dict[str, str] = {}
+    for result in exported:
+        if result.row["status"] == "finished":
+            finished.setdefault(_comparable(result.config), result.id)
+    out = []
+    for cell in cells:
+        found = finished.get(_comparable(cell.job.config)) if cell.job.config is not None else None
+        out.append(dataclasses.replace(cell, exported=found))
+    return out
+
+
 GRID_AXES = (("run", "preset"), ("run", "algo"), ("game", "error_rate"), ("learner", "seed"))
 """The training settings a sweep's grid sets; the sweep takes every other one as an option."""
 
@@ -225,7 +273,7 @@ def expand(cfg: SweepConfig, train_values: dict[str, dict[str, Any]]) -> list[Jo
         )
         check_run(config, copies=min(cfg.workers, cfg.size))
         args = ("--preset", preset, "--algo", algo, "--error-rate", repr(er), "--seed", str(seed), *extra)
-        jobs.append(Job(preset, algo, er, seed, args))
+        jobs.append(Job(preset, algo, er, seed, args, config))
     return jobs
 
 

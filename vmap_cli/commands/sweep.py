@@ -26,7 +26,19 @@ from vmap_cli.options import (
 from vmap_cli.ray_backend import RayBackend, import_ray
 from vmap_cli.record import RegistryError
 from vmap_cli.registry import Registry
-from vmap_cli.sweep import CELL_STATES, GRID_AXES, Backend, Cell, Job, LocalBackend, SweepConfig, cells_of, expand
+from vmap_cli.sweep import (
+    CELL_STATES,
+    GRID_AXES,
+    Backend,
+    Cell,
+    Job,
+    LocalBackend,
+    SweepConfig,
+    cells_of,
+    expand,
+    read_exported,
+    with_exported,
+)
 from vmap_cli.sweep_progress import SweepProgress
 
 
@@ -45,11 +57,25 @@ from vmap_cli.sweep_progress import SweepProgress
     default=None,
     help="Run cell I alone (an array job's task), writing no SQLite index: for a cluster's compute node.",
 )
+@click.option(
+    "--exported",
+    "exported_dirs",
+    multiple=True,
+    metavar="DIR",
+    help="An exported results folder (vmap export): a cell whose finished run is there with the same settings is "
+    "done, not run again (a sweep continued where its run folders are gone). Repeatable.",
+)
 @runs_dir_option
 @json_option
 @config_options(exclude=GRID_AXES, rename={("learner", "workers"): "async-workers"})
 def sweep(
-    runs_dir: str, as_json: bool, show_status: bool, list_cells: bool, cell_index: int | None, **kwargs: Any
+    runs_dir: str,
+    as_json: bool,
+    show_status: bool,
+    list_cells: bool,
+    cell_index: int | None,
+    exported_dirs: tuple[str, ...],
+    **kwargs: Any,
 ) -> None:
     """The paper's robustness experiment (E3): one run per preset x algo x ER x seed.
 
@@ -68,6 +94,7 @@ def sweep(
       vmap sweep --name e3                     # continue it (or --status: where it stands)
       vmap sweep --name e3 --list              # array jobs: one line a cell; then, per task,
       vmap sweep --name e3 --index $SLURM_ARRAY_TASK_ID
+      vmap sweep --name e3 --er 0.01..0.05 --seeds 3 --steps 1000000 --exported results/e3   # on a new machine
     """
     train_values = take_config_values(kwargs)
     cfg = SweepConfig(**take_values(SweepConfig, kwargs))
@@ -80,6 +107,7 @@ def sweep(
             cell_index if cell_index is not None else True,
             "array jobs need --name: every task finds its sweep by it",
         )
+    exported = read_exported(exported_dirs)  # a damaged folder: one line, before anything is made
     registry = open_registry(runs_dir, create=not show_status, index=cell_index is None)
     existing = registry.get_sweep(cfg.name) if cfg.name and registry.is_sweep(cfg.name) else None
     if existing is not None:
@@ -96,7 +124,7 @@ def sweep(
         sweep_id = existing["id"]
     if existing is not None and existing["spec"] != cfg.spec(train_values) and not show_status and cell_index is None:
         registry.update_sweep(sweep_id, cfg.spec(train_values))  # grown: --list shows, and --index runs, the new grid
-    cells = cells_of(jobs, registry.list(sweep=sweep_id))
+    cells = with_exported(cells_of(jobs, registry.list(sweep=sweep_id)), exported)
     if show_status:
         show_cells(sweep_id, cells, as_json)
         return
@@ -221,7 +249,12 @@ def show_cells(sweep_id: str, cells: list[Cell], as_json: bool) -> None:
     if as_json:
         echo_json(
             [
-                {**cell_json(cell.job), "state": cell.state, "run": cell.run.to_json() if cell.run else None}
+                {
+                    **cell_json(cell.job),
+                    "state": cell.state,
+                    "run": cell.run.to_json() if cell.run else None,
+                    "exported": cell.exported,
+                }
                 for cell in cells
             ]
         )
