@@ -63,7 +63,7 @@ def _better_variants(cells: list[dict[str, Any]], paper: dict[str, Any]) -> str:
         and _share(c) is not None
         and _share(c) >= HIGH
     ]
-    return "".join(f"; `{c['method']}` reaches {_final(c)}" for c in better)
+    return "".join(f"; at ER {c['error_rate']:g} `{c['method']}` reaches {_final(c)}" for c in better)
 
 
 def _find(cells: list[dict[str, Any]], method: str, error_rate: float) -> dict[str, Any] | None:
