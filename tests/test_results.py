@@ -188,3 +188,28 @@ def test_a_damaged_exported_folder_is_one_line_and_makes_nothing(tmp_path: Path)
     )
     assert result.exit_code == 2 and "not a results folder" in result.stderr and "Traceback" not in result.output
     assert not runs.exists()
+
+
+def test_greedy_against_sampled_replays_the_logged_evaluations(swept: Path, tmp_path: Path) -> None:
+    """scripts/greedy_vs_sampled.py: the sampled replay of each checkpoint is what the run logged, to the bit."""
+    import subprocess
+    import sys
+
+    script = Path(__file__).resolve().parents[1] / "scripts" / "greedy_vs_sampled.py"
+    out = tmp_path / "gvs"
+    args = [sys.executable, str(script), "--runs-dir", str(swept), "--sweep", "fix", "--out", str(out)]
+    done = subprocess.run(args, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert "warning" not in done.stdout and "| two-agent | VMA3C num_envs=4 | 0.01 | 2 |" in done.stdout
+    with open(out / "evaluations.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    logged = {
+        (r.id, e["step"]): e["mean"]
+        for r in Registry(swept).list(sweep="fix", algo="vma3c")
+        for e in Registry(swept).get(r.id).evaluations
+    }
+    sampled = [r for r in rows if r["mode"] == "sampled"]
+    assert len(sampled) == len(logged) and all(
+        float(r["mean"]) == logged[(r["run_id"], int(r["step"]))] for r in sampled
+    )
+    assert {r["mode"] for r in rows} == {"sampled", "greedy"}

@@ -63,7 +63,10 @@ def test_e3_vma3c_high_at_every_er_some_or_none_and_a_better_variant_is_named():
         for v in judge({"preset": "two-agent", "cells": [cell("VMA3C", 0.05, 100.0), variant]})
         if "E3" in v["experiment"]
     ]
-    assert e3["verdict"] == "not reproduced" and "at ER 0.05 `VMA3C er_schedule=0:0.01,600000` reaches 480.0" in e3["reason"]
+    assert (
+        e3["verdict"] == "not reproduced"
+        and "at ER 0.05 `VMA3C er_schedule=0:0.01,600000` reaches 480.0" in e3["reason"]
+    )
 
 
 def test_e3_a3c_must_be_poor_and_rise_with_the_er():
