@@ -281,9 +281,14 @@ def summary_markdown(report: dict[str, Any]) -> str:
 
 
 def to_markdown(
-    report: dict[str, Any], figures: dict[str, list[str]], sources: list[str], title: str = "vmap report"
+    report: dict[str, Any],
+    figures: dict[str, list[str]],
+    sources: list[str],
+    title: str = "vmap report",
+    intro: str = "",
 ) -> str:
-    lines = [f"# {title}", "", f"{report['runs']} runs, from: {', '.join(sources)}.", "", STATISTICS_NOTE, ""]
+    lines = [f"# {title}", "", *([intro, ""] if intro else [])]
+    lines += [f"{report['runs']} runs, from: {', '.join(sources)}.", "", STATISTICS_NOTE, ""]
     for exp in report["experiments"]:
         lines += experiment_markdown(exp)
         for path in figures.get(exp["name"], []):
@@ -303,15 +308,20 @@ def splice_readme(text: str, report: dict[str, Any]) -> str:
 
 
 def write_report(
-    results: list[RunResult], out: Path, sources: list[str], name: str = "report", title: str = "vmap report"
+    results: list[RunResult],
+    out: Path,
+    sources: list[str],
+    name: str = "report",
+    title: str = "vmap report",
+    intro: str = "",
 ) -> dict[str, Any]:
-    """NAME.md, NAME.json and figures/ under ``out``; returns the report's numbers."""
+    """NAME.md, NAME.json and figures/ under ``out`` (``intro``: a paragraph under the title); returns the numbers."""
     from vmap_cli.report_figures import draw_figures
 
     report = build_report(results)
     out.mkdir(parents=True, exist_ok=True)
     figures = draw_figures(results, experiments_of(results), report, out / "figures")
     relative = {name: [str(Path(p).relative_to(out)) for p in paths] for name, paths in figures.items()}
-    (out / f"{name}.md").write_text(to_markdown(report, relative, sources, title) + "\n")
+    (out / f"{name}.md").write_text(to_markdown(report, relative, sources, title, intro) + "\n")
     (out / f"{name}.json").write_text(json.dumps(report, indent=2) + "\n")
     return report
