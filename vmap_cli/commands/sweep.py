@@ -223,7 +223,7 @@ def run_one_cell(cells: list[Cell], index: int, runs_dir: str, sweep_id: str) ->
     cell = cells[index]
     job = cell.to_run()
     if job is None:
-        click.echo(f"cell {index} ({cell.job.label}): {cell.state}, run {cell.run.id if cell.run else '-'}")
+        click.echo(f"cell {index} ({cell.job.label}): {cell.state}, run {cell.run.id if cell.run else cell.exported}")
         return
     click.echo(f"cell {index} ({cell.job.label}): {'resuming ' + cell.run.id if cell.run else 'starting'}")
     signal.signal(signal.SIGTERM, signal.default_int_handler)  # a scheduler's SIGTERM: checkpoint and stop
