@@ -50,6 +50,8 @@ def test_e2_a3c_near_300_reproduces_and_at_the_random_level_does_not():
     assert near["VMA3C ~200 % higher than A3C"] == "not reproduced"  # 700 / 280 = 2.5
     low = verdicts("three-agent", cell("VMA3C", 0.01, 700.0, 770.0), cell("A3C", 0.01, 60.0, 770.0))
     assert low["A3C, ER 0.01: at most ~300"] == "not reproduced" and low["VMA3C ~200 % higher than A3C"] == "reproduced"
+    high = judge({"preset": "three-agent", "cells": [cell("A3C", 0.01, 700.0, 770.0)]})
+    assert high[0]["verdict"] == "not reproduced" and "far above the paper's ~300" in high[0]["reason"]
 
 
 def test_e3_vma3c_high_at_every_er_some_or_none_and_a_better_variant_is_named():

@@ -107,6 +107,8 @@ def judge(experiment: dict[str, Any]) -> list[dict[str, str]]:
             verdict = "reproduced" if best <= E2_A3C_BEST * 1.2 and best >= E2_A3C_BEST * 0.5 else "not reproduced"
             if best < E2_A3C_BEST * 0.5:
                 detail += f": far below the paper's ~300 (the random policy scores {a3c['random']:.1f})"
+            elif best > E2_A3C_BEST * 1.2:
+                detail += ": far above the paper's ~300, without the map"
         else:
             verdict = "reproduced" if share <= POOR and stuck else "not reproduced"
             detail += " (one pick, no drop: stuck after picking)" if stuck else ""
