@@ -165,16 +165,17 @@ class ActorLearner:
         """One A3C update at training step ``step``; returns its metrics (grouped keys)."""
         started = time.perf_counter()
         lr = annealed_lr(self.cfg, step)
-        if self.cfg.er_schedule:
-            self.env.set_error_rate(error_rate_at(self.cfg.er_schedule, step))
+        error_rate = error_rate_at(self.cfg.er_schedule, step) if self.cfg.er_schedule else None
+        if error_rate is not None:
+            self.env.set_error_rate(error_rate)
         self.acting.load_state_dict(model.state_dict())
         self.collect(self.acting)
         loss, terms = self.loss(model)
         norm = apply_gradients(model, optimizer, loss, self.cfg, lr=lr, shared=shared)
         record = {k: float(v) for k, v in terms.items()}
         record.update({"train/grad_norm": norm, "train/lr": lr, "train/update_seconds": time.perf_counter() - started})
-        if self.cfg.er_schedule:
-            record["train/error_rate"] = self.env.game.engine.error_rate
+        if error_rate is not None:
+            record["train/error_rate"] = error_rate
         episodes = self.take_episode_rewards()  # taken every update: the list stays short
         if episodes:
             record["train/episode_reward"] = sum(episodes) / len(episodes)
