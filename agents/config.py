@@ -12,6 +12,7 @@ from envs.validation import check_number, check_types, fail
 
 MODES = ("sync", "async")
 PRECISIONS = ("auto", "fp32", "bf16")
+PIPELINES = ("auto", "on", "off")
 OPTIMIZERS = ("rmsprop", "rmsprop-tf")
 SEED_LIMIT = 2**32
 """Seeds are below this: numpy's and torch's generators both take them."""
@@ -72,6 +73,9 @@ class LearnerConfig:
     """Network precision: bf16 autocast, fp32, or auto (bf16 where the hardware has it); a run records the choice."""
     threads: int = 0
     """Torch threads (0: $VMAP_THREADS, else one per core); a run records the number, which its results depend on."""
+    pipeline: str = dataclasses.field(default="auto", metadata={"choices": PIPELINES})
+    """Sync mode: 'on' plays the next rollout (one thread) while learning from the last (one thread), so the acting
+    policy is one update old (GA3C's lag); 'off' plays, then learns; auto: on where a CPU run has 2+ threads."""
 
     def __post_init__(self) -> None:
         _validate(self)
@@ -104,6 +108,8 @@ def _validate(c: LearnerConfig) -> None:
     for name in ("t_max", "num_envs", "checkpoints", "workers", "total_steps"):
         if getattr(c, name) < 1:
             fail(name, getattr(c, name), "must be an integer >= 1")
+    if c.mode == "async" and c.pipeline == "on":
+        fail("pipeline", c.pipeline, "is for sync mode (async workers already act and learn side by side)")
     if c.mode == "async" and c.num_envs < c.workers:
         fail("num_envs", c.num_envs, f"must be >= workers ({c.workers}) in async mode")
     if not 0 <= c.seed < SEED_LIMIT:

@@ -110,17 +110,18 @@ class ActorLearner:
                 self.obs, _ = self.env.reset(options={"reset_mask": restart})
             self.obs, *_ = self.env.step(rng.integers(0, N_ACTIONS, size=(self.env.num_envs, self.game.n_robots)))
 
-    def _obs_tensor(self) -> torch.Tensor:
+    def obs_tensor(self) -> torch.Tensor:
+        """The games' current observations, on the device (the state after the rollout just played)."""
         return torch.from_numpy(self.obs).to(self.device, non_blocking=True)
 
     # 1. the rollout ---------------------------------------------------------------------------
     @torch.no_grad()
-    def collect(self, model: torch.nn.Module) -> None:
-        """Play T_max steps of every game with ``model`` (one batched prediction a step); fill the rollout."""
-        ro, clip = self.rollout, self.cfg.reward_clip
+    def collect(self, model: torch.nn.Module, rollout: Rollout) -> None:
+        """Play T_max steps of every game with ``model`` (one batched prediction a step); fill ``rollout``."""
+        ro, clip = rollout, self.cfg.reward_clip
         ro.clear_ends()
         for t in range(self.cfg.t_max):
-            obs = self._obs_tensor()
+            obs = self.obs_tensor()
             ro.obs[t].copy_(obs)
             logits, _ = model(obs)
             if not torch.isfinite(logits).all():
@@ -141,11 +142,13 @@ class ActorLearner:
                 self.episode_rewards.extend(float(v) for v in info["final_info"]["score"][games])
 
     # 2. returns and 3. the loss ---------------------------------------------------------------
-    def loss(self, model: torch.nn.Module) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        """The VMA3C loss of the collected rollout, its returns bootstrapped from V(s_T)."""
-        ro, cfg = self.rollout, self.cfg
+    def loss(
+        self, model: torch.nn.Module, rollout: Rollout, last_obs: torch.Tensor
+    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """The VMA3C loss of a played rollout, its returns bootstrapped from V(``last_obs``), the state after it."""
+        ro, cfg = rollout, self.cfg
         with torch.no_grad(), autocast(self.precision, self.device):
-            last_value = model(self._obs_tensor())[1].float()
+            last_value = model(last_obs)[1].float()
         returns = n_step_returns(ro.rewards, ro.ended, ro.bootstrap, last_value, cfg.gamma).flatten()
         obs, actions = ro.flat()
         with autocast(self.precision, self.device):  # the forward pass only: the loss is computed in fp32
@@ -162,23 +165,44 @@ class ActorLearner:
         step: int,
         shared: torch.nn.Module | None = None,
     ) -> dict[str, float]:
-        """One A3C update at training step ``step``; returns its metrics (grouped keys)."""
+        """One A3C update at training step ``step``: play the rollout, then learn from it; returns its metrics."""
         started = time.perf_counter()
-        lr = annealed_lr(self.cfg, step)
-        error_rate = error_rate_at(self.cfg.er_schedule, step) if self.cfg.er_schedule else None
-        if error_rate is not None:
-            self.env.set_error_rate(error_rate)
+        self.set_error_rate(step)
         self.acting.load_state_dict(model.state_dict())
-        self.collect(self.acting)
-        loss, terms = self.loss(model)
+        self.collect(self.acting, self.rollout)
+        record = self.learn(model, optimizer, step, self.rollout, self.obs_tensor(), shared)
+        return self.finish_record(record, started)
+
+    def set_error_rate(self, step: int) -> None:
+        """The games' error rate for the rollout that starts at training step ``step`` (--er-schedule)."""
+        if self.cfg.er_schedule:
+            self.env.set_error_rate(error_rate_at(self.cfg.er_schedule, step))
+
+    def learn(
+        self,
+        model: torch.nn.Module,
+        optimizer: torch.optim.Optimizer,
+        step: int,
+        rollout: Rollout,
+        last_obs: torch.Tensor,
+        shared: torch.nn.Module | None = None,
+    ) -> dict[str, float]:
+        """The loss of ``rollout`` and one RMSProp step at ``step``'s learning rate; the learning metrics."""
+        lr = annealed_lr(self.cfg, step)
+        loss, terms = self.loss(model, rollout, last_obs)
         norm = apply_gradients(model, optimizer, loss, self.cfg, lr=lr, shared=shared)
         record = {k: float(v) for k, v in terms.items()}
-        record.update({"train/grad_norm": norm, "train/lr": lr, "train/update_seconds": time.perf_counter() - started})
-        if error_rate is not None:
-            record["train/error_rate"] = error_rate
+        record.update({"train/grad_norm": norm, "train/lr": lr})
+        if self.cfg.er_schedule:  # the rate the learned rollout was played at
+            record["train/error_rate"] = error_rate_at(self.cfg.er_schedule, step)
+        return record
+
+    def finish_record(self, record: dict[str, float], started: float) -> dict[str, float]:
+        """Add the games' side to an update's metrics, once no rollout is being played."""
         episodes = self.take_episode_rewards()  # taken every update: the list stays short
         if episodes:
             record["train/episode_reward"] = sum(episodes) / len(episodes)
+        record["train/update_seconds"] = time.perf_counter() - started
         return record
 
     def take_episode_rewards(self) -> list[float]:

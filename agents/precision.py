@@ -1,4 +1,4 @@
-"""Numeric precision and thread count of a run: what ``auto`` means on this machine, and the autocast context.
+"""Precision, threads and pipelining of a run: what ``auto`` means on this machine; the autocast context.
 
 bf16 autocast runs the convolutions and matrix products in bfloat16 where the hardware has
 it (AMX or AVX-512 BF16 on x86 CPUs, bf16 on CUDA): about twice the speed of fp32 on these
@@ -35,6 +35,16 @@ def resolve_precision(precision: str, device: torch.device) -> str:
 def resolve_threads(threads: int) -> int:
     """Torch threads: ``threads``, else $VMAP_THREADS, else the cores this process may run on."""
     return threads or int(os.environ.get("VMAP_THREADS", "0")) or len(os.sched_getaffinity(0))
+
+
+def resolve_pipeline(pipeline: str, device: torch.device, mode: str, threads: int) -> str:
+    """``auto`` -> on for a sync run on the CPU with 2+ threads (acting on one, learning on the other), else off.
+
+    On one thread the two halves would only take turns; on CUDA the overlap is untested here.
+    """
+    if pipeline == "auto":
+        return "on" if mode == "sync" and device.type == "cpu" and threads >= 2 else "off"
+    return pipeline
 
 
 @contextlib.contextmanager

@@ -27,3 +27,14 @@ class Rollout:
     def flat(self) -> tuple[torch.Tensor, torch.Tensor]:
         """Observations (T*B, ...) and actions (T*B, N), time-major."""
         return self.obs.flatten(0, 1), self.actions.flatten(0, 1)
+
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        """The buffers (a rollout played but not yet learned from travels in a pipelined checkpoint)."""
+        return {name: getattr(self, name).cpu().clone() for name in BUFFERS}
+
+    def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
+        for name in BUFFERS:
+            getattr(self, name).copy_(state[name])
+
+
+BUFFERS = ("obs", "actions", "rewards", "ended", "bootstrap")

@@ -1,12 +1,14 @@
 """The synchronous runner (the default): one process, one batch of games, one model.
 
 It predicts for the whole batch at once and updates after every T_max steps (A2C /
-GA3C-style batching). With the same seed and config it is bit-identical on the CPU, run
-after run, and a run resumed from a checkpoint equals an uninterrupted one.
+GA3C-style batching); pipelined (:mod:`agents.pipeline`, the default on 2+ CPU threads) it
+plays the next T_max steps while it learns from the last. With the same seed and config it
+is bit-identical on the CPU, run after run, and a run resumed from a checkpoint equals an uninterrupted one.
 """
 
 from __future__ import annotations
 
+import contextlib
 from typing import Any
 
 import torch
@@ -16,6 +18,8 @@ from agents.config import LearnerConfig
 from agents.devices import resolve_device
 from agents.learner import ActorLearner, make_optimizer
 from agents.network import make_model
+from agents.pipeline import Pipeline
+from agents.precision import resolve_pipeline
 from agents.trainer import StopCheck, UpdateHook, trainer_state
 from envs.config import GameConfig
 
@@ -30,24 +34,32 @@ class SyncTrainer:
         self.model = make_model(game).to(self.device)
         self.optimizer = make_optimizer(self.model.parameters(), cfg)
         self.actor = ActorLearner(game, cfg, cfg.num_envs, cfg.seed, self.device)
+        pipelined = resolve_pipeline(cfg.pipeline, self.device, cfg.mode, torch.get_num_threads()) == "on"
+        self.pipeline = Pipeline(self.actor) if pipelined else None
         self.step = 0
         self.updates = 0
 
     def train(self, until_step: int, on_update: UpdateHook | None = None, should_stop: StopCheck | None = None) -> None:
         until_step = min(until_step, self.cfg.total_steps)
-        while self.step < until_step:
-            record = self.actor.update(self.model, self.optimizer, self.step)
-            self.step += self.cfg.steps_per_update
-            self.updates += 1
-            if on_update is not None:
-                on_update(self.step, record)
-            if should_stop is not None and should_stop():
-                return
+        with self.pipeline.threads() if self.pipeline else contextlib.nullcontext():
+            while self.step < until_step:
+                if self.pipeline:
+                    record = self.pipeline.update(self.model, self.optimizer, self.step)
+                else:
+                    record = self.actor.update(self.model, self.optimizer, self.step)
+                self.step += self.cfg.steps_per_update
+                self.updates += 1
+                if on_update is not None:
+                    on_update(self.step, record)
+                if should_stop is not None and should_stop():
+                    return
 
     def state_dict(self) -> dict[str, Any]:
         state = trainer_state(self.model, self.optimizer, self.step, self.updates, self.game, self.cfg)
         state["rng"]["actions"] = self.actor.generator.get_state()
         state["env"] = self.actor.env.state_dict()
+        if self.pipeline:
+            state["played_ahead"] = self.pipeline.state_dict()
         return state
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -57,6 +69,10 @@ class SyncTrainer:
         self.step, self.updates = int(state["step"]), int(state["updates"])
         torch.set_rng_state(state["rng"]["torch"].cpu())  # RNG states are CPU tensors whatever the device
         self.actor.restore_games(state["env"], state["rng"]["actions"])
+        if self.pipeline:
+            self.pipeline.load_state_dict(state.get("played_ahead"))
 
     def close(self) -> None:
+        if self.pipeline:
+            self.pipeline.close()
         self.actor.env.close()

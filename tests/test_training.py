@@ -143,7 +143,7 @@ def test_collect_bootstraps_truncations_from_the_final_observations_value():
     model = make_model(game)
     actor = ActorLearner(game, cfg, 2, seed=4, device=torch.device("cpu"))
     seen = recording(actor)
-    actor.collect(model)
+    actor.collect(model, actor.rollout)
     ro = actor.rollout
     ended = torch.tensor(np.stack([truncated for _, truncated, _ in seen]))
     assert ended[2].all() and ended.sum() == 2  # steps 3 of both games end their episodes
@@ -166,7 +166,7 @@ def test_collect_bootstraps_truncations_from_the_final_observations_value():
         expected_returns[0, g] = ro.rewards[0, g] + gamma * expected_returns[1, g]
     torch.testing.assert_close(n_step_returns(ro.rewards, ro.ended, ro.bootstrap, last, gamma), expected_returns)
     # the loss pairs sample (t, g) with return (t, g): time-major on both sides
-    loss, terms = actor.loss(model)
+    loss, terms = actor.loss(model, actor.rollout, actor.obs_tensor())
     logits, values = model(ro.obs.flatten(0, 1))
     expected, _ = a3c_loss(logits, values, ro.actions.flatten(0, 1), expected_returns.flatten(), 1.0, 0.01, "sum")
     torch.testing.assert_close(loss, expected)
@@ -178,7 +178,7 @@ def test_reward_clipping_clips_the_team_reward_of_a_step(clip):
     cfg = LearnerConfig(t_max=4, num_envs=3, stagger=False, reward_clip=clip)
     actor = ActorLearner(TINY, cfg, 3, seed=0, device=torch.device("cpu"))
     seen = recording(actor, reward_offset=25.0)  # a team reward far above the clip
-    actor.collect(make_model(TINY))
+    actor.collect(make_model(TINY), actor.rollout)
     raw = np.stack([r for r, _, _ in seen]).astype(np.float32)
     expected = raw if clip is None else np.clip(raw, -clip, clip)
     np.testing.assert_array_equal(actor.rollout.rewards.numpy(), expected)
@@ -441,7 +441,7 @@ def test_bf16_autocast_gives_the_fp32_outputs_and_gradient_within_bf16_rounding(
     torch.manual_seed(0)
     model = make_model(game)
     actor = ActorLearner(game, LearnerConfig(num_envs=4, stagger=False, precision="fp32"), 4, 3, torch.device("cpu"))
-    actor.collect(model)
+    actor.collect(model, actor.rollout)
     obs, _ = actor.rollout.flat()
     outputs, grads = {}, {}
     for precision in ("fp32", "bf16"):
@@ -449,7 +449,7 @@ def test_bf16_autocast_gives_the_fp32_outputs_and_gradient_within_bf16_rounding(
         with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bf16"):
             outputs[precision] = [t.float() for t in model(obs)]
         model.zero_grad()
-        actor.loss(model)[0].backward()
+        actor.loss(model, actor.rollout, actor.obs_tensor())[0].backward()
         grads[precision] = torch.cat([p.grad.flatten() for p in model.parameters()])
     for exact, rounded in zip(outputs["fp32"], outputs["bf16"], strict=True):
         assert (exact - rounded).abs().max() <= 0.02 * exact.abs().max()
@@ -484,6 +484,6 @@ def test_reward_scale_multiplies_the_team_reward_before_clipping():
     cfg = LearnerConfig(t_max=4, num_envs=3, stagger=False, reward_clip=1.0, reward_scale=0.1)
     actor = ActorLearner(TINY, cfg, 3, seed=0, device=torch.device("cpu"))
     seen = recording(actor, reward_offset=25.0)
-    actor.collect(make_model(TINY))
+    actor.collect(make_model(TINY), actor.rollout)
     raw = np.stack([r for r, _, _ in seen]).astype(np.float32)
     np.testing.assert_allclose(actor.rollout.rewards.numpy(), np.clip(raw * 0.1, -1, 1), rtol=1e-6)

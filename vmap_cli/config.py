@@ -186,14 +186,17 @@ class Config:
             raise ConfigError(f"invalid config: {exc}") from None
 
     def for_this_machine(self) -> Config:
-        """This config with ``precision`` auto and ``threads`` 0 resolved here: what a new run records."""
+        """This config with ``precision``, ``pipeline`` auto and ``threads`` 0 resolved here: what a new run records."""
         from agents.devices import resolve_device
-        from agents.precision import resolve_precision, resolve_threads
+        from agents.precision import resolve_pipeline, resolve_precision, resolve_threads
 
         learner = self.learner
-        precision = resolve_precision(learner.precision, resolve_device(learner.device))
+        device = resolve_device(learner.device)
+        precision = resolve_precision(learner.precision, device)
         threads = 1 if learner.mode == "async" else resolve_threads(learner.threads)  # a worker: one thread
-        return dataclasses.replace(self, learner=learner.replace(precision=precision, threads=threads))
+        pipeline = resolve_pipeline(learner.pipeline, device, learner.mode, threads)
+        resolved = learner.replace(precision=precision, threads=threads, pipeline=pipeline)
+        return dataclasses.replace(self, learner=resolved)
 
     def reproduction_notices(self) -> list[str]:
         """Why this machine cannot retrain a recorded config to the bit, if it cannot (for --config)."""

@@ -26,8 +26,9 @@ V1_COPIES = ("preset", "algo", "error_rate", "seed", "device")
 """What version 1 stored beside its config."""
 ADDED_RUN_SETTINGS = {"keep_checkpoints": "all"}
 """Run settings added to version 2 records since it was first written: what a record without them did."""
-ADDED_LEARNER_SETTINGS = {"er_schedule": []}
-"""Learner settings added to version 2 records since: what a record without them did (no curriculum)."""
+ADDED_LEARNER_SETTINGS = {"er_schedule": [], "pipeline": "off"}
+"""Learner settings added to version 2 records since: what a record without them did (no curriculum, play then
+learn)."""
 
 
 class RegistryError(Exception):

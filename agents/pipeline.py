@@ -1,0 +1,91 @@
+"""Pipelined sync updates: the next rollout is played while the last one is learned from.
+
+Played then learned (``--pipeline off``), the games and their batched predictions take turns
+with the training pass, and neither keeps two cores busy: on these 2-core CPUs a training
+pass on two threads is far from twice as fast as on one. Pipelined, a second Python thread
+plays rollout k+1 with one torch thread while the main thread learns from rollout k with
+the other (torch releases the GIL inside its kernels, so the two truly overlap;
+``bench/overlap.py`` measures the gain). The price is a policy lag of one update: rollout
+k+1 is played by the weights before update k, as GA3C's predictors lag its trainers. The
+numbers do not depend on timing: the two threads share nothing while they run, and they
+meet at the end of every update, so a run is bit-identical run after run and on resume (the
+played, not yet learned rollout travels in the checkpoint).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any
+
+import torch
+
+from agents.learner import ActorLearner
+from agents.rollout import Rollout
+from envs.observe import observation_shape
+
+THREADS = 1
+"""Torch threads of each side (acting, learning) while pipelined: one core each."""
+
+
+class Pipeline:
+    """Drives an :class:`ActorLearner` with one rollout always played ahead of learning."""
+
+    def __init__(self, actor: ActorLearner) -> None:
+        self.actor = actor
+        cfg, game = actor.cfg, actor.game
+        self.spare = Rollout(cfg.t_max, actor.env.num_envs, observation_shape(game), game.n_robots, actor.device)
+        self.ahead = False
+        """Whether ``actor.rollout`` holds a played rollout not yet learned from (and the games stand after it)."""
+        self.player = ThreadPoolExecutor(
+            1, thread_name_prefix="vmap-actor", initializer=torch.set_num_threads, initargs=(THREADS,)
+        )
+
+    @contextlib.contextmanager
+    def threads(self) -> Iterator[None]:
+        """One torch thread for the learning side while training; the caller's count back afterwards."""
+        before = torch.get_num_threads()
+        torch.set_num_threads(THREADS)
+        try:
+            yield
+        finally:
+            torch.set_num_threads(before)
+
+    def update(self, model: torch.nn.Module, optimizer: torch.optim.Optimizer, step: int) -> dict[str, float]:
+        """Update ``step``: learn from the rollout played ahead while the next one is played; its metrics."""
+        actor, spu = self.actor, actor_steps(self.actor)
+        started = time.perf_counter()
+        if not self.ahead:  # the first update of a run: nothing played yet
+            actor.set_error_rate(step)
+            actor.acting.load_state_dict(model.state_dict())
+            actor.collect(actor.acting, actor.rollout)
+        learned, last_obs = actor.rollout, actor.obs_tensor().clone()
+        actor.rollout, self.spare = self.spare, learned
+        actor.set_error_rate(step + spu)
+        actor.acting.load_state_dict(model.state_dict())  # the weights before this update act next
+        playing = self.player.submit(actor.collect, actor.acting, actor.rollout)
+        try:
+            record = actor.learn(model, optimizer, step, learned, last_obs)
+        finally:
+            playing.result()  # the games stop before anything else reads them, even after an error
+        self.ahead = True
+        return actor.finish_record(record, started)
+
+    def state_dict(self) -> dict[str, Any] | None:
+        """The rollout played ahead (None before the first update)."""
+        return self.actor.rollout.state_dict() if self.ahead else None
+
+    def load_state_dict(self, state: dict[str, Any] | None) -> None:
+        self.ahead = state is not None
+        if state is not None:
+            self.actor.rollout.load_state_dict(state)
+
+    def close(self) -> None:
+        self.player.shutdown(wait=True)
+
+
+def actor_steps(actor: ActorLearner) -> int:
+    """Training steps one rollout holds."""
+    return actor.cfg.t_max * actor.env.num_envs

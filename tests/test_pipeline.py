@@ -1,0 +1,122 @@
+"""Pipelined sync training: one update of policy lag, bit-identical run after run and on resume."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from helpers import assert_same_tree
+
+from agents.checkpoint import load_checkpoint, save_checkpoint
+from agents.config import LearnerConfig
+from agents.precision import resolve_pipeline
+from agents.sync import SyncTrainer
+from envs.config import make_config
+from vmap_cli.config import resolve
+
+torch.set_num_threads(1)
+
+GAME = make_config("two-agent", comm_map="holder", error_rate=0.05)
+CPU = torch.device("cpu")
+
+
+def trainer(pipeline: str, **changes) -> SyncTrainer:
+    cfg = LearnerConfig(total_steps=1200, num_envs=4, t_max=5, seed=3, pipeline=pipeline, **changes)
+    return SyncTrainer(GAME, cfg)
+
+
+def weights(t: SyncTrainer) -> dict[str, torch.Tensor]:
+    return {k: v.clone() for k, v in t.model.state_dict().items()}
+
+
+def test_auto_pipelines_a_sync_cpu_run_with_two_threads_and_nothing_else():
+    assert resolve_pipeline("auto", CPU, "sync", 2) == "on"
+    assert resolve_pipeline("auto", CPU, "sync", 1) == "off"  # one core: the halves would only take turns
+    assert resolve_pipeline("auto", CPU, "async", 2) == "off"
+    assert resolve_pipeline("auto", torch.device("cuda"), "sync", 2) == "off"
+    assert resolve_pipeline("off", CPU, "sync", 2) == "off" and resolve_pipeline("on", CPU, "sync", 1) == "on"
+
+
+def test_a_new_run_records_what_auto_chose():
+    config = resolve(cli_values={"learner": {"threads": 2}}).for_this_machine()
+    assert config.learner.pipeline == "on" and config.learner.threads == 2
+    config = resolve(cli_values={"learner": {"threads": 1}}).for_this_machine()
+    assert config.learner.pipeline == "off"
+
+
+def test_async_mode_refuses_the_pipeline():
+    with pytest.raises(ValueError, match="pipeline"):
+        LearnerConfig(mode="async", pipeline="on")
+
+
+def test_pipelined_runs_are_bit_identical_and_differ_from_play_then_learn():
+    a, b, off = trainer("on"), trainer("on"), trainer("off")
+    for t in (a, b, off):
+        t.train(1200)
+    assert a.step == off.step == 1200 and a.updates == off.updates == 60
+    wa, wb, woff = weights(a), weights(b), weights(off)
+    assert all(torch.equal(wa[k], wb[k]) for k in wa)
+    assert not all(torch.equal(wa[k], woff[k]) for k in wa)  # the acting policy lags: other rollouts
+    # the games stand one rollout further than the steps learned from
+    assert (
+        a.actor.env.state_dict()["game"]["engine"]["t"].tolist()
+        != off.actor.env.state_dict()["game"]["engine"]["t"].tolist()
+    )
+    for t in (a, b, off):
+        t.close()
+
+
+def test_the_first_update_learns_from_the_same_rollout_as_play_then_learn():
+    """Update 0 plays with the initial weights either way: the weights after it are equal."""
+    on, off = trainer("on"), trainer("off")
+    on.train(20)
+    off.train(20)
+    assert on.updates == off.updates == 1
+    won, woff = weights(on), weights(off)
+    assert all(torch.equal(won[k], woff[k]) for k in won)
+    on.close()
+    off.close()
+
+
+def test_a_pipelined_run_resumed_from_a_checkpoint_equals_an_uninterrupted_one(tmp_path):
+    straight = trainer("on", er_schedule=((0, 0.01), (1200, 0.05)))
+    straight.train(1200)
+
+    first = trainer("on", er_schedule=((0, 0.01), (1200, 0.05)))
+    first.train(600)
+    path = save_checkpoint(tmp_path / "half.pt", first.state_dict())
+    first.close()
+    torch.manual_seed(999)
+    resumed = trainer("on", er_schedule=((0, 0.01), (1200, 0.05)))
+    resumed.load_state_dict(load_checkpoint(path))
+    resumed.train(1200)
+
+    ws, wr = weights(straight), weights(resumed)
+    assert all(torch.equal(ws[k], wr[k]) for k in ws)
+    assert_same_tree(straight.optimizer.state_dict(), resumed.optimizer.state_dict())
+    assert_same_tree(straight.actor.env.state_dict(), resumed.actor.env.state_dict())
+    assert torch.equal(straight.actor.rollout.obs, resumed.actor.rollout.obs)
+    assert np.array_equal(straight.actor.env.current_obs(), resumed.actor.env.current_obs())
+    straight.close()
+    resumed.close()
+
+
+def test_training_uses_one_thread_a_side_and_gives_the_callers_count_back():
+    torch.set_num_threads(2)
+    try:
+        seen: list[int] = []
+        t = trainer("on")
+        t.train(100, on_update=lambda step, record: seen.append(torch.get_num_threads()))
+        assert seen and set(seen) == {1}
+        assert torch.get_num_threads() == 2
+        t.close()
+    finally:
+        torch.set_num_threads(1)
+
+
+def test_each_update_logs_the_episodes_that_ended_while_it_played():
+    t = trainer("on")
+    rewards: list[float] = []
+    t.train(1200, on_update=lambda step, record: rewards.append(record.get("train/episode_reward", np.nan)))
+    assert len(rewards) == 60 and np.isfinite(rewards).sum() >= 1  # 200-step episodes, 4 staggered games
+    t.close()
