@@ -4,6 +4,8 @@ VENV := .venv
 BIN := $(VENV)/bin
 TORCH_PIN := torch==2.13.0
 STAMP := $(VENV)/.installed
+# Test processes (pytest-xdist): CI's 2 cores; each test uses one torch thread. `make test TEST_WORKERS=0`: in one process.
+TEST_WORKERS ?= 2
 
 .PHONY: install run test lint bench results-report clean
 
@@ -22,7 +24,7 @@ run: install
 
 test: install
 	$(BIN)/ruff check .
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadscope
 
 lint: install
 	$(BIN)/ruff check .

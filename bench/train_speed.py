@@ -5,11 +5,12 @@ when torch loads), timing two things for ``--updates`` sync updates:
 
 * the network's **ceiling**: the network alone doing what one sync update needs, on random
   frames (T_max + 1 batched inferences of ``num_envs`` observations, then forward, backward
-  and RMSProp on the T_max x num_envs batch);
+  and RMSProp on the T_max x num_envs batch; pipelined, the inferences on one thread while
+  the training pass runs on the other);
 * **end-to-end sync training**: the same updates with the games, rollout and bookkeeping.
 
 The **baseline** is v0.1's path: fp32, NCHW, one torch thread per core, OpenMP's default
-(active) wait policy. The **new defaults** are what ``vmap train`` does now. Rounds alternate
+(active) wait policy, play then learn. The **new defaults** are what ``vmap train`` does now. Rounds alternate
 baseline and new (shared machines are noisy) and the medians are compared; ``--busy`` repeats
 the rounds with one CPU-bound process beside them. The last two lines are
 ``speedup over the fp32 baseline: X`` (end-to-end sync, new over baseline) and
@@ -27,6 +28,7 @@ import statistics
 import subprocess
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -38,8 +40,10 @@ BASELINE = {
     "threads": 0,
     "omp_wait": None,
     "gomp_spin": None,
+    "pipeline": "off",
 }
-"""v0.1: fp32, NCHW, acting with the learning model, a thread per core, OpenMP's default wait policy."""
+"""v0.1: fp32, NCHW, acting with the learning model, a thread per core, OpenMP's default wait policy, play then
+learn."""
 
 
 def variant(**changes: object) -> dict:
@@ -47,6 +51,8 @@ def variant(**changes: object) -> dict:
 
 
 VARIANTS = {  # --variants: what the defaults were chosen from
+    "the defaults, play then learn": {**variant(precision="auto", omp_wait="PASSIVE")},
+    "the defaults, pipelined, active wait": variant(precision="auto", pipeline="auto"),
     "fp32, channels-last, acting copy": variant(precision="fp32"),
     "bf16 NCHW, no acting copy": variant(channels_last=False, acting_copy=False),
     "bf16 channels-last, no acting copy": variant(acting_copy=False),
@@ -62,7 +68,7 @@ def new_defaults() -> dict:
     """What ``vmap train`` uses now: auto precision, channels-last, its own thread and wait-policy defaults."""
     from vmap_cli import entry
 
-    return {**variant(precision="auto"), "omp_wait": entry.OMP_WAIT_POLICY}
+    return {**variant(precision="auto", pipeline="auto"), "omp_wait": entry.OMP_WAIT_POLICY}
 
 
 # The child: one configuration, timing slices on request -----------------------------------------
@@ -74,7 +80,8 @@ def child(settings: dict) -> None:
     from agents.config import LearnerConfig
     from agents.learner import apply_gradients, make_optimizer
     from agents.loss import a3c_loss
-    from agents.precision import autocast, resolve_precision, resolve_threads
+    from agents.pipeline import THREADS
+    from agents.precision import autocast, resolve_pipeline, resolve_precision, resolve_threads
     from agents.sync import SyncTrainer
     from envs.config import make_config
     from envs.observe import observation_shape
@@ -82,9 +89,10 @@ def child(settings: dict) -> None:
     network.CHANNELS_LAST = settings["channels_last"]
     torch.set_num_threads(resolve_threads(settings["threads"]))
     game = make_config("two-agent")
-    cfg = LearnerConfig(total_steps=10**9, precision=settings["precision"])
+    cfg = LearnerConfig(total_steps=10**9, precision=settings["precision"], pipeline=settings["pipeline"])
     device = torch.device("cpu")
     precision = resolve_precision(cfg.precision, device)
+    pipelined = resolve_pipeline(cfg.pipeline, device, cfg.mode, torch.get_num_threads()) == "on"
     learn = network.make_model(game)
     act = network.make_model(game, channels_last=False) if settings["acting_copy"] else learn
     optimizer = make_optimizer(learn.parameters(), cfg)
@@ -98,19 +106,38 @@ def child(settings: dict) -> None:
         trainer.actor.acting = trainer.model
         trainer.actor.acting.load_state_dict = lambda state: None
 
+    @torch.no_grad()
+    def acting() -> None:
+        for _ in range(cfg.t_max + 1):
+            act(infer)
+
+    def learning() -> None:
+        with autocast(precision, device):
+            logits, values = learn(batch)
+        loss, _ = a3c_loss(logits.float(), values.float(), actions, returns, cfg.value_alpha, cfg.entropy_beta)
+        apply_gradients(learn, optimizer, loss, cfg)
+
+    player = ThreadPoolExecutor(1, initializer=torch.set_num_threads, initargs=(THREADS,)) if pipelined else None
+
     def ceiling(n: int) -> float:
+        """The network's share of n updates: acting then learning, or (pipelined) both at once, a thread each."""
+        threads = torch.get_num_threads()
+        if player is not None:
+            torch.set_num_threads(THREADS)
         started = time.perf_counter()
         for _ in range(n):
             if act is not learn:
                 act.load_state_dict(learn.state_dict())
-            with torch.no_grad():
-                for _ in range(cfg.t_max + 1):
-                    act(infer)
-            with autocast(precision, device):
-                logits, values = learn(batch)
-            loss, _ = a3c_loss(logits.float(), values.float(), actions, returns, cfg.value_alpha, cfg.entropy_beta)
-            apply_gradients(learn, optimizer, loss, cfg)
-        return n * cfg.steps_per_update / (time.perf_counter() - started)
+            if player is not None:
+                playing = player.submit(acting)
+                learning()
+                playing.result()
+            else:
+                acting()
+                learning()
+        rate = n * cfg.steps_per_update / (time.perf_counter() - started)
+        torch.set_num_threads(threads)
+        return rate
 
     def train(n: int) -> float:
         started, before = time.perf_counter(), trainer.step
@@ -131,7 +158,8 @@ def child(settings: dict) -> None:
 
     ceiling(3), train(3)  # warm-up: oneDNN picks its kernels on the first calls
     jobs = {"ceiling": ceiling, "train": train, "async": run_async}
-    print(json.dumps({"threads": torch.get_num_threads(), "precision": precision}), flush=True)
+    info = {"threads": torch.get_num_threads(), "precision": precision, "pipelined": pipelined}
+    print(json.dumps(info), flush=True)
     for line in sys.stdin:
         what, n = line.split()
         print(json.dumps({"rate": jobs[what](int(n))}), flush=True)
@@ -175,7 +203,8 @@ def slices(children: dict[str, Child], count: int, updates: int, label: str) -> 
         info = children[name].info
         print(
             f"{label:6s} {name:34s} ceiling {m['ceiling']:6.0f}  sync training {m['train']:6.0f} steps/s "
-            f"({info['precision']}, {info['threads']} threads; medians of {count})",
+            f"({info['precision']}, {info['threads']} threads{', pipelined' if info['pipelined'] else ''}; "
+            f"medians of {count})",
             flush=True,
         )
     return medians

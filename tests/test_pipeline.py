@@ -120,3 +120,14 @@ def test_each_update_logs_the_episodes_that_ended_while_it_played():
     t.train(1200, on_update=lambda step, record: rewards.append(record.get("train/episode_reward", np.nan)))
     assert len(rewards) == 60 and np.isfinite(rewards).sum() >= 1  # 200-step episodes, 4 staggered games
     t.close()
+
+
+def test_a_report_names_pipelined_runs_and_not_play_then_learn_ones():
+    from vmap_cli.report import method_of
+    from vmap_cli.results import RunResult
+
+    def named(pipeline: str) -> str:
+        config = resolve(cli_values={"run": {"algo": "vma3c"}, "learner": {"pipeline": pipeline}})
+        return method_of(RunResult(row={"id": "x"}, config=config))
+
+    assert named("off") == "VMA3C" and named("on") == "VMA3C pipeline=on"

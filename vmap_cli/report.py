@@ -76,6 +76,8 @@ def method_of(result: RunResult) -> str:
                 continue
             if key == "precision" and value == "bf16" and default[section][key] == "auto":
                 continue  # auto resolves to bf16 on these CPUs: the default
+            if key == "pipeline" and value == "off":
+                continue  # play then learn, as the paper's A3C: the plain method; pipeline=on is named
             if value != default[section][key]:
                 changes.append(f"{key}={_setting_text(key, value, config.game.error_rate)}")
     return " ".join([config.run.algo.upper(), *changes])

@@ -261,8 +261,19 @@ GRID_AXES = (("run", "preset"), ("run", "algo"), ("game", "error_rate"), ("learn
 """The training settings a sweep's grid sets; the sweep takes every other one as an option."""
 
 
+SWEEP_TRAIN_DEFAULTS = {"learner": {"pipeline": "off"}}
+"""What a sweep's runs do unless the sweep is given the option: they play then learn. ``auto`` would
+pipeline a run with two threads and not one with one, so the seeds of one cell could run two
+algorithms when a sweep continues on another machine or with other --workers; and a sweep's runs
+mostly get one core each, where pipelining gains nothing."""
+
+
 def expand(cfg: SweepConfig, train_values: dict[str, dict[str, Any]]) -> list[Job]:
     """Every cell of the grid as ``vmap train`` arguments, each cell's config validated now, before any run."""
+    train_values = {
+        section: {**SWEEP_TRAIN_DEFAULTS.get(section, {}), **train_values.get(section, {})}
+        for section in dict.fromkeys([*train_values, *SWEEP_TRAIN_DEFAULTS])  # in order: commands stay the same
+    }
     extra = tuple(to_args(train_values))
     jobs = []
     # Seed-major: a sweep stopped half-way has the first seeds of every cell, not every seed of a few.
