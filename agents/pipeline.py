@@ -5,7 +5,7 @@ with the training pass, and neither keeps two cores busy: on these 2-core CPUs a
 pass on two threads is far from twice as fast as on one. Pipelined, a second Python thread
 plays rollout k+1 with one torch thread while the main thread learns from rollout k with
 the other (torch releases the GIL inside its kernels, so the two truly overlap;
-``bench/overlap.py`` measures the gain). The price is a policy lag of one update: rollout
+``bench/train_speed.py`` measures the gain). The price is a policy lag of one update: rollout
 k+1 is played by the weights before update k, as GA3C's predictors lag its trainers. The
 numbers do not depend on timing: the two threads share nothing while they run, and they
 meet at the end of every update, so a run is bit-identical run after run and on resume (the

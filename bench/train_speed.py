@@ -16,7 +16,7 @@ the rounds with one CPU-bound process beside them. The last two lines are
 ``speedup over the fp32 baseline: X`` (end-to-end sync, new over baseline) and
 ``train/ceiling ratio: R`` (new end to end over the new ceiling).
 
-    python bench/train_speed.py [--rounds 3] [--updates 60] [--async] [--busy] [--variants]
+    python bench/train_speed.py [--rounds 3] [--updates 60] [--async] [--busy] [--variants | --variant NAME]
 """
 
 from __future__ import annotations
@@ -217,10 +217,10 @@ def main() -> None:
     parser.add_argument("--async", dest="run_async", action="store_true", help="also time async mode")
     parser.add_argument("--busy", action="store_true", help="also measure beside one CPU-bound process")
     parser.add_argument("--variants", action="store_true", help="also time the variants the defaults beat")
+    parser.add_argument("--variant", action="append", default=[], choices=VARIANTS, help="also time this one")
     args = parser.parse_args()
     named = {"fp32 baseline": BASELINE, "new defaults": new_defaults()}
-    if args.variants:
-        named.update(VARIANTS)
+    named.update({name: settings for name, settings in VARIANTS.items() if args.variants or name in args.variant})
     print(f"two-agent holder pixels, 16 games x T_max 5; {os.cpu_count()} cores; slices of {args.updates} updates")
     children = {name: Child(settings) for name, settings in named.items()}
     try:
