@@ -131,3 +131,31 @@ def test_a_report_names_pipelined_runs_and_not_play_then_learn_ones():
         return method_of(RunResult(row={"id": "x"}, config=config))
 
     assert named("off") == "VMA3C" and named("on") == "VMA3C pipeline=on"
+
+
+def test_vmap_train_records_the_pipeline_and_its_config_retrains_the_run_to_the_bit(tmp_path):
+    import tomllib
+
+    from conftest import run_cli, run_dirs
+
+    from agents.checkpoint import load_checkpoint
+
+    runs_dir = tmp_path / "runs"
+    budget = ("--steps", "480", "--checkpoints", "2", "--eval-steps", "200", "--num-envs", "4", "--quiet")
+
+    def train(*args: str):
+        before = set(run_dirs(runs_dir))
+        result = run_cli("train", *args, *budget, "--runs-dir", runs_dir)
+        assert result.exit_code == 0, result.output
+        (new,) = set(run_dirs(runs_dir)) - before
+        return new
+
+    plain = train("--seed", "2")  # one thread (the tests' VMAP_THREADS=1): auto plays then learns
+    assert tomllib.loads((plain / "config.toml").read_text())["learner"]["pipeline"] == "off"
+    first = train("--seed", "2", "--pipeline", "on")
+    assert tomllib.loads((first / "config.toml").read_text())["learner"]["pipeline"] == "on"
+    second = train("--config", str(first / "config.toml"))
+    last = "checkpoints/step-000000480.pt"
+    a, b, c = (load_checkpoint(run / last)["model"] for run in (first, second, plain))
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert not all(torch.equal(a[k], c[k]) for k in a)
