@@ -82,6 +82,8 @@ def sweep(
     Every `vmap train` option but the grid's own (--preset, --algo, --error-rate, --seed)
     is passed to each run, e.g. --steps, --checkpoints, --eval-steps, --mode, --lr; train's
     --workers (async processes) is --async-workers here, --workers being the runs in parallel.
+    A sweep's runs play, then learn (--pipeline off) unless it is given --pipeline on, so
+    that every seed of a cell runs one algorithm whatever the machine's cores.
 
     A sweep with --name continues when run again: finished cells are kept, interrupted or
     failed ones resume from their last checkpoint, missing ones run; more seeds or another
