@@ -55,7 +55,7 @@ class Pipeline:
 
     def update(self, model: torch.nn.Module, optimizer: torch.optim.Optimizer, step: int) -> dict[str, float]:
         """Update ``step``: learn from the rollout played ahead while the next one is played; its metrics."""
-        actor, spu = self.actor, actor_steps(self.actor)
+        actor = self.actor
         started = time.perf_counter()
         if not self.ahead:  # the first update of a run: nothing played yet
             actor.set_error_rate(step)
@@ -63,7 +63,7 @@ class Pipeline:
             actor.collect(actor.acting, actor.rollout)
         learned, last_obs = actor.rollout, actor.obs_tensor().clone()
         actor.rollout, self.spare = self.spare, learned
-        actor.set_error_rate(step + spu)
+        actor.set_error_rate(step + actor.cfg.steps_per_update)  # the next rollout's first step
         actor.acting.load_state_dict(model.state_dict())  # the weights before this update act next
         playing = self.player.submit(actor.collect, actor.acting, actor.rollout)
         try:
@@ -84,8 +84,3 @@ class Pipeline:
 
     def close(self) -> None:
         self.player.shutdown(wait=True)
-
-
-def actor_steps(actor: ActorLearner) -> int:
-    """Training steps one rollout holds."""
-    return actor.cfg.t_max * actor.env.num_envs
