@@ -72,7 +72,8 @@ class LearnerConfig:
     precision: str = dataclasses.field(default="auto", metadata={"choices": PRECISIONS})
     """Network precision: bf16 autocast, fp32, or auto (bf16 where the hardware has it); a run records the choice."""
     threads: int = 0
-    """Torch threads (0: $VMAP_THREADS, else one per core); a run records the number, which its results depend on."""
+    """Torch threads (0: $VMAP_THREADS, else one per core); a run records the number, which its results depend on
+    (pipelined, the training runs one thread a side whatever the number)."""
     pipeline: str = dataclasses.field(default="auto", metadata={"choices": PIPELINES})
     """Sync mode: 'on' plays the next rollout (one thread) while learning from the last (one thread), so the acting
     policy is one update old (GA3C's lag); 'off' plays, then learns; auto: on where a CPU run has 2+ threads."""

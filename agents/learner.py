@@ -1,9 +1,10 @@
 """One A3C update, read top to bottom: play T_max steps, n-step returns, the loss, one RMSProp step.
 
 An :class:`ActorLearner` owns a batch of games, their rollout buffer and the action
-generator. :meth:`ActorLearner.update` is the whole algorithm's step; both runners call it:
-the sync runner on its one model, each async worker on a local copy whose gradients drive
-the shared model (``shared=``). Departures from the paper are said where they happen.
+generator. :meth:`ActorLearner.update` is the whole algorithm's step: the sync runner calls
+it on its one model, each async worker on a local copy whose gradients drive the shared
+model (``shared=``); pipelined, :mod:`agents.pipeline` calls its halves, ``collect`` and
+``learn``, on two threads. Departures from the paper are said where they happen.
 """
 
 from __future__ import annotations

@@ -6,10 +6,15 @@ pass on two threads is far from twice as fast as on one. Pipelined, a second Pyt
 plays rollout k+1 with one torch thread while the main thread learns from rollout k with
 the other (torch releases the GIL inside its kernels, so the two truly overlap;
 ``bench/train_speed.py`` measures the gain). The price is a policy lag of one update: rollout
-k+1 is played by the weights before update k, as GA3C's predictors lag its trainers. The
-numbers do not depend on timing: the two threads share nothing while they run, and they
-meet at the end of every update, so a run is bit-identical run after run and on resume (the
-played, not yet learned rollout travels in the checkpoint).
+k+1 is played by the weights before update k, as GA3C's predictors lag its trainers, and
+the values that continue a time-limit truncation inside it come from those weights too
+(the bootstrap from the rollout's last state comes from the learning weights). An update's
+``train/episode_reward`` is of the episodes that ended in the rollout played during it. The
+numbers do not depend on timing: while the worker plays, it alone touches the games, the
+action generator and the rollout it fills, and the main thread only the model, the
+optimiser and the rollout it learns from; they meet at the end of every update, so a run is
+bit-identical run after run and on resume (the rollout played ahead travels in the
+checkpoint, about 2 MB at the defaults).
 """
 
 from __future__ import annotations
@@ -57,14 +62,13 @@ class Pipeline:
         """Update ``step``: learn from the rollout played ahead while the next one is played; its metrics."""
         actor = self.actor
         started = time.perf_counter()
+        actor.acting.load_state_dict(model.state_dict())  # the weights before this update act next
         if not self.ahead:  # the first update of a run: nothing played yet
             actor.set_error_rate(step)
-            actor.acting.load_state_dict(model.state_dict())
             actor.collect(actor.acting, actor.rollout)
-        learned, last_obs = actor.rollout, actor.obs_tensor().clone()
+        learned, last_obs = actor.rollout, actor.obs_tensor().clone()  # the games' buffer is reused: a copy
         actor.rollout, self.spare = self.spare, learned
         actor.set_error_rate(step + actor.cfg.steps_per_update)  # the next rollout's first step
-        actor.acting.load_state_dict(model.state_dict())  # the weights before this update act next
         playing = self.player.submit(actor.collect, actor.acting, actor.rollout)
         try:
             record = actor.learn(model, optimizer, step, learned, last_obs)

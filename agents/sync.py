@@ -13,7 +13,7 @@ from typing import Any
 
 import torch
 
-from agents.checkpoint import require_full
+from agents.checkpoint import CheckpointError, require_full
 from agents.config import LearnerConfig
 from agents.devices import resolve_device
 from agents.learner import ActorLearner, make_optimizer
@@ -71,6 +71,8 @@ class SyncTrainer:
         self.actor.restore_games(state["env"], state["rng"]["actions"])
         if self.pipeline:
             self.pipeline.load_state_dict(state.get("played_ahead"))
+        elif state.get("played_ahead") is not None:  # its games stand a rollout past what was learned
+            raise CheckpointError("this checkpoint is of a pipelined run: resume it with pipeline 'on'")
 
     def close(self) -> None:
         if self.pipeline:

@@ -93,6 +93,8 @@ def child(settings: dict) -> None:
     device = torch.device("cpu")
     precision = resolve_precision(cfg.precision, device)
     pipelined = resolve_pipeline(cfg.pipeline, device, cfg.mode, torch.get_num_threads()) == "on"
+    if pipelined and not settings["acting_copy"]:
+        raise SystemExit("pipelining needs the acting copy: the worker would act with weights being trained")
     learn = network.make_model(game)
     act = network.make_model(game, channels_last=False) if settings["acting_copy"] else learn
     optimizer = make_optimizer(learn.parameters(), cfg)

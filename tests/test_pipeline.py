@@ -86,7 +86,6 @@ def test_a_pipelined_run_resumed_from_a_checkpoint_equals_an_uninterrupted_one(t
     first.train(600)
     path = save_checkpoint(tmp_path / "half.pt", first.state_dict())
     first.close()
-    torch.manual_seed(999)
     resumed = trainer("on", er_schedule=((0, 0.01), (1200, 0.05)))
     resumed.load_state_dict(load_checkpoint(path))
     resumed.train(1200)
@@ -101,17 +100,81 @@ def test_a_pipelined_run_resumed_from_a_checkpoint_equals_an_uninterrupted_one(t
     resumed.close()
 
 
+def playing_log(t: SyncTrainer) -> list[tuple[str, int, float]]:
+    """Wrap the trainer's ``collect``: (thread name, torch threads, the games' error rate) of each rollout played."""
+    import threading
+
+    log: list[tuple[str, int, float]] = []
+    collect = t.actor.collect
+
+    def logged(model, rollout):
+        log.append((threading.current_thread().name, torch.get_num_threads(), t.actor.env.game.engine.error_rate))
+        collect(model, rollout)
+
+    t.actor.collect = logged
+    return log
+
+
 def test_training_uses_one_thread_a_side_and_gives_the_callers_count_back():
     torch.set_num_threads(2)
     try:
         seen: list[int] = []
         t = trainer("on")
+        played = playing_log(t)
         t.train(100, on_update=lambda step, record: seen.append(torch.get_num_threads()))
-        assert seen and set(seen) == {1}
+        assert seen and set(seen) == {1}  # the learning side
+        assert {threads for _, threads, _ in played} == {1}  # the acting side
+        assert {name.startswith("vmap-actor") for name, _, _ in played[1:]} == {True}  # after the first
         assert torch.get_num_threads() == 2
         t.close()
     finally:
         torch.set_num_threads(1)
+
+
+def test_each_rollout_is_played_at_the_error_rate_of_its_first_step():
+    """Under a schedule the rollouts get the rates they get played then learned, one update earlier."""
+    schedule = ((0, 0.0), (1200, 1.0))
+    on, off = trainer("on", er_schedule=schedule), trainer("off", er_schedule=schedule)
+    played_on, played_off = playing_log(on), playing_log(off)
+    on.train(1200)
+    off.train(1200)
+    rates_on, rates_off = [r for *_, r in played_on], [r for *_, r in played_off]
+    assert len(rates_off) == 60 and len(rates_on) == 61  # pipelined: one rollout played ahead
+    assert rates_on[:60] == rates_off and rates_on[60] == pytest.approx(1.0)
+    assert len(set(rates_off)) == 60  # the schedule moves every update: a step off would show
+    on.close()
+    off.close()
+
+
+def test_a_pipelined_checkpoint_is_refused_by_a_play_then_learn_trainer():
+    from agents.checkpoint import CheckpointError
+
+    on = trainer("on")
+    on.train(100)
+    state = on.state_dict()
+    on.close()
+    off = trainer("off")
+    with pytest.raises(CheckpointError, match="pipelined"):
+        off.load_state_dict(state)
+    off.close()
+
+
+def test_sweeps_play_then_learn_unless_told_and_old_exported_configs_mean_off(tmp_path):
+    from click.testing import CliRunner
+
+    from vmap_cli.main import cli
+    from vmap_cli.record import with_added_settings
+
+    def listed(name: str, *extra: str) -> str:
+        args = ["sweep", "--name", name, "--er", "0.01", "--algo", "vma3c", "--steps", "800", "--checkpoints", "2"]
+        args.append("--list")
+        result = CliRunner().invoke(cli, [*args, "--runs-dir", str(tmp_path), *extra])
+        assert result.exit_code == 0, result.output
+        return result.output
+
+    assert "--pipeline off" in listed("plain") and "--pipeline on" in listed("pipelined", "--pipeline", "on")
+    old = {"run": {}, "game": {}, "learner": {"threads": 2}}
+    assert with_added_settings(old)["learner"]["pipeline"] == "off"
 
 
 def test_each_update_logs_the_episodes_that_ended_while_it_played():
@@ -159,3 +222,23 @@ def test_vmap_train_records_the_pipeline_and_its_config_retrains_the_run_to_the_
     a, b, c = (load_checkpoint(run / last)["model"] for run in (first, second, plain))
     assert all(torch.equal(a[k], b[k]) for k in a)
     assert not all(torch.equal(a[k], c[k]) for k in a)
+
+
+def test_a_config_file_from_before_the_option_says_how_to_retrain_it_as_recorded(tmp_path):
+    from conftest import run_cli, run_dirs
+
+    runs_dir = tmp_path / "runs"
+    budget = ("--steps", "160", "--checkpoints", "1", "--eval-steps", "200", "--num-envs", "4", "--quiet")
+    assert run_cli("train", *budget, "--runs-dir", runs_dir).exit_code == 0
+    (run,) = run_dirs(runs_dir)
+    text = (run / "config.toml").read_text()
+    old = tmp_path / "old.toml"  # as vmap wrote it before --pipeline: no such key, and a 2-thread run
+    old.write_text(text.replace('pipeline = "off"\n', "").replace("threads = 1\n", "threads = 2\n"))
+    assert "pipeline" not in old.read_text()
+    result = run_cli("train", "--config", old, "--runs-dir", runs_dir)
+    assert result.exit_code == 0, result.output
+    assert 'add pipeline = "off" under [learner]' in result.stderr
+    again = tmp_path / "again.toml"
+    again.write_text(old.read_text().replace("[learner]\n", '[learner]\npipeline = "off"\n'))
+    result = run_cli("train", "--config", again, "--runs-dir", runs_dir)
+    assert result.exit_code == 0 and "pipeline" not in result.stderr

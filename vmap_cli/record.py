@@ -131,7 +131,7 @@ class RunRecord:
         if version == 1:
             values["pid_start"], values["record_version"] = None, RECORD_VERSION
             data = {**data, "config": _v1_config(data["config"])}
-        data = {**data, "config": _added_run_settings(data["config"])}
+        data = {**data, "config": with_added_settings(data["config"])}
         try:
             values["config"] = Config.from_dict(data["config"])
         except ConfigError as exc:
@@ -165,7 +165,7 @@ def _v1_config(config: Any) -> Any:
     return config
 
 
-def _added_run_settings(config: Any) -> Any:
+def with_added_settings(config: Any) -> Any:
     """A record written before a setting existed did what its value for them says (every checkpoint kept, ...)."""
     if isinstance(config, dict) and isinstance(config.get("run"), dict):
         config = {**config, "run": {**ADDED_RUN_SETTINGS, **config["run"]}}

@@ -25,7 +25,7 @@ from agents.evaluate import evaluate, random_policy
 from envs.config import GameConfig
 from vmap_cli.config import Config, read_toml, resolve
 from vmap_cli.evaluations import run_evaluations
-from vmap_cli.record import RegistryError, RunRecord
+from vmap_cli.record import RegistryError, RunRecord, with_added_settings
 from vmap_cli.stats import final_performance
 
 RUN_COLUMNS = (
@@ -244,6 +244,6 @@ def read_results(folder: Path) -> list[RunResult]:
         config_path = folder / "configs" / f"{row['id']}.toml"
         if not config_path.is_file():
             raise ResultsError(f"damaged results folder {folder}: no {config_path.name} in configs/")
-        config = resolve(read_toml(config_path))
+        config = resolve(with_added_settings(read_toml(config_path)))  # a recorded config: old ones lack new keys
         results.append(RunResult(row, config, sorted(evaluations.get(row["id"], []), key=lambda e: e["step"])))
     return results

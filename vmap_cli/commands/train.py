@@ -69,7 +69,13 @@ def train(
         resolve_device(config.learner.device)  # a device this machine lacks: refused before anything is made
         check_run(config)  # sizes this machine cannot hold, too
         config = config.for_this_machine()  # precision and threads as they will be used, recorded
-        for notice in config.reproduction_notices() if config_file else []:
+        notices = config.reproduction_notices() if config_file else []
+        if config_file and "pipeline" not in file_values.get("learner", {}) and config.learner.pipeline == "on":
+            notices.append(
+                "the config names no pipeline (a run recorded before vmap had one played, then learned): "
+                'it trains pipelined here; add pipeline = "off" under [learner] to retrain it as recorded'
+            )
+        for notice in notices:
             click.echo(f"Notice: {notice}", err=True)
         registry = open_registry(runs_dir, create=True, index=not no_index)
         record = registry.create_run(config, sweep=sweep_id, files={"config.toml": config.to_toml()})
