@@ -41,12 +41,10 @@ class SyncTrainer:
 
     def train(self, until_step: int, on_update: UpdateHook | None = None, should_stop: StopCheck | None = None) -> None:
         until_step = min(until_step, self.cfg.total_steps)
+        update = self.pipeline.update if self.pipeline else self.actor.update
         with self.pipeline.threads() if self.pipeline else contextlib.nullcontext():
             while self.step < until_step:
-                if self.pipeline:
-                    record = self.pipeline.update(self.model, self.optimizer, self.step)
-                else:
-                    record = self.actor.update(self.model, self.optimizer, self.step)
+                record = update(self.model, self.optimizer, self.step)
                 self.step += self.cfg.steps_per_update
                 self.updates += 1
                 if on_update is not None:
