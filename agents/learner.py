@@ -10,6 +10,8 @@ model (``shared=``); pipelined, :mod:`agents.pipeline` calls its halves, ``colle
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -120,7 +122,7 @@ class ActorLearner:
     def collect(self, model: torch.nn.Module, rollout: Rollout) -> None:
         """Play T_max steps of every game with ``model`` (one batched prediction a step); fill ``rollout``."""
         ro, clip = rollout, self.cfg.reward_clip
-        ro.clear_ends()
+        ro.start()
         for t in range(self.cfg.t_max):
             obs = self.obs_tensor()
             ro.obs[t].copy_(obs)
@@ -143,17 +145,25 @@ class ActorLearner:
                 self.episode_rewards.extend(float(v) for v in info["final_info"]["score"][games])
 
     # 2. returns and 3. the loss ---------------------------------------------------------------
+    @torch.no_grad()
+    def value(self, model: torch.nn.Module, obs: torch.Tensor) -> torch.Tensor:
+        """V(``obs``) in fp32, computed in the run's training precision (the learning side's bootstrap)."""
+        with autocast(self.precision, self.device):
+            return model(obs)[1].float()
+
     def loss(
-        self, model: torch.nn.Module, rollout: Rollout, last_obs: torch.Tensor
+        self, model: torch.nn.Module, rollout: Rollout, last_value: Callable[[], torch.Tensor]
     ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        """The VMA3C loss of a played rollout, its returns bootstrapped from V(``last_obs``), the state after it."""
+        """The VMA3C loss of a played rollout, its returns bootstrapped from ``last_value()``, V(the state after it).
+
+        ``last_value`` is called after the batch's forward pass, so that a value computed
+        elsewhere (the pipeline's acting thread) has that long to arrive.
+        """
         ro, cfg = rollout, self.cfg
-        with torch.no_grad(), autocast(self.precision, self.device):
-            last_value = model(last_obs)[1].float()
-        returns = n_step_returns(ro.rewards, ro.ended, ro.bootstrap, last_value, cfg.gamma).flatten()
         obs, actions = ro.flat()
         with autocast(self.precision, self.device):  # the forward pass only: the loss is computed in fp32
             logits, values = model(obs)
+        returns = n_step_returns(ro.rewards, ro.ended, ro.bootstrap, last_value(), cfg.gamma).flatten()
         return a3c_loss(
             logits.float(), values.float(), actions, returns, cfg.value_alpha, cfg.entropy_beta, cfg.loss_reduction
         )
@@ -171,7 +181,8 @@ class ActorLearner:
         self.set_error_rate(step)
         self.acting.load_state_dict(model.state_dict())
         self.collect(self.acting, self.rollout)
-        record = self.learn(model, optimizer, step, self.rollout, self.obs_tensor(), shared)
+        last_value = partial(self.value, model, self.obs_tensor())
+        record = self.learn(model, optimizer, step, self.rollout, last_value, shared)
         return self.finish_record(record, started)
 
     def set_error_rate(self, step: int) -> None:
@@ -185,12 +196,12 @@ class ActorLearner:
         optimizer: torch.optim.Optimizer,
         step: int,
         rollout: Rollout,
-        last_obs: torch.Tensor,
+        last_value: Callable[[], torch.Tensor],
         shared: torch.nn.Module | None = None,
     ) -> dict[str, float]:
         """The loss of ``rollout`` and one RMSProp step at ``step``'s learning rate; the learning metrics."""
         lr = annealed_lr(self.cfg, step)
-        loss, terms = self.loss(model, rollout, last_obs)
+        loss, terms = self.loss(model, rollout, last_value)
         norm = apply_gradients(model, optimizer, loss, self.cfg, lr=lr, shared=shared)
         record = {k: float(v) for k, v in terms.items()}
         record.update({"train/grad_norm": norm, "train/lr": lr})

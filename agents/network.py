@@ -36,6 +36,11 @@ CHANNELS_LAST = True
 """Pixel torsos in channels-last layout; bench/train_speed.py turns it off for its fp32 baseline."""
 
 
+def input_dtype(device: torch.device) -> torch.dtype:
+    """The dtype a network's first layer computes in on ``device`` here: autocast's when it is on, else fp32."""
+    return torch.get_autocast_dtype(device.type) if torch.is_autocast_enabled(device.type) else torch.float32
+
+
 class ActorCritic(nn.Module):
     """``forward(obs uint8) -> (logits (B, N, 5), value (B,))``."""
 
@@ -75,11 +80,23 @@ class ActorCritic(nn.Module):
         self.critic = nn.Linear(256, 1)
         self.actors = nn.Linear(256, n_robots * N_ACTIONS)  # N heads of 5 logits, one matmul
 
-    def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        x = self.torso[0](obs)  # the input as (B, channels, H, W)
+    def prepare(self, obs: torch.Tensor, dtype: torch.dtype = torch.float32) -> torch.Tensor:
+        """uint8 observations as the first layer's input: (B, channels, H, W) in this model's layout, scaled.
+
+        ``dtype`` is the one the first layer computes in (bf16 under bf16 autocast): 0..255 are
+        exact in bf16 and the scaling rounds once, so the numbers are those of scaling in fp32
+        and letting autocast cast. It reads no weights, so the pipeline's acting thread prepares
+        the next training batch with the learning model while the learning thread trains it.
+        """
+        x = self.torso[0](obs)
         if self.channels_last:  # re-laid out while still uint8: a quarter of the bytes of the floats
             x = x.contiguous(memory_format=torch.channels_last)
-        features = self.torso[1:](x.float().mul_(self.scale))  # the float copy keeps the layout
+        return x.to(dtype).mul_(self.scale)  # the copy keeps the layout
+
+    def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``obs``: uint8 observations, or the floats :meth:`prepare` made of them."""
+        x = obs if obs.is_floating_point() else self.prepare(obs, input_dtype(obs.device))
+        features = self.torso[1:](x)
         logits = self.actors(features).view(-1, self.n_robots, N_ACTIONS)
         return logits, self.critic(features).squeeze(-1)
 

@@ -7,8 +7,15 @@ plays rollout k+1 with one torch thread while the main thread learns from rollou
 the other (torch releases the GIL inside its kernels, so the two truly overlap;
 ``bench/train_speed.py`` measures the gain). The price is a policy lag of one update: rollout
 k+1 is played by the weights before update k, as GA3C's predictors lag its trainers, and
-the values that continue a time-limit truncation inside it come from those weights too
-(the bootstrap from the rollout's last state comes from the learning weights). An update's
+the values that continue a time-limit truncation inside it come from those weights too.
+The bootstrap V(s_T) from the state after the rollout being learned is computed by the
+acting thread too, first thing, while the learning thread runs the batch's forward pass:
+the acting copy then holds exactly the learning weights, so it is the same value, in fp32
+rather than the training pass's bf16, and the learning side, the bottleneck, is spared a
+prediction of its own (about an eighth of its time, sampled with py-spy). Once it has played,
+the acting thread also converts the rollout's frames into the training pass's input
+(``ActorCritic.prepare``: scaled, channels-last, bf16), the same numbers the pass would make
+of them, about a tenth of its time. An update's
 ``train/episode_reward`` is of the episodes that ended in the rollout played during it. The
 numbers do not depend on timing: while the worker plays, it alone touches the games, the
 action generator and the rollout it fills, and the main thread only the model, the
@@ -28,11 +35,24 @@ from typing import Any
 import torch
 
 from agents.learner import ActorLearner
+from agents.network import ActorCritic
+from agents.precision import compute_dtype
 from agents.rollout import Rollout
 from envs.observe import observation_shape
 
 THREADS = 1
 """Torch threads of each side (acting, learning) while pipelined: one core each."""
+
+
+@torch.no_grad()
+def acting_value(acting: torch.nn.Module, obs: torch.Tensor) -> torch.Tensor:
+    """V(``obs``) by the acting copy, in fp32 like all its predictions."""
+    return acting(obs)[1].float()
+
+
+def prepare(model: ActorCritic, rollout: Rollout, dtype: torch.dtype) -> None:
+    """The played ``rollout``'s observations converted for ``model``'s next training pass, ahead of it."""
+    rollout.prepared = model.prepare(rollout.obs.flatten(0, 1), dtype)
 
 
 class Pipeline:
@@ -69,11 +89,14 @@ class Pipeline:
         learned, last_obs = actor.rollout, actor.obs_tensor().clone()  # the games' buffer is reused: a copy
         actor.rollout, self.spare = self.spare, learned
         actor.set_error_rate(step + actor.cfg.steps_per_update)  # the next rollout's first step
+        bootstrap = self.player.submit(acting_value, actor.acting, last_obs)
         playing = self.player.submit(actor.collect, actor.acting, actor.rollout)
+        preparing = self.player.submit(prepare, model, actor.rollout, compute_dtype(actor.precision))
         try:
-            record = actor.learn(model, optimizer, step, learned, last_obs)
+            record = actor.learn(model, optimizer, step, learned, bootstrap.result)
         finally:
             playing.result()  # the games stop before anything else reads them, even after an error
+            preparing.result()
         self.ahead = True
         return actor.finish_record(record, started)
 

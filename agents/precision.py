@@ -47,11 +47,16 @@ def resolve_pipeline(pipeline: str, device: torch.device, mode: str, threads: in
     return pipeline
 
 
+def compute_dtype(precision: str) -> torch.dtype:
+    """The dtype the network's layers compute in at ``precision`` (what :func:`autocast` sets)."""
+    return torch.bfloat16 if precision == "bf16" else torch.float32
+
+
 @contextlib.contextmanager
 def autocast(precision: str, device: torch.device) -> Iterator[None]:
     """Forward passes inside run in ``precision`` (bf16: autocast; fp32: as they are)."""
     if precision == "bf16":
-        with torch.autocast(device.type, dtype=torch.bfloat16):
+        with torch.autocast(device.type, dtype=compute_dtype(precision)):
             yield
     else:
         yield

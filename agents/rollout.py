@@ -19,14 +19,20 @@ class Rollout:
         """The episode ended at this step (terminal or truncated): the return restarts from ``bootstrap``."""
         self.bootstrap = torch.zeros((t_max, num_envs), dtype=torch.float32, device=device)
         """Where ``ended``: the value to continue from, 0 at a terminal state, V(final obs) at a truncation."""
+        self.prepared: torch.Tensor | None = None
+        """The observations, flattened, as the training pass's input (``ActorCritic.prepare``), where the
+        pipeline's acting thread prepared them; None: the network converts ``obs`` itself."""
 
-    def clear_ends(self) -> None:
+    def start(self) -> None:
+        """A new rollout is played into the buffers: no episode has ended in it and nothing is prepared."""
         self.ended.zero_()
         self.bootstrap.zero_()
+        self.prepared = None
 
     def flat(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """Observations (T*B, ...) and actions (T*B, N), time-major."""
-        return self.obs.flatten(0, 1), self.actions.flatten(0, 1)
+        """Observations (T*B, ...) and actions (T*B, N), time-major; the prepared observations where there are."""
+        obs = self.prepared if self.prepared is not None else self.obs.flatten(0, 1)
+        return obs, self.actions.flatten(0, 1)
 
     def state_dict(self) -> dict[str, torch.Tensor]:
         """The buffers (a rollout played but not yet learned from travels in a pipelined checkpoint)."""
@@ -35,6 +41,7 @@ class Rollout:
     def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
         for name in BUFFERS:
             getattr(self, name).copy_(state[name])
+        self.prepared = None  # derived from obs: the network converts them again, to the same numbers
 
 
 BUFFERS = ("obs", "actions", "rewards", "ended", "bootstrap")

@@ -96,6 +96,23 @@ def test_pixels_are_scaled_to_unit_range():
     torch.testing.assert_close(direct[1], model.critic(features).squeeze(-1))
 
 
+@pytest.mark.parametrize(("preset", "comm_map"), [("two-agent", "holder"), ("two-agent", "separate")])
+def test_prepared_frames_are_what_the_network_makes_of_the_raw_ones(preset, comm_map):
+    """The pipeline hands the training pass prepared frames: the same numbers, bf16 or fp32, either layout."""
+    game = make_config(preset, comm_map=comm_map)
+    obs = random_obs(observation_shape(game), 8)
+    for channels_last in (True, False):
+        model = make_model(game, channels_last=channels_last)
+        with torch.no_grad():
+            fp32 = model.prepare(obs)
+            assert fp32.dtype == torch.float32 and torch.equal(model(fp32)[1], model(obs)[1])
+            bf16 = model.prepare(obs, torch.bfloat16)
+            assert torch.equal(bf16, fp32.to(torch.bfloat16))  # scaling in bf16 rounds as autocast's cast does
+            assert bf16.is_contiguous(memory_format=torch.channels_last) == channels_last
+            with torch.autocast("cpu", dtype=torch.bfloat16):
+                assert torch.equal(model(bf16)[1], model(obs)[1])
+
+
 def tower_features(model: ActorCritic, obs: torch.Tensor) -> torch.Tensor:
     """The conv features before the fc layer, (B, V, 32 * 9 * 9): tower k's block is [:, k]."""
     with torch.no_grad():

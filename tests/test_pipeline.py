@@ -9,6 +9,7 @@ from helpers import assert_same_tree
 
 from agents.checkpoint import load_checkpoint, save_checkpoint
 from agents.config import LearnerConfig
+from agents.network import make_model
 from agents.precision import resolve_pipeline
 from agents.sync import SyncTrainer
 from envs.config import make_config
@@ -66,16 +67,51 @@ def test_pipelined_runs_are_bit_identical_and_differ_from_play_then_learn():
         t.close()
 
 
-def test_the_first_update_learns_from_the_same_rollout_as_play_then_learn():
-    """Update 0 plays with the initial weights either way: the weights after it are equal."""
-    on, off = trainer("on"), trainer("off")
+@pytest.mark.parametrize("precision", ["fp32", "bf16"])
+def test_the_first_update_learns_from_the_same_rollout_as_play_then_learn(precision):
+    """Update 0 plays with the initial weights either way: the weights after it are equal.
+
+    Equal up to the bootstrap V(s_T), which the pipeline's acting copy computes in fp32 and
+    NCHW, and play-then-learn in the training precision: a rounding apart.
+    """
+    on, off = trainer("on", precision=precision), trainer("off", precision=precision)
     on.train(20)
     off.train(20)
     assert on.updates == off.updates == 1
     won, woff = weights(on), weights(off)
-    assert all(torch.equal(won[k], woff[k]) for k in won)
+    for k in won:
+        torch.testing.assert_close(won[k], woff[k], rtol=0, atol=1e-5)  # a step moves them ~1e-3
+    initial = trainer("off", precision=precision).model.state_dict()
+    assert not any(torch.equal(won[k], initial[k]) for k in won if k.endswith("weight"))  # it did learn
     on.close()
     off.close()
+
+
+def test_the_bootstrap_comes_from_the_acting_copy_with_the_learning_weights(monkeypatch):
+    """V(s_T) of the rollout learned is the acting copy's prediction on s_T, with the weights being learned."""
+    t = trainer("on", precision="bf16")
+    t.train(40)  # two updates: the second learns a rollout played ahead
+    seen = {}
+    learn = t.actor.learn
+
+    def spy(model, optimizer, step, rollout, last_value, shared=None):
+        seen["weights"] = {k: v.clone() for k, v in model.state_dict().items()}
+        seen["value"] = last_value()
+        return learn(model, optimizer, step, rollout, lambda: seen["value"], shared)
+
+    monkeypatch.setattr(t.actor, "learn", spy)
+    last_obs = t.actor.obs_tensor().clone()  # the state after the rollout played ahead
+    t.train(60)
+    before = make_model(GAME)
+    before.load_state_dict(seen["weights"])
+    acting = make_model(GAME, channels_last=False)
+    acting.load_state_dict(seen["weights"])
+    with torch.no_grad():
+        assert torch.equal(seen["value"], acting(last_obs)[1].float())
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            learning_side = before(last_obs)[1].float()
+    torch.testing.assert_close(seen["value"], learning_side, rtol=0.02, atol=0.02)  # bf16 against fp32
+    t.close()
 
 
 def test_a_pipelined_run_resumed_from_a_checkpoint_equals_an_uninterrupted_one(tmp_path):

@@ -10,6 +10,7 @@ import subprocess
 import sys
 import textwrap
 import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -166,7 +167,7 @@ def test_collect_bootstraps_truncations_from_the_final_observations_value():
         expected_returns[0, g] = ro.rewards[0, g] + gamma * expected_returns[1, g]
     torch.testing.assert_close(n_step_returns(ro.rewards, ro.ended, ro.bootstrap, last, gamma), expected_returns)
     # the loss pairs sample (t, g) with return (t, g): time-major on both sides
-    loss, terms = actor.loss(model, actor.rollout, actor.obs_tensor())
+    loss, terms = actor.loss(model, actor.rollout, partial(actor.value, model, actor.obs_tensor()))
     logits, values = model(ro.obs.flatten(0, 1))
     expected, _ = a3c_loss(logits, values, ro.actions.flatten(0, 1), expected_returns.flatten(), 1.0, 0.01, "sum")
     torch.testing.assert_close(loss, expected)
@@ -449,7 +450,7 @@ def test_bf16_autocast_gives_the_fp32_outputs_and_gradient_within_bf16_rounding(
         with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bf16"):
             outputs[precision] = [t.float() for t in model(obs)]
         model.zero_grad()
-        actor.loss(model, actor.rollout, actor.obs_tensor())[0].backward()
+        actor.loss(model, actor.rollout, partial(actor.value, model, actor.obs_tensor()))[0].backward()
         grads[precision] = torch.cat([p.grad.flatten() for p in model.parameters()])
     for exact, rounded in zip(outputs["fp32"], outputs["bf16"], strict=True):
         assert (exact - rounded).abs().max() <= 0.02 * exact.abs().max()
