@@ -208,7 +208,11 @@ def test_sweeps_play_then_learn_unless_told_and_old_exported_configs_mean_off(tm
         assert result.exit_code == 0, result.output
         return result.output
 
-    assert "--pipeline off" in listed("plain") and "--pipeline on" in listed("pipelined", "--pipeline", "on")
+    plain = listed("plain")
+    assert "--pipeline off" in plain and "--pipeline on" in listed("pipelined", "--pipeline", "on")
+    assert listed("plain", "--pipeline", "off") == plain  # saying the default continues the sweep
+    refused = CliRunner().invoke(cli, ["sweep", "--name", "plain", "--pipeline", "on", "--runs-dir", str(tmp_path)])
+    assert refused.exit_code == 2 and "this sweep was made with" in refused.output
     old = {"run": {}, "game": {}, "learner": {"threads": 2}}
     assert with_added_settings(old)["learner"]["pipeline"] == "off"
 

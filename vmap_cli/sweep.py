@@ -268,12 +268,17 @@ algorithms when a sweep continues on another machine or with other --workers; an
 mostly get one core each, where pipelining gains nothing."""
 
 
-def expand(cfg: SweepConfig, train_values: dict[str, dict[str, Any]]) -> list[Job]:
-    """Every cell of the grid as ``vmap train`` arguments, each cell's config validated now, before any run."""
-    train_values = {
+def with_sweep_defaults(train_values: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """A sweep's training options with :data:`SWEEP_TRAIN_DEFAULTS` filled in where not given."""
+    return {
         section: {**SWEEP_TRAIN_DEFAULTS.get(section, {}), **train_values.get(section, {})}
         for section in dict.fromkeys([*train_values, *SWEEP_TRAIN_DEFAULTS])  # in order: commands stay the same
     }
+
+
+def expand(cfg: SweepConfig, train_values: dict[str, dict[str, Any]]) -> list[Job]:
+    """Every cell of the grid as ``vmap train`` arguments, each cell's config validated now, before any run."""
+    train_values = with_sweep_defaults(train_values)
     extra = tuple(to_args(train_values))
     jobs = []
     # Seed-major: a sweep stopped half-way has the first seeds of every cell, not every seed of a few.

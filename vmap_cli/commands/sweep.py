@@ -38,6 +38,7 @@ from vmap_cli.sweep import (
     expand,
     read_exported,
     with_exported,
+    with_sweep_defaults,
 )
 from vmap_cli.sweep_progress import SweepProgress
 
@@ -238,9 +239,13 @@ def run_one_cell(cells: list[Cell], index: int, runs_dir: str, sweep_id: str) ->
 
 
 def same_settings(name: str, recorded: dict[str, Any], given: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
-    """The training settings of a continued sweep: the recorded ones; other ones given are refused."""
+    """The training settings of a continued sweep: the recorded ones; other ones given are refused.
+
+    Given options that only repeat what the sweep's runs do anyway (``--pipeline off``, a sweep default)
+    are the same settings.
+    """
     mine = json.loads(json.dumps({s: v for s, v in given.items() if v}))  # as the sweep file holds them: lists
-    if mine and mine != recorded.get("train", {}):
+    if mine and with_sweep_defaults(mine) != with_sweep_defaults(recorded.get("train", {})):
         was = " ".join(to_args(recorded.get("train", {}))) or "no option"
         fail("--name", name, f"this sweep was made with {was}: continue it with those, or name a new sweep")
     return recorded.get("train", {})
