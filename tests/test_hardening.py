@@ -248,6 +248,20 @@ def test_7_read_only_places_are_one_line(tmp_path):
     assert_user_error(run_cli("train", *GRID_BUDGET, "--runs-dir", read_only / "runs"), "cannot create")
 
 
+def wait_until_loaded(pid: int, library: str, timeout: float = 30.0) -> None:
+    """Until process ``pid`` has mapped ``library``: a fixed sleep lands in Python's own start on a loaded machine,
+    where a SIGINT is Python's fatal error, not vmap's to handle."""
+    maps = Path(f"/proc/{pid}/maps")
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            if library in maps.read_text():
+                return
+        except FileNotFoundError:  # not Linux, or the process is gone: send the signal now
+            return
+        time.sleep(0.01)
+
+
 def test_7_ctrl_c_during_start_up_is_a_clean_exit(tmp_path):
     proc = subprocess.Popen(
         [str(VMAP_BIN), "train", *GRID_BUDGET, "--runs-dir", str(tmp_path / "runs")],
@@ -258,7 +272,7 @@ def test_7_ctrl_c_during_start_up_is_a_clean_exit(tmp_path):
         # as from a terminal: a suite started in the background (nohup ... &) passes SIGINT ignored
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
-    time.sleep(0.3)  # inside the imports (torch takes about a second)
+    wait_until_loaded(proc.pid, "libtorch")  # inside torch's imports (about a second), past Python's own start
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130 and "Traceback" not in err, err
