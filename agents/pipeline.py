@@ -11,11 +11,11 @@ the values that continue a time-limit truncation inside it come from those weigh
 The bootstrap V(s_T) from the state after the rollout being learned is computed by the
 acting thread too, first thing, while the learning thread runs the batch's forward pass:
 the acting copy then holds exactly the learning weights, so it is the same value, in fp32
-rather than the training pass's bf16, and the learning side, the bottleneck, is spared a
+rather than the training pass's bf16, and the learning side, the slower one, is spared a
 prediction of its own (about an eighth of its time, sampled with py-spy). Once it has played,
 the acting thread also converts the rollout's frames into the training pass's input
 (``ActorCritic.prepare``: scaled, channels-last, bf16), the same numbers the pass would make
-of them, about a tenth of its time. An update's
+of them, about a tenth of the learning side's time; the two sides are then about even. An update's
 ``train/episode_reward`` is of the episodes that ended in the rollout played during it. The
 numbers do not depend on timing: while the worker plays, it alone touches the games, the
 action generator and the rollout it fills, and the main thread only the model, the

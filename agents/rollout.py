@@ -30,7 +30,7 @@ class Rollout:
         self.prepared = None
 
     def flat(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """Observations (T*B, ...) and actions (T*B, N), time-major; the prepared observations where there are."""
+        """Observations (T*B, ...) and actions (T*B, N), time-major; the prepared observations if there are."""
         obs = self.prepared if self.prepared is not None else self.obs.flatten(0, 1)
         return obs, self.actions.flatten(0, 1)
 
