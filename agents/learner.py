@@ -48,6 +48,12 @@ def annealed_lr(cfg: LearnerConfig, step: int) -> float:
     return cfg.lr * max(0.0, 1.0 - step / cfg.total_steps)
 
 
+@torch.no_grad()
+def state_value(model: torch.nn.Module, obs: torch.Tensor) -> torch.Tensor:
+    """V(``obs``) in fp32, computed in the precision of the caller's autocast context (none: fp32)."""
+    return model(obs)[1].float()
+
+
 def sample_actions(logits: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
     """One action per robot per game from the softmax heads, with our own generator (on the CPU)."""
     probs = torch.softmax(logits.float(), dim=-1).cpu().view(-1, N_ACTIONS)
@@ -141,15 +147,14 @@ class ActorLearner:
             if truncated.any():  # a time limit is not a terminal state: continue from V(final obs)
                 games = np.flatnonzero(truncated)
                 final = torch.from_numpy(np.stack(info["final_obs"][games])).to(self.device)
-                ro.bootstrap[t, torch.from_numpy(games)] = model(final)[1].float()
+                ro.bootstrap[t, torch.from_numpy(games)] = state_value(model, final)
                 self.episode_rewards.extend(float(v) for v in info["final_info"]["score"][games])
 
     # 2. returns and 3. the loss ---------------------------------------------------------------
-    @torch.no_grad()
     def value(self, model: torch.nn.Module, obs: torch.Tensor) -> torch.Tensor:
         """V(``obs``) in fp32, computed in the run's training precision (the learning side's bootstrap)."""
         with autocast(self.precision, self.device):
-            return model(obs)[1].float()
+            return state_value(model, obs)
 
     def loss(
         self, model: torch.nn.Module, rollout: Rollout, last_value: Callable[[], torch.Tensor]

@@ -34,7 +34,7 @@ from typing import Any
 
 import torch
 
-from agents.learner import ActorLearner
+from agents.learner import ActorLearner, state_value
 from agents.network import ActorCritic
 from agents.precision import compute_dtype
 from agents.rollout import Rollout
@@ -42,12 +42,6 @@ from envs.observe import observation_shape
 
 THREADS = 1
 """Torch threads of each side (acting, learning) while pipelined: one core each."""
-
-
-@torch.no_grad()
-def acting_value(acting: torch.nn.Module, obs: torch.Tensor) -> torch.Tensor:
-    """V(``obs``) by the acting copy, in fp32 like all its predictions."""
-    return acting(obs)[1].float()
 
 
 def prepare(model: ActorCritic, rollout: Rollout, dtype: torch.dtype) -> None:
@@ -89,7 +83,7 @@ class Pipeline:
         learned, last_obs = actor.rollout, actor.obs_tensor().clone()  # the games' buffer is reused: a copy
         actor.rollout, self.spare = self.spare, learned
         actor.set_error_rate(step + actor.cfg.steps_per_update)  # the next rollout's first step
-        bootstrap = self.player.submit(acting_value, actor.acting, last_obs)
+        bootstrap = self.player.submit(state_value, actor.acting, last_obs)  # fp32, as the acting copy predicts
         playing = self.player.submit(actor.collect, actor.acting, actor.rollout)
         preparing = self.player.submit(prepare, model, actor.rollout, compute_dtype(actor.precision))
         try:
