@@ -20,9 +20,9 @@ import torch
 from agents.config import LearnerConfig
 from agents.curriculum import error_rate_at
 from agents.loss import a3c_loss, n_step_returns
-from agents.network import make_model
+from agents.network import ActorCritic, input_shape, make_acting_model
 from agents.optim import RMSpropTF
-from agents.precision import autocast, resolve_precision
+from agents.precision import autocast, compute_dtype, resolve_precision
 from agents.rollout import Rollout
 from envs.config import GameConfig
 from envs.engine import N_ACTIONS
@@ -94,9 +94,9 @@ class ActorLearner:
     def __init__(self, game: GameConfig, cfg: LearnerConfig, num_envs: int, seed: int, device: torch.device) -> None:
         self.game, self.cfg, self.device = game, cfg, device
         self.precision = resolve_precision(cfg.precision, device)
-        # Acting runs on an fp32 NCHW copy of the model (synced each update): at 16 observations a
-        # step that is faster on these CPUs than the learning model's bf16 channels-last kernels.
-        self.acting = make_model(game, channels_last=False).to(device)
+        # Acting runs on a copy of the model in the run's precision, synced each update: at 16
+        # observations a step, its layout and dtype are faster than the learning model's autocast.
+        self.acting = make_acting_model(game, compute_dtype(self.precision)).to(device)
         self.env = MilkFactoryVectorEnv(num_envs, config=game, autoreset_mode="same_step", copy=False)
         self.rollout = Rollout(cfg.t_max, num_envs, observation_shape(game), game.n_robots, device)
         self.generator = torch.Generator().manual_seed(seed)
@@ -124,15 +124,34 @@ class ActorLearner:
         return torch.from_numpy(self.obs).to(self.device, non_blocking=True)
 
     # 1. the rollout ---------------------------------------------------------------------------
+    def training_inputs(
+        self, acting: ActorCritic, rollout: Rollout, learner: ActorCritic | None
+    ) -> torch.Tensor | None:
+        """``rollout``'s buffer for ``learner``'s training input, if ``acting`` prepares its own input the same way.
+
+        Then each step's frames are converted once, for the prediction that plays them and for
+        the training pass that learns from them (bf16 channels-last: the acting copy of a bf16 run).
+        """
+        dtype = compute_dtype(self.precision)
+        if learner is None or acting.channels_last != learner.channels_last or acting.input_dtype(self.device) != dtype:
+            return None
+        return rollout.input_buffer(input_shape(acting.obs_shape), dtype, acting.channels_last)
+
     @torch.no_grad()
-    def collect(self, model: torch.nn.Module, rollout: Rollout) -> None:
-        """Play T_max steps of every game with ``model`` (one batched prediction a step); fill ``rollout``."""
+    def collect(self, model: ActorCritic, rollout: Rollout, learner: ActorCritic | None = None) -> None:
+        """Play T_max steps of every game with ``model`` (one batched prediction a step); fill ``rollout``.
+
+        With ``learner``, the model that will learn from the rollout, its training input is
+        prepared on the way where ``model``'s own input is the same numbers (:meth:`training_inputs`).
+        """
         ro, clip = rollout, self.cfg.reward_clip
         ro.start()
+        inputs = self.training_inputs(model, ro, learner)
         for t in range(self.cfg.t_max):
             obs = self.obs_tensor()
             ro.obs[t].copy_(obs)
-            logits, _ = model(obs)
+            x = obs if inputs is None else model.prepare(obs, inputs.dtype, out=inputs[t])
+            logits, _ = model(x)
             if not torch.isfinite(logits).all():
                 raise TrainingDiverged("training diverged: the actor heads are no longer finite (lower --lr?)")
             actions = sample_actions(logits, self.generator)
@@ -149,6 +168,8 @@ class ActorLearner:
                 final = torch.from_numpy(np.stack(info["final_obs"][games])).to(self.device)
                 ro.bootstrap[t, torch.from_numpy(games)] = state_value(model, final)
                 self.episode_rewards.extend(float(v) for v in info["final_info"]["score"][games])
+        if inputs is not None:
+            ro.prepared = inputs.flatten(0, 1)
 
     # 2. returns and 3. the loss ---------------------------------------------------------------
     def value(self, model: torch.nn.Module, obs: torch.Tensor) -> torch.Tensor:
@@ -185,7 +206,7 @@ class ActorLearner:
         started = time.perf_counter()
         self.set_error_rate(step)
         self.acting.load_state_dict(model.state_dict())
-        self.collect(self.acting, self.rollout)
+        self.collect(self.acting, self.rollout, model)
         last_value = partial(self.value, model, self.obs_tensor())
         record = self.learn(model, optimizer, step, self.rollout, last_value, shared)
         return self.finish_record(record, started)

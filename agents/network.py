@@ -13,12 +13,15 @@ Torsos by observation (SPEC section 3, the paper's Fig. 6 and Lemma 2):
 All parameters are shared between the robots; actor head i is robot i's policy.
 
 The learning model's pixel torsos run in the channels-last memory format
-(:data:`CHANNELS_LAST`), which oneDNN's training kernels prefer on these CPUs, while the
-acting copies stay NCHW, faster for inference at 16 to 50 observations (measured in
-bench/parts.py); the weights are the same numbers, laid out differently.
+(:data:`CHANNELS_LAST`), which oneDNN's training kernels prefer on these CPUs. The acting
+copies (:func:`make_acting_model`) hold the same weights in the run's precision: fp32 in
+NCHW, faster for fp32 inference at 16 to 50 observations, or bf16 in channels-last (measured
+in bench/parts.py).
 """
 
 from __future__ import annotations
+
+import math
 
 import torch
 from torch import nn
@@ -34,11 +37,6 @@ def _conv_out(size: int) -> int:
 
 CHANNELS_LAST = True
 """Pixel torsos in channels-last layout; bench/train_speed.py turns it off for its fp32 baseline."""
-
-
-def input_dtype(device: torch.device) -> torch.dtype:
-    """The dtype a network's first layer computes in on ``device`` here: autocast's when it is on, else fp32."""
-    return torch.get_autocast_dtype(device.type) if torch.is_autocast_enabled(device.type) else torch.float32
 
 
 class ActorCritic(nn.Module):
@@ -80,25 +78,41 @@ class ActorCritic(nn.Module):
         self.critic = nn.Linear(256, 1)
         self.actors = nn.Linear(256, n_robots * N_ACTIONS)  # N heads of 5 logits, one matmul
 
-    def prepare(self, obs: torch.Tensor, dtype: torch.dtype = torch.float32) -> torch.Tensor:
+    def prepare(
+        self, obs: torch.Tensor, dtype: torch.dtype = torch.float32, out: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """uint8 observations as the first layer's input: (B, channels, H, W) in this model's layout, scaled.
 
         ``dtype`` is the one the first layer computes in (bf16 under bf16 autocast): 0..255 are
         exact in bf16 and the scaling rounds once, so the numbers are those of scaling in fp32
         and letting autocast cast. It reads no weights, so the pipeline's acting thread prepares
         the next training batch with the learning model while the learning thread trains it.
+        ``out`` (of ``dtype``, in its own layout) receives the result: the same numbers, in place.
         """
         x = self.torso[0](obs)
+        if out is not None:
+            return out.copy_(x).mul_(self.scale)
         if self.channels_last:  # re-laid out while still uint8: a quarter of the bytes of the floats
             x = x.contiguous(memory_format=torch.channels_last)
         return x.to(dtype).mul_(self.scale)  # the copy keeps the layout
 
+    def input_dtype(self, device: torch.device) -> torch.dtype:
+        """The dtype the first layer computes in on ``device`` here: autocast's when it is on, else the weights'."""
+        if torch.is_autocast_enabled(device.type):
+            return torch.get_autocast_dtype(device.type)
+        return self.critic.weight.dtype
+
     def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``obs``: uint8 observations, or the floats :meth:`prepare` made of them."""
-        x = obs if obs.is_floating_point() else self.prepare(obs, input_dtype(obs.device))
+        x = obs if obs.is_floating_point() else self.prepare(obs, self.input_dtype(obs.device))
         features = self.torso[1:](x)
         logits = self.actors(features).view(-1, self.n_robots, N_ACTIONS)
         return logits, self.critic(features).squeeze(-1)
+
+
+def input_shape(obs_shape: tuple[int, ...]) -> tuple[int, int, int]:
+    """The shape of one observation as the first layer takes it (:meth:`ActorCritic.prepare`): (channels, H, W)."""
+    return (math.prod(obs_shape[:-2]), *obs_shape[-2:])
 
 
 def make_model(game: GameConfig, channels_last: bool | None = None) -> ActorCritic:
@@ -107,3 +121,16 @@ def make_model(game: GameConfig, channels_last: bool | None = None) -> ActorCrit
     if channels_last is not None:
         model.channels_last = channels_last and game.observation != "grid"
     return model.to(memory_format=torch.channels_last) if model.channels_last else model
+
+
+def make_acting_model(game: GameConfig, dtype: torch.dtype) -> ActorCritic:
+    """The copy of the network that plays (its weights loaded from the learning model), for ``dtype``.
+
+    fp32: NCHW, the faster layout for fp32 inference at 16 to 50 observations. bf16: the
+    weights themselves in bf16, channels-last, which oneDNN runs on AMX at about twice the
+    speed of fp32 NCHW at 16 observations (bench/parts.py); no autocast, so no cast of the
+    weights at every prediction. Its layers compute as bf16 autocast would, bias included.
+    """
+    if dtype == torch.float32:
+        return make_model(game, channels_last=False)
+    return make_model(game, channels_last=True).to(dtype)

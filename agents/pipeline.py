@@ -10,12 +10,14 @@ k+1 is played by the weights before update k, as GA3C's predictors lag its train
 the values that continue a time-limit truncation inside it come from those weights too.
 The bootstrap V(s_T) from the state after the rollout being learned is computed by the
 acting thread too, first thing, while the learning thread runs the batch's forward pass:
-the acting copy then holds exactly the learning weights, so it is the same value, in fp32
-rather than the training pass's bf16, and the learning side, the slower one, is spared a
-prediction of its own (about an eighth of its time, sampled with py-spy). Once it has played,
-the acting thread also converts the rollout's frames into the training pass's input
-(``ActorCritic.prepare``: scaled, channels-last, bf16), the same numbers the pass would make
-of them, about a tenth of the learning side's time; the two sides are then about even. An update's
+the acting copy then holds exactly the learning weights, so it is the same value, rounded as
+the acting copy rounds (bf16 weights in a bf16 run, fp32 in an fp32 one), and the learning
+side is spared a prediction of its own (about an eighth of its time, sampled with py-spy).
+The rollout's frames reach the training pass already converted (``ActorCritic.prepare``:
+scaled, channels-last, bf16), the same numbers the pass would make of them, about a tenth of
+the learning side's time: in a bf16 run the acting copy converted each step's frames for its
+own prediction into the rollout's input buffer (``ActorLearner.training_inputs``); otherwise
+the acting thread converts the whole rollout once it has played. An update's
 ``train/episode_reward`` is of the episodes that ended in the rollout played during it. The
 numbers do not depend on timing: while the worker plays, it alone touches the games, the
 action generator and the rollout it fills, and the main thread only the model, the
@@ -45,8 +47,9 @@ THREADS = 1
 
 
 def prepare(model: ActorCritic, rollout: Rollout, dtype: torch.dtype) -> None:
-    """The played ``rollout``'s observations converted for ``model``'s next training pass, ahead of it."""
-    rollout.prepared = model.prepare(rollout.obs.flatten(0, 1), dtype)
+    """The played ``rollout``'s observations converted for ``model``'s next training pass, unless playing did."""
+    if rollout.prepared is None:
+        rollout.prepared = model.prepare(rollout.obs.flatten(0, 1), dtype)
 
 
 class Pipeline:
@@ -79,12 +82,12 @@ class Pipeline:
         actor.acting.load_state_dict(model.state_dict())  # the weights before this update act next
         if not self.ahead:  # the first update of a run: nothing played yet
             actor.set_error_rate(step)
-            actor.collect(actor.acting, actor.rollout)
+            actor.collect(actor.acting, actor.rollout, model)
         learned, last_obs = actor.rollout, actor.obs_tensor().clone()  # the games' buffer is reused: a copy
         actor.rollout, self.spare = self.spare, learned
         actor.set_error_rate(step + actor.cfg.steps_per_update)  # the next rollout's first step
-        bootstrap = self.player.submit(state_value, actor.acting, last_obs)  # fp32, as the acting copy predicts
-        playing = self.player.submit(actor.collect, actor.acting, actor.rollout)
+        bootstrap = self.player.submit(state_value, actor.acting, last_obs)  # as the acting copy predicts
+        playing = self.player.submit(actor.collect, actor.acting, actor.rollout, model)
         preparing = self.player.submit(prepare, model, actor.rollout, compute_dtype(actor.precision))
         try:
             record = actor.learn(model, optimizer, step, learned, bootstrap.result)

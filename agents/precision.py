@@ -2,7 +2,8 @@
 
 bf16 autocast runs the convolutions and matrix products in bfloat16 where the hardware has
 it (AMX or AVX-512 BF16 on x86 CPUs, bf16 on CUDA): about twice the speed of fp32 on these
-CPUs for this network, with the loss, the returns and the optimiser kept in fp32. Where the
+CPUs for this network, with the loss, the returns and the optimiser kept in fp32; the copy
+of the network that plays holds its weights in bf16 (``network.make_acting_model``). Where the
 hardware lacks it, ``auto`` is fp32 (bf16 then still works, emulated and slow). ``auto`` is
 resolved when a run starts and the run records the result, so that its config reproduces it.
 """

@@ -21,7 +21,19 @@ class Rollout:
         """Where ``ended``: the value to continue from, 0 at a terminal state, V(final obs) at a truncation."""
         self.prepared: torch.Tensor | None = None
         """The observations, flattened, as the training pass's input (``ActorCritic.prepare``), where the
-        pipeline's acting thread prepared them; None: the network converts ``obs`` itself."""
+        acting side prepared them; None: the network converts ``obs`` itself."""
+        self._inputs: torch.Tensor | None = None
+        self._channels_last = False
+
+    def input_buffer(self, shape: tuple[int, ...], dtype: torch.dtype, channels_last: bool) -> torch.Tensor:
+        """A (T, B, *shape) buffer for the training pass's input, each step's (B, *shape) in that layout; kept."""
+        buffer = self._inputs
+        if buffer is None or buffer.dtype != dtype or buffer.shape[2:] != shape or self._channels_last != channels_last:
+            layout = torch.channels_last if channels_last else torch.contiguous_format
+            flat = torch.empty((self.t_max * self.num_envs, *shape), dtype=dtype, device=self.obs.device)
+            buffer = flat.contiguous(memory_format=layout).view(self.t_max, self.num_envs, *shape)
+            self._inputs, self._channels_last = buffer, channels_last
+        return buffer
 
     def start(self) -> None:
         """A new rollout is played into the buffers: no episode has ended in it and nothing is prepared."""

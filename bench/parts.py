@@ -1,9 +1,10 @@
 """What each part of a sync update costs, interleaved in one process: the figures behind the defaults.
 
 Times, in ms (medians of 20 interleaved slices, 2 threads): the weight copy into the acting
-model, an inference of 16 observations on the NCHW acting copy, on the channels-last learning
-model and on v0.1's NCHW model, and the training pass (forward, backward, RMSProp on 80
-observations) in bf16 channels-last and in v0.1's fp32 NCHW.
+models, an inference of 16 observations on the fp32 NCHW acting copy, on the bf16 one
+(``network.make_acting_model``), on the channels-last learning model and on v0.1's NCHW
+model, and the training pass (forward, backward, RMSProp on 80 observations) in bf16
+channels-last and in v0.1's fp32 NCHW.
 
     python bench/parts.py [--threads 2] [--slices 20]
 """
@@ -33,7 +34,8 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     game, cfg = make_config("two-agent"), LearnerConfig()
     shape = observation_shape(game)
-    learn, act = network.make_model(game, channels_last=True), network.make_model(game, channels_last=False)
+    learn, act = network.make_model(game, channels_last=True), network.make_acting_model(game, torch.float32)
+    act_bf16 = network.make_acting_model(game, torch.bfloat16)
     base = network.make_model(game, channels_last=False)
     learn_opt, base_opt = make_optimizer(learn.parameters(), cfg), make_optimizer(base.parameters(), cfg)
     infer = torch.randint(0, 256, (16, *shape), dtype=torch.uint8)
@@ -48,7 +50,9 @@ def main() -> None:
 
     parts: dict[str, tuple[Callable[[], object], int]] = {
         "weight copy into the acting model": (lambda: act.load_state_dict(learn.state_dict()), 10),
+        "weight copy into the bf16 acting model": (lambda: act_bf16.load_state_dict(learn.state_dict()), 10),
         "inference of 16, NCHW acting copy": (lambda: act(infer), 10),
+        "inference of 16, bf16 acting copy": (lambda: act_bf16(infer), 10),
         "inference of 16, channels-last model": (lambda: learn(infer), 10),
         "inference of 16, v0.1 (NCHW fp32)": (lambda: base(infer), 10),
         "training pass, bf16 channels-last": (lambda: train(learn, learn_opt, True), 3),

@@ -43,7 +43,8 @@ BASELINE = {
     "pipeline": "off",
 }
 """v0.1: fp32, NCHW, acting with the learning model, a thread per core, OpenMP's default wait policy, play then
-learn."""
+learn. ``acting_copy``: False acts with the learning model, True with the run's acting copy (its precision's,
+``network.make_acting_model``), "fp32" with an fp32 NCHW copy whatever the precision (the defaults until 2026-12-16)."""
 
 
 def variant(**changes: object) -> dict:
@@ -53,6 +54,9 @@ def variant(**changes: object) -> dict:
 VARIANTS = {  # --variants: what the defaults were chosen from
     "the defaults, play then learn": {**variant(precision="auto", omp_wait="PASSIVE")},
     "the defaults, pipelined, active wait": variant(precision="auto", pipeline="auto"),
+    "the defaults, fp32 NCHW acting copy": variant(
+        precision="auto", pipeline="auto", omp_wait="PASSIVE", acting_copy="fp32"
+    ),
     "fp32, channels-last, acting copy": variant(precision="fp32"),
     "bf16 NCHW, no acting copy": variant(channels_last=False, acting_copy=False),
     "bf16 channels-last, no acting copy": variant(acting_copy=False),
@@ -81,7 +85,8 @@ def child(settings: dict) -> None:
     from agents.learner import apply_gradients, make_optimizer
     from agents.loss import a3c_loss
     from agents.pipeline import THREADS
-    from agents.precision import autocast, resolve_pipeline, resolve_precision, resolve_threads
+    from agents.precision import autocast, compute_dtype, resolve_pipeline, resolve_precision, resolve_threads
+    from agents.rollout import Rollout
     from agents.sync import SyncTrainer
     from envs.config import make_config
     from envs.observe import observation_shape
@@ -96,7 +101,8 @@ def child(settings: dict) -> None:
     if pipelined and not settings["acting_copy"]:
         raise SystemExit("pipelining needs the acting copy: the worker would act with weights being trained")
     learn = network.make_model(game)
-    act = network.make_model(game, channels_last=False) if settings["acting_copy"] else learn
+    acting_dtype = torch.float32 if settings["acting_copy"] == "fp32" else compute_dtype(precision)
+    act = network.make_acting_model(game, acting_dtype) if settings["acting_copy"] else learn
     optimizer = make_optimizer(learn.parameters(), cfg)
     shape = observation_shape(game)
     infer = torch.randint(0, 256, (cfg.num_envs, *shape), dtype=torch.uint8)
@@ -104,18 +110,25 @@ def child(settings: dict) -> None:
     actions = torch.randint(0, 5, (cfg.steps_per_update, game.n_robots))
     returns = torch.randn(cfg.steps_per_update)
     trainer = SyncTrainer(game, cfg)
+    trainer.actor.acting = network.make_acting_model(game, acting_dtype)
     if not settings["acting_copy"]:  # v0.1 acted with the learning model itself
         trainer.actor.acting = trainer.model
         trainer.actor.acting.load_state_dict = lambda state: None
 
+    # Where the acting copy's input is the training pass's too, the real path converts each step's
+    # frames once, while acting (ActorLearner.training_inputs); the ceiling does the same.
+    spare = Rollout(cfg.t_max, cfg.num_envs, shape, game.n_robots, device)  # not the trainer's: it holds a rollout
+    inputs = trainer.actor.training_inputs(act, spare, learn) if act is not learn else None
+    training_batch = batch if inputs is None else learn.prepare(batch, inputs.dtype)
+
     @torch.no_grad()
     def acting() -> None:
-        for _ in range(cfg.t_max + 1):
-            act(infer)
+        for t in range(cfg.t_max + 1):
+            act(infer if inputs is None else act.prepare(infer, inputs.dtype, out=inputs[t % cfg.t_max]))
 
     def learning() -> None:
         with autocast(precision, device):
-            logits, values = learn(batch)
+            logits, values = learn(training_batch)
         loss, _ = a3c_loss(logits.float(), values.float(), actions, returns, cfg.value_alpha, cfg.entropy_beta)
         apply_gradients(learn, optimizer, loss, cfg)
 

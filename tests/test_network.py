@@ -7,7 +7,7 @@ import pytest
 import torch
 from torch import nn
 
-from agents.network import N_ACTIONS, ActorCritic, make_model
+from agents.network import N_ACTIONS, ActorCritic, make_acting_model, make_model
 from envs.config import make_config
 from envs.observe import observation_shape
 from envs.vector import MilkFactoryVectorEnv
@@ -111,6 +111,29 @@ def test_prepared_frames_are_what_the_network_makes_of_the_raw_ones(preset, comm
             assert bf16.is_contiguous(memory_format=torch.channels_last) == channels_last
             with torch.autocast("cpu", dtype=torch.bfloat16):
                 assert torch.equal(model(bf16)[1], model(obs)[1])
+            for dtype, expected in ((torch.float32, fp32), (torch.bfloat16, bf16)):
+                out = torch.empty_like(expected).contiguous(memory_format=torch.channels_last)
+                assert model.prepare(obs, dtype, out=out) is out and torch.equal(out, expected)  # in place
+
+
+@pytest.mark.parametrize("observation", ["pixels", "grid"])
+def test_the_acting_copy_computes_in_the_runs_precision(observation):
+    """fp32: an NCHW fp32 copy; bf16: bf16 weights (channels-last pixels), within bf16 rounding of autocast."""
+    game = make_config("two-agent", observation=observation)
+    learning = make_model(game)
+    fp32, bf16 = make_acting_model(game, torch.float32), make_acting_model(game, torch.bfloat16)
+    assert not fp32.channels_last and fp32.critic.weight.dtype == torch.float32
+    assert bf16.channels_last == (observation == "pixels") and bf16.critic.weight.dtype == torch.bfloat16
+    obs = random_obs(observation_shape(game), 16)
+    for copy in (fp32, bf16):
+        copy.load_state_dict(learning.state_dict())
+    with torch.no_grad():
+        torch.testing.assert_close(fp32(obs)[1], learning(obs)[1])
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            autocast = learning(obs)
+        for theirs, ours in zip(autocast, bf16(obs), strict=True):
+            assert ours.dtype == torch.bfloat16
+            torch.testing.assert_close(ours.float(), theirs.float(), rtol=0.02, atol=0.02)
 
 
 def tower_features(model: ActorCritic, obs: torch.Tensor) -> torch.Tensor:

@@ -9,7 +9,7 @@ from helpers import assert_same_tree
 
 from agents.checkpoint import load_checkpoint, save_checkpoint
 from agents.config import LearnerConfig
-from agents.network import make_model
+from agents.network import make_acting_model, make_model
 from agents.precision import resolve_pipeline
 from agents.sync import SyncTrainer
 from envs.config import make_config
@@ -71,8 +71,8 @@ def test_pipelined_runs_are_bit_identical_and_differ_from_play_then_learn():
 def test_the_first_update_learns_from_the_same_rollout_as_play_then_learn(precision):
     """Update 0 plays with the initial weights either way: the weights after it are equal.
 
-    Equal up to the bootstrap V(s_T), which the pipeline's acting copy computes in fp32 and
-    NCHW, and play-then-learn in the training precision: a rounding apart.
+    Equal up to the bootstrap V(s_T), which the pipeline's acting copy computes (fp32 NCHW, or
+    bf16 weights), and play-then-learn with the learning model under autocast: a rounding apart.
     """
     on, off = trainer("on", precision=precision), trainer("off", precision=precision)
     on.train(20)
@@ -104,14 +104,31 @@ def test_the_bootstrap_comes_from_the_acting_copy_with_the_learning_weights(monk
     t.train(60)
     before = make_model(GAME)
     before.load_state_dict(seen["weights"])
-    acting = make_model(GAME, channels_last=False)
+    acting = make_acting_model(GAME, torch.bfloat16)
     acting.load_state_dict(seen["weights"])
     with torch.no_grad():
         assert torch.equal(seen["value"], acting(last_obs)[1].float())
         with torch.autocast("cpu", dtype=torch.bfloat16):
             learning_side = before(last_obs)[1].float()
-    torch.testing.assert_close(seen["value"], learning_side, rtol=0.02, atol=0.02)  # bf16 against fp32
+    torch.testing.assert_close(seen["value"], learning_side, rtol=0.02, atol=0.02)  # bf16 weights against autocast
     t.close()
+
+
+@pytest.mark.parametrize("pipeline", ["on", "off"])
+def test_frames_converted_while_playing_train_to_the_same_weights(pipeline, monkeypatch):
+    """A bf16 run's acting copy converts each step's frames for the training pass too: the same numbers."""
+    shared = trainer(pipeline, precision="bf16")
+    shared.train(200)
+    assert shared.actor.rollout.prepared is not None  # the played rollout brought its training input
+    own = trainer(pipeline, precision="bf16")
+    monkeypatch.setattr(own.actor, "training_inputs", lambda acting, rollout, learner: None)
+    own.train(200)
+    ws, wo = weights(shared), weights(own)
+    assert all(torch.equal(ws[k], wo[k]) for k in ws)
+    fp32 = trainer(pipeline, precision="fp32")  # its acting copy's input (NCHW fp32) is not the training pass's
+    assert fp32.actor.training_inputs(fp32.actor.acting, fp32.actor.rollout, fp32.model) is None
+    for t in (shared, own, fp32):
+        t.close()
 
 
 def test_a_pipelined_run_resumed_from_a_checkpoint_equals_an_uninterrupted_one(tmp_path):
@@ -143,9 +160,9 @@ def playing_log(t: SyncTrainer) -> list[tuple[str, int, float]]:
     log: list[tuple[str, int, float]] = []
     collect = t.actor.collect
 
-    def logged(model, rollout):
+    def logged(model, rollout, learner=None):
         log.append((threading.current_thread().name, torch.get_num_threads(), t.actor.env.game.engine.error_rate))
-        collect(model, rollout)
+        collect(model, rollout, learner)
 
     t.actor.collect = logged
     return log
