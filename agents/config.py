@@ -70,7 +70,7 @@ class LearnerConfig:
     stagger: bool = True
     """Start the games at staggered steps so that a batch is not one episode copied."""
     precision: str = dataclasses.field(default="auto", metadata={"choices": PRECISIONS})
-    """Network precision: bf16 autocast, fp32, or auto (bf16 where the hardware has it); a run records the choice."""
+    """Network precision: bf16 (autocast training, bf16 acting copy), fp32, or auto (bf16 where the hardware has it)."""
     threads: int = 0
     """Torch threads (0: $VMAP_THREADS, else one per core); a run records the number, which its results depend on
     (pipelined, the training runs one thread a side whatever the number)."""
