@@ -110,7 +110,8 @@ def child(settings: dict) -> None:
     actions = torch.randint(0, 5, (cfg.steps_per_update, game.n_robots))
     returns = torch.randn(cfg.steps_per_update)
     trainer = SyncTrainer(game, cfg)
-    trainer.actor.acting = network.make_acting_model(game, acting_dtype)
+    if settings["acting_copy"] == "fp32":  # the trainer made its precision's copy; this variant wants fp32's
+        trainer.actor.acting = network.make_acting_model(game, torch.float32)
     if not settings["acting_copy"]:  # v0.1 acted with the learning model itself
         trainer.actor.acting = trainer.model
         trainer.actor.acting.load_state_dict = lambda state: None
