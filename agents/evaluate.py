@@ -92,6 +92,69 @@ def random_policy(env: MilkFactoryVectorEnv, seed: int) -> Policy:
     return lambda obs, info: rng.integers(0, N_ACTIONS, size=(env.num_envs, env.config.n_robots))
 
 
+class Evaluation:
+    """One evaluation, played a step of all its games at a time (:meth:`step`), so that it can change threads.
+
+    ``steps // max_steps`` whole episodes run at once; ``record`` keeps game 0's episode. The
+    steps are the same whichever thread plays each (see :mod:`vmap_cli.checkpoint_evals`).
+    """
+
+    def __init__(
+        self,
+        game: GameConfig,
+        make_policy: Callable[[MilkFactoryVectorEnv], Policy],
+        steps: int = 10_000,
+        seed: int = 0,
+        record: bool = False,
+    ) -> None:
+        if steps < game.max_steps:
+            fail("steps", steps, f"at least one episode ({game.max_steps} steps) is needed")
+        episodes = steps // game.max_steps
+        self.game, self.record = game, record
+        self.env = MilkFactoryVectorEnv(
+            episodes, config=game, autoreset_mode="disabled", copy=False, render_mode="rgb_array" if record else None
+        )
+        self.policy = make_policy(self.env)
+        self.obs, self.info = self.env.reset(seed=seed)
+        self.totals = np.zeros(episodes)
+        self.per_robot = np.zeros((episodes, game.n_robots))
+        self.played = 0
+        self._result = EvalResult([], [])
+
+    @property
+    def done(self) -> bool:
+        return self.played == self.game.max_steps
+
+    def step(self) -> None:
+        """One step of every game."""
+        actions = np.asarray(self.policy(self.obs, self.info))
+        if self.record:
+            _record(self._result, self.env, self.obs, actions, self.info)
+        self.obs, reward, _, _, self.info = self.env.step(actions)
+        if self.record:
+            self._result.rewards.append(float(reward[0]))
+        self.totals += reward
+        self.per_robot += self.info["agent_rewards"]
+        self.played += 1
+
+    def play(self) -> EvalResult:
+        """Play the steps left; the result."""
+        while not self.done:
+            self.step()
+        return self.result()
+
+    def result(self) -> EvalResult:
+        """The episodes' totals, once every step is played."""
+        if not self.done:
+            raise RuntimeError(f"the evaluation has played {self.played} of its {self.game.max_steps} steps")
+        result = self._result
+        if self.record and len(result.frames) == self.played:  # the last frame, after the last step
+            _record(result, self.env, self.obs, None, self.info)
+        result.episode_rewards = [float(v) for v in self.totals]
+        result.agent_means = [float(v) for v in self.per_robot.mean(axis=0)]
+        return result
+
+
 def evaluate(
     game: GameConfig,
     make_policy: Callable[[MilkFactoryVectorEnv], Policy],
@@ -100,31 +163,7 @@ def evaluate(
     record: bool = False,
 ) -> EvalResult:
     """Play ``steps // max_steps`` whole episodes at once; ``record`` keeps game 0's episode."""
-    if steps < game.max_steps:
-        fail("steps", steps, f"at least one episode ({game.max_steps} steps) is needed")
-    episodes = steps // game.max_steps
-    env = MilkFactoryVectorEnv(
-        episodes, config=game, autoreset_mode="disabled", copy=False, render_mode="rgb_array" if record else None
-    )
-    policy = make_policy(env)
-    obs, info = env.reset(seed=seed)
-    totals = np.zeros(episodes)
-    per_robot = np.zeros((episodes, game.n_robots))
-    result = EvalResult([], [])
-    for _ in range(game.max_steps):
-        actions = np.asarray(policy(obs, info))
-        if record:
-            _record(result, env, obs, actions, info)
-        obs, reward, _, _, info = env.step(actions)
-        if record:
-            result.rewards.append(float(reward[0]))
-        totals += reward
-        per_robot += info["agent_rewards"]
-    if record:
-        _record(result, env, obs, None, info)
-    result.episode_rewards = [float(v) for v in totals]
-    result.agent_means = [float(v) for v in per_robot.mean(axis=0)]
-    return result
+    return Evaluation(game, make_policy, steps, seed, record).play()
 
 
 def _record(

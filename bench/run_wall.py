@@ -45,6 +45,8 @@ def main() -> None:
     parts["start-up and the rest"] = wall - accounted
     for part, seconds in sorted(parts.items(), key=lambda kv: -kv[1]):
         print(f"{part:24s} {seconds:8.1f} s  {seconds / wall:6.1%}")
+    if "beside/evaluations" in timing:
+        print(f"(the evaluations' thread, beside the training: {timing['beside/evaluations']:.1f} s)")
     steps = args.steps
     print(
         f"training speed: {steps / parts.get('training', float('nan')):,.0f} steps/s; {len(evals)} evaluations, "

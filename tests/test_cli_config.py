@@ -98,3 +98,20 @@ def test_the_command_line_algo_overrides_the_file_algo(tmp_path: Path) -> None:
     assert run_dirs(runs_dir) == []
     run = train(runs_dir, "--config", config, "--comm-map", "holder", *budget)
     assert tomllib.loads((run / "config.toml").read_text())["game"]["comm_map"] == "holder"
+
+
+def test_a_run_in_bf16_on_a_machine_without_it_is_told_why_it_is_slow(tmp_path: Path, monkeypatch) -> None:
+    """A sweep's cell names its precision on the command line: the notice is not for --config alone."""
+    import agents.precision
+
+    budget = ("--observation", "grid", "--steps", "40", "--checkpoints", "1", "--eval-steps", "200", "--num-envs", "4")
+    monkeypatch.setattr(agents.precision, "hardware_bf16", lambda device: False)
+    emulated = run_cli("train", *budget, "--precision", "bf16", "--quiet", "--runs-dir", tmp_path / "runs")
+    assert emulated.exit_code == 0, emulated.output
+    assert "Notice: the run trains in bf16 and this machine has no bf16 hardware" in emulated.stderr
+    assert "--precision auto trains in fp32 here" in emulated.stderr
+    plain = run_cli("train", *budget, "--precision", "fp32", "--quiet", "--runs-dir", tmp_path / "runs")
+    assert plain.exit_code == 0 and "Notice" not in plain.stderr
+    monkeypatch.setattr(agents.precision, "hardware_bf16", lambda device: True)
+    native = run_cli("train", *budget, "--precision", "bf16", "--quiet", "--runs-dir", tmp_path / "runs")
+    assert native.exit_code == 0 and "Notice" not in native.stderr

@@ -15,12 +15,16 @@ from conftest import TINY, run_cli
 from vmap_cli.registry import Registry
 from vmap_cli.results import EVAL_COLUMNS, RUN_COLUMNS, read_results
 
+SWEPT = (*TINY, "--precision", "bf16")
+"""The fixture's settings, in bf16 whatever the machine: a report names the settings a method
+changes, fp32 among them (auto is bf16 where the CPU has it), so the names below hold everywhere."""
+
 
 @pytest.fixture(scope="module")
 def swept(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A 2 x 2 sweep (A3C, VMA3C; seeds 1, 2) on the tiny budget."""
     runs_dir = tmp_path_factory.mktemp("swept") / "runs"
-    result = run_cli("sweep", "--name", "fix", "--er", "0.01", "--seeds", "2", *TINY, "--runs-dir", runs_dir)
+    result = run_cli("sweep", "--name", "fix", "--er", "0.01", "--seeds", "2", *SWEPT, "--runs-dir", runs_dir)
     assert result.exit_code == 0, result.output
     return runs_dir
 
@@ -166,7 +170,7 @@ def test_a_sweep_on_a_new_machine_runs_only_what_is_not_exported(swept: Path, tm
     out = tmp_path / "results"
     assert run_cli("export", "fix", "--out", out, "--runs-dir", swept).exit_code == 0
     fresh = tmp_path / "new-machine"
-    grid = ["sweep", "--name", "fix", "--er", "0.01", "--seeds", "3", *TINY]
+    grid = ["sweep", "--name", "fix", "--er", "0.01", "--seeds", "3", *SWEPT]
     listed = run_cli(*grid, "--exported", out, "--runs-dir", fresh, "--list", "--json")
     assert listed.exit_code == 0, listed.output
     states = {(c["algo"], c["seed"]): c["state"] for c in json.loads(listed.stdout)}

@@ -198,8 +198,13 @@ class Config:
         resolved = learner.replace(precision=precision, threads=threads, pipeline=pipeline)
         return dataclasses.replace(self, learner=resolved)
 
-    def reproduction_notices(self) -> list[str]:
-        """Why this machine cannot retrain a recorded config to the bit, if it cannot (for --config)."""
+    def machine_notices(self) -> list[str]:
+        """What this machine does to a run of this config: slower, or other numbers than where it was recorded.
+
+        Said at every new run, not only for ``--config``: a sweep's cells name their precision on
+        the command line, and a bf16 cell on a CPU without bf16 trained at 238 steps/s against fp32's
+        1,342 (a 2-core AMD EPYC without AVX-512, one thread) with nothing telling why.
+        """
         from agents.devices import resolve_device
         from agents.precision import hardware_bf16
 
@@ -208,13 +213,14 @@ class Config:
         cores = len(os.sched_getaffinity(0))
         if learner.threads > cores:
             notices.append(
-                f"the config asks for {learner.threads} torch threads and this process may use {cores} cores: "
+                f"the run asks for {learner.threads} torch threads and this process may use {cores} cores: "
                 "the numbers match, the run is slower"
             )
         if learner.precision == "bf16" and not hardware_bf16(resolve_device(learner.device)):
             notices.append(
-                "the config trains in bf16 and this machine has no bf16 hardware: torch emulates it (slower), "
-                "and its results may differ from the recording machine's"
+                "the run trains in bf16 and this machine has no bf16 hardware (AMX, AVX-512 BF16 or a CUDA GPU "
+                "with it): torch emulates it, several times slower than fp32, and the numbers may differ from a "
+                "machine that has it; --precision auto trains in fp32 here"
             )
         return notices
 

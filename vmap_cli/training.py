@@ -33,10 +33,10 @@ from agents.checkpoint import (
     require_full,
     save_checkpoint,
 )
-from agents.evaluate import EvalResult, evaluate, model_policy, scripted_policy
-from agents.network import make_model
+from agents.evaluate import EvalResult, evaluate, scripted_policy
 from agents.precision import resolve_threads
 from agents.trainer import Trainer, make_trainer
+from vmap_cli.checkpoint_evals import CheckpointEvaluations, resolve_beside
 from vmap_cli.config import Config
 from vmap_cli.log import RunLog
 from vmap_cli.logformat import plain, segment_paths
@@ -119,20 +119,6 @@ class TrainRecorder:
         self.last_time, self.last_step = now, step
         self.log.metrics("/train", step, values, wall_time=self.wall_time())
         self.buffer = []
-
-
-def evaluate_checkpoint(trainer: Trainer, config: Config, record: bool) -> EvalResult:
-    """A checkpoint's evaluation: the run's protocol (steps, greedy or not) on fixed games (seed 0)."""
-    acting = make_model(config.game, channels_last=False).to(trainer.device)  # NCHW: the faster layout to act
-    acting.load_state_dict(trainer.model.state_dict())
-    acting.eval()
-    return evaluate(
-        config.game,
-        lambda env: model_policy(acting, trainer.device, config.run.eval_greedy, 0),
-        steps=config.run.eval_steps,
-        seed=0,
-        record=record,
-    )
 
 
 def log_evaluation(log: RunLog, step: int, result: EvalResult, wall_time: float) -> None:
@@ -255,8 +241,14 @@ def run_training(
     resume: bool,
     progress: ProgressHook | None = None,
     on_evaluation: EvaluationHook | None = None,
+    eval_beside: str = "auto",
 ) -> RunRecord:
-    """Train the run to its budget; returns its final record (status finished or interrupted)."""
+    """Train the run to its budget; returns its final record (status finished or interrupted).
+
+    ``eval_beside`` (auto, on, off): whether each checkpoint's evaluation runs on a thread of
+    its own while the next checkpoint trains (:mod:`vmap_cli.checkpoint_evals`; auto: where
+    the run is pipelined). It changes no number, so the run's config does not record it.
+    """
     set_threads(config)
     started = time.time()
 
@@ -264,6 +256,7 @@ def run_training(
         return (record.wall_time or 0.0) + time.time() - started
 
     trainer: Trainer | None = None
+    evaluations: CheckpointEvaluations | None = None
     clock = Stopwatch()
     with stop_on_signals() as stop_asked:  # from the start: Ctrl-C during set-up is an interruption too
         try:
@@ -285,6 +278,23 @@ def run_training(
                     log_ceiling(log, ceiling)
                     record = registry.update(record.id, ceiling=ceiling)
                 recorder = TrainRecorder(log, progress, wall_time)
+                evaluations = CheckpointEvaluations(config, trainer.device, resolve_beside(eval_beside, config))
+
+                def log_outstanding_evaluation() -> None:
+                    """Log and register the evaluation still running, if any (before the next checkpoint is saved)."""
+                    nonlocal best
+                    with clock("evaluations"):
+                        done = evaluations.collect()
+                    if done is None:
+                        return
+                    with clock("logging"):
+                        log_evaluation(log, done.step, done.result, wall_time())
+                    best = done.result.mean if best is None else max(best, done.result.mean)
+                    entry = evaluation_entry(done.step, done.result)
+                    registry.update(record.id, steps=done.step, best_mean=best, evaluation=entry)
+                    if on_evaluation is not None:
+                        on_evaluation(done.step, done.result)
+
                 targets = checkpoint_steps(config.learner.total_steps, config.learner.checkpoints)
                 finished = False
                 # A stop asked during the set-up or the ceiling's evaluation: no training at all.
@@ -299,26 +309,26 @@ def run_training(
                         if trainer.step < target:  # stopped between two checkpoints
                             break
                         stopped_by_its_update = stop_asked()  # asked later: at the next update boundary
+                        log_outstanding_evaluation()  # the previous checkpoint's: evaluated before this one is saved
                         with clock("checkpoints"):
                             _save(registry, record, trainer, config.run.keep_checkpoints)
                         if stopped_by_its_update:  # the update that reached it was stopped: evaluated on resume
                             break
                     record_frames = index % config.run.frames_every == 0 or index == len(targets) - 1
                     with clock("evaluations"):
-                        result = evaluate_checkpoint(trainer, config, record_frames)
-                    with clock("logging"):
-                        log_evaluation(log, trainer.step, result, wall_time())
-                    best = result.mean if best is None else max(best, result.mean)
-                    entry = evaluation_entry(trainer.step, result)
-                    registry.update(record.id, steps=trainer.step, best_mean=best, evaluation=entry)
-                    if on_evaluation is not None:
-                        on_evaluation(trainer.step, result)
+                        evaluations.submit(trainer.step, trainer.model, record_frames)
+                    if not evaluations.beside:
+                        log_outstanding_evaluation()
                 else:
                     finished = trainer.step >= targets[-1]
+                log_outstanding_evaluation()
                 if not finished and trainer.step > registry.get(record.id).steps:  # stopped: keep this moment
                     with clock("checkpoints"):
                         _save(registry, record, trainer, config.run.keep_checkpoints)
-                log.metrics("/timing", trainer.step, {f"seconds/{k}": v for k, v in clock.seconds.items()})
+                timing = {f"seconds/{k}": v for k, v in clock.seconds.items()}
+                if evaluations.beside:
+                    timing["beside/evaluations"] = evaluations.seconds_beside
+                log.metrics("/timing", trainer.step, timing)
             status = "finished" if finished else "interrupted"  # after the log is closed, footer and all
             return registry.update(record.id, status=status, steps=trainer.step, wall_time=wall_time())
         except BaseException:
@@ -327,5 +337,7 @@ def run_training(
             registry.update(record.id, status="failed", steps=steps, wall_time=wall_time())
             raise
         finally:
+            if evaluations is not None:
+                evaluations.close()
             if trainer is not None:
                 trainer.close()

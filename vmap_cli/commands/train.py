@@ -11,6 +11,7 @@ from agents.devices import resolve_device
 from envs.validation import ConfigError
 from vmap_cli import config as cfgmod
 from vmap_cli.budget import check_run
+from vmap_cli.checkpoint_evals import BESIDE_CHOICES
 from vmap_cli.commands.context import open_registry
 from vmap_cli.display import TrainingProgress
 from vmap_cli.options import config_options, runs_dir_option, take_config_values
@@ -29,6 +30,14 @@ from vmap_cli.options import config_options, runs_dir_option, take_config_values
 @click.option("--sweep", "sweep_id", default=None, hidden=True)
 @click.option("--no-index", "no_index", is_flag=True, hidden=True)  # vmap sweep --index: a compute node
 @click.option("--quiet", is_flag=True, help="No progress bar.")
+@click.option(
+    "--eval-beside",
+    type=click.Choice(BESIDE_CHOICES),
+    default="auto",
+    show_default=True,
+    help="Evaluate each checkpoint on a thread of its own while the next one trains (auto: where the run is "
+    "pipelined). Changes no number, so the run's config does not record it.",
+)
 @config_options()
 def train(
     config_file: str | None,
@@ -37,6 +46,7 @@ def train(
     sweep_id: str | None,
     no_index: bool,
     quiet: bool,
+    eval_beside: str,
     **kwargs: Any,
 ) -> None:
     """Train A3C or VMA3C in a new run of the registry, or resume one.
@@ -69,7 +79,7 @@ def train(
         resolve_device(config.learner.device)  # a device this machine lacks: refused before anything is made
         check_run(config)  # sizes this machine cannot hold, too
         config = config.for_this_machine()  # precision and threads as they will be used, recorded
-        notices = config.reproduction_notices() if config_file else []
+        notices = config.machine_notices()
         if config_file and "pipeline" not in file_values.get("learner", {}) and config.learner.pipeline == "on":
             notices.append(
                 "the config names no pipeline (a run recorded before vmap had one played, then learned): "
@@ -83,7 +93,13 @@ def train(
         click.echo(f"run {record.id}: {config.label}")
     with TrainingProgress(config.learner.total_steps, quiet) as (on_update, on_eval):
         final = run_training(
-            registry, record, config, resume=resume_id is not None, progress=on_update, on_evaluation=on_eval
+            registry,
+            record,
+            config,
+            resume=resume_id is not None,
+            progress=on_update,
+            on_evaluation=on_eval,
+            eval_beside=eval_beside,
         )
     if not quiet:
         best = f"{final.best_mean:.1f}" if final.best_mean is not None else "-"
