@@ -11,6 +11,7 @@ split; the last line is ``1M-step run wall-clock: S s`` (the process, start-up i
 from __future__ import annotations
 
 import argparse
+import json
 import subprocess
 import sys
 import tempfile
@@ -40,13 +41,18 @@ def main() -> None:
         metrics = read_log(run_dir).metrics
         (timing,) = metrics["/timing"]
         evals = metrics["/eval"]
+        episode = json.loads((run_dir / "run.json").read_text())["config"]["game"]["max_steps"]
     parts = {k.removeprefix("seconds/"): v for k, v in timing.items() if k.startswith("seconds/")}
     accounted = sum(parts.values())
     parts["start-up and the rest"] = wall - accounted
     for part, seconds in sorted(parts.items(), key=lambda kv: -kv[1]):
         print(f"{part:24s} {seconds:8.1f} s  {seconds / wall:6.1%}")
     if "beside/evaluations" in timing:
-        print(f"(the evaluations' thread, beside the training: {timing['beside/evaluations']:.1f} s)")
+        played = int(timing["beside/evaluation_steps"])
+        print(
+            f"(the evaluations' thread, beside the training: {timing['beside/evaluations']:.1f} s, "
+            f"{played} of their {len(evals) * episode} steps; the run played the rest)"
+        )
     steps = args.steps
     print(
         f"training speed: {steps / parts.get('training', float('nan')):,.0f} steps/s; {len(evals)} evaluations, "

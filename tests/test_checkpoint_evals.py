@@ -54,6 +54,7 @@ def test_beside_or_inline_a_run_gives_the_same_checkpoints_and_evaluations(tmp_p
     assert logged_evaluations(beside) == logged_evaluations(inline)
     timing = read_log(beside).metrics["/timing"][0]
     assert timing["beside/evaluations"] > 0 and "beside/evaluations" not in read_log(inline).metrics["/timing"][0]
+    assert 0 <= timing["beside/evaluation_steps"] <= 2 * 200  # two evaluations of one 200-step episode
 
 
 def logged_evaluations(run_dir) -> list[dict]:

@@ -328,6 +328,7 @@ def run_training(
                 timing = {f"seconds/{k}": v for k, v in clock.seconds.items()}
                 if evaluations.beside:
                     timing["beside/evaluations"] = evaluations.seconds_beside
+                    timing["beside/evaluation_steps"] = evaluations.steps_beside  # of max_steps each; the run the rest
                 log.metrics("/timing", trainer.step, timing)
             status = "finished" if finished else "interrupted"  # after the log is closed, footer and all
             return registry.update(record.id, status=status, steps=trainer.step, wall_time=wall_time())
