@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import os
 import signal
 import threading
@@ -157,4 +156,3 @@ def test_a_stop_with_an_evaluation_outstanding_logs_it_and_resume_finishes(tmp_p
     record = read_record(run_dir)
     assert record["status"] == "finished" and [e["step"] for e in record["evaluations"]] == [400, 800, 1200]
     assert [e["step"] for e in read_log(run_dir).metrics["/eval"]] == [400, 800, 1200]
-    json.dumps(record)  # the record stays plain JSON

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import torch
 
 from agents.evaluate import EvalResult, Evaluation, model_policy
-from agents.network import ActorCritic, make_model
+from agents.network import ActorCritic, make_acting_model
 from agents.pipeline import THREADS
 from vmap_cli.config import Config
 
@@ -52,8 +52,8 @@ def resolve_beside(beside: str, config: Config) -> bool:
 
 
 def evaluation_model(config: Config, model: ActorCritic, device: torch.device) -> ActorCritic:
-    """An fp32 NCHW copy of ``model``'s weights now (the faster layout to act at 50 observations)."""
-    acting = make_model(config.game, channels_last=False).to(device)
+    """An fp32 NCHW copy of ``model``'s weights now (the fp32 acting copy: the faster layout at 50 observations)."""
+    acting = make_acting_model(config.game, torch.float32).to(device)
     acting.load_state_dict(model.state_dict())
     return acting.eval()
 
