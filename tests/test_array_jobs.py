@@ -84,3 +84,14 @@ def test_a_grid_grown_by_list_is_the_grid_that_later_array_tasks_see(tmp_path):
     later = run_cli(*base)  # an array task's view: the name alone
     assert grown.exit_code == later.exit_code == 0
     assert len(later.output.strip().splitlines()) == 2 and later.output == grown.output
+
+
+def test_a_narrower_grid_on_a_named_sweep_says_which_cells_it_keeps(tmp_path):
+    base = ["sweep", "--name", "keep", "--runs-dir", str(tmp_path / "runs"), "--list"]
+    settings = ["--algo", "vma3c", "--steps", "800", "--checkpoints", "1"]
+    made = run_cli(*base, "--er", "0.01,0.02", "--seeds", "3", *settings)
+    narrower = run_cli(*base, "--er", "0.02", "--seeds", "2")
+    assert made.exit_code == narrower.exit_code == 0
+    assert narrower.stdout == made.stdout  # still the whole recorded grid: 2 ERs x 3 seeds
+    assert "sweep keep keeps ER 0.01; seed 3, which this command leaves out" in narrower.stderr
+    assert "keeps" not in made.stderr + run_cli(*base).stderr + run_cli(*base, "--seeds", "3").stderr

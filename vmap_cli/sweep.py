@@ -141,6 +141,22 @@ class SweepConfig:
         grid = {"er": self.error_rates, "algo": self.algos, "preset": self.presets, "seeds": self.seeds}
         return {**grid, "train": {s: v for s, v in train_values.items() if v}}
 
+    def kept_beyond(self, recorded: dict[str, Any], seeds_given: bool) -> list[str]:
+        """The recorded cells this grid leaves out: a continued sweep keeps them, so the user is told.
+
+        ``--seeds 2`` on a sweep of 3 seeds, or ``--er 0.02`` on one of 0.01..0.05, would otherwise
+        silently show and run the whole recorded grid.
+        """
+        kept = []
+        if self.er is not None and (ers := sorted(set(recorded["er"]) - set(self.error_rates))):
+            kept.append("ER " + ", ".join(f"{er:g}" for er in ers))
+        for axis, given, listed in (("algo", self.algo, self.algos), ("preset", self.preset, self.presets)):
+            if given and (names := [n for n in recorded[axis] if n not in listed]):
+                kept.append(f"{axis} " + ",".join(names))
+        if seeds_given and self.seeds < (last := int(recorded["seeds"])):
+            kept.append(f"seed {last}" if self.seeds + 1 == last else f"seeds {self.seeds + 1}..{last}")
+        return kept
+
     def grown(self, recorded: dict[str, Any]) -> SweepConfig:
         """This grid joined with a recorded sweep's: a continued sweep only ever adds cells."""
         ers = sorted({*recorded["er"], *self.error_rates})

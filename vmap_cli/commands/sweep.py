@@ -9,6 +9,7 @@ import sys
 from typing import Any
 
 import click
+from click.core import ParameterSource
 
 from envs.validation import fail
 from vmap_cli.commands.context import open_registry
@@ -115,6 +116,13 @@ def sweep(
     existing = registry.get_sweep(cfg.name) if cfg.name and registry.is_sweep(cfg.name) else None
     if existing is not None:
         train_values = same_settings(cfg.name, existing["spec"], train_values)
+        seeds_given = click.get_current_context().get_parameter_source("seeds") == ParameterSource.COMMANDLINE
+        if kept := cfg.kept_beyond(existing["spec"], seeds_given):
+            click.echo(
+                f"sweep {cfg.name} keeps {'; '.join(kept)}, which this command leaves out: a continued sweep only "
+                "adds cells (a new --name makes a smaller one)",
+                err=True,
+            )
         cfg = cfg.grown(existing["spec"])
     elif show_status or cfg.er is None:
         fail("--name", cfg.name, f"no sweep of that name in {registry.root} (vmap runs list shows the sweeps' runs)")
