@@ -18,6 +18,8 @@ def assert_user_error(result, *needles: str) -> str:
     assert "Traceback" not in result.output
     errors = [line for line in result.output.splitlines() if line.startswith("Error")]
     assert len(errors) == 1, result.output
+    others = [line for line in result.stderr.splitlines() if line.strip() and line != errors[0]]
+    assert all(line.startswith("Warning: ") for line in others), f"more than the error line: {result.stderr!r}"
     for needle in needles:
         assert needle in errors[0], f"{needle!r} not in {errors[0]!r}"
     return errors[0]
@@ -252,3 +254,18 @@ def test_a_lost_or_damaged_index_is_rebuilt_from_the_run_folders(cli_trained_cop
     listed = run_cli("runs", "list", "--json", *runs)
     assert listed.exit_code == 0 and "had layout 0" in listed.stderr
     assert [r["id"] for r in json.loads(listed.stdout)] == [cli_trained_copy.run_id]
+
+
+@pytest.mark.parametrize(
+    ("args", "needles"),
+    cases(
+        (("--nope",), ("No such option '--nope'", "vmap --help")),
+        (("trian",), ("No such command 'trian'", "Did you mean 'train'")),
+        (("runs", "lst"), ("No such command 'lst'", "vmap runs --help")),
+        (("train", "--num-envs", "1e8"), ("'--num-envs'", "'1e8' is not a valid integer", "vmap train --help")),
+        (("sweep", "--er", "0.01", "--eval-beside", "on"), ("No such option '--eval-beside'",)),
+    ),
+)
+def test_click_usage_errors_are_one_line_naming_the_help(tmp_path: Path, args: tuple[str, ...], needles) -> None:
+    assert_user_error(run_cli(*args, "--runs-dir", tmp_path / "runs"), *needles)
+    assert not (tmp_path / "runs").exists()

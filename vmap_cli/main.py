@@ -32,12 +32,28 @@ ENVIRONMENT_ERRORS = (OSError, sqlite3.OperationalError)
 """A full disk, a read-only folder, a locked database: not the user's input, and not a bug to trace."""
 
 
+def exit_with_usage_error(exc: click.UsageError) -> None:
+    """A bad flag or value as click words it, on one line: click's own three-line form adds the usage."""
+    see = f" (see: {exc.ctx.command_path} --help)" if exc.ctx is not None else ""
+    click.echo(f"Error: {exc.format_message()}{see}", err=True)
+    raise click.exceptions.Exit(exc.exit_code)
+
+
 class VmapGroup(click.Group):
     """Turns the errors a user can cause into one line and exit status 2 (the machine's: exit status 1)."""
+
+    def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
+        try:
+            return super().parse_args(ctx, args)
+        except click.UsageError as exc:  # an unknown option of the group itself: vmap --nope
+            exit_with_usage_error(exc)
+            raise  # not reached: for the type checker
 
     def invoke(self, ctx: click.Context) -> Any:
         try:
             return super().invoke(ctx)
+        except click.UsageError as exc:  # a command's bad flag or value, or an unknown command
+            exit_with_usage_error(exc)
         except USER_ERRORS as exc:
             click.echo(f"Error: {exc}", err=True)
             ctx.exit(2)

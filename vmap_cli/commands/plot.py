@@ -1,4 +1,4 @@
-"""``vmap plot``: the paper's figures from the MCAP logs of runs and sweeps."""
+"""``vmap plot``: the paper's figures from the evaluations of runs and sweeps (run.json, checked against the log)."""
 
 from __future__ import annotations
 
@@ -23,7 +23,7 @@ from vmap_cli.options import runs_dir_option
 )
 @runs_dir_option
 def plot(ids: tuple[str, ...], out: str, runs_dir: str) -> None:
-    """Draw the paper's figures from the MCAP logs of runs or sweeps.
+    """Draw the paper's figures from the evaluations that runs or sweeps recorded.
 
     One reward-distribution figure per run (Figs. 8, 10), the mean and standard error of
     all runs on one axis (Figs. 9, 11) and, for sweeps, one panel per ER (Figs. 12, 13).

@@ -83,7 +83,7 @@ def runs_list(
 @runs_dir_option
 @json_option
 def runs_show(run_id: str, runs_dir: str, as_json: bool) -> None:
-    """One run: its record, config, checkpoints and evaluations (from its log).
+    """One run: its record, config, checkpoints and evaluations (a damaged log is named).
 
     \b
     Examples:
