@@ -3,6 +3,9 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 TORCH_PIN := torch==2.13.0
+# Where pip looks for torch: empty, its configured index (here: the local CPU wheel); elsewhere
+# `make install TORCH_INDEX=https://download.pytorch.org/whl/cpu` avoids PyPI's CUDA build.
+TORCH_INDEX ?=
 STAMP := $(VENV)/.installed
 # Test processes (pytest-xdist): CI's 2 cores; each test uses one torch thread. `make test TEST_WORKERS=0`: in one process.
 TEST_WORKERS ?= 2
@@ -10,10 +13,12 @@ TEST_WORKERS ?= 2
 .PHONY: install run test lint bench results-report clean
 
 $(STAMP): pyproject.toml Makefile
+	@$(PYTHON) -c 'import sys; sys.exit(sys.version_info < (3, 11))' 2>/dev/null || \
+		{ echo "Error: PYTHON=$(PYTHON) is not Python 3.11 or newer (give one: make PYTHON=python3.12 ...)"; exit 1; }
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	# The CPU build of torch, pinned: an open range could pull a multi-GB CUDA build.
-	$(BIN)/pip install --quiet $(TORCH_PIN)
+	# torch pinned to one version: an open range could pull a newer, multi-GB CUDA build.
+	$(BIN)/pip install --quiet $(TORCH_PIN) $(if $(TORCH_INDEX),--index-url $(TORCH_INDEX))
 	$(BIN)/pip install --quiet -e '.[dev,ray]'
 	touch $(STAMP)
 

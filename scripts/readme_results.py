@@ -24,7 +24,7 @@ less, fewer than 3 seeds is "provisional").
 
 The ceilings. The *scripted* column is the hand-written policy's mean at the same ER. The
 exact optimum at ER 0 (`python scripts/optimum.py`, backward induction over every state) is
-441.5 in two-agent (the scripted policy is optimal there) and between 856.2 and 888.1 in
+at most 441.5 in two-agent (the scripted 440.2 is within 1.3 of it) and between 856.2 and 888.1 in
 three-agent (mechanic parked / removed; the scripted 788.6): the paper's 500 and ~900 are
 not means these rules allow. Failures raise every ceiling (a repair pays +10)."""
 SOURCES = sorted(p.parent for p in (ROOT / "results").glob("*/runs.csv"))
