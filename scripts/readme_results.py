@@ -28,6 +28,7 @@ at most 441.5 in two-agent (the scripted 440.2 is within 1.3 of it) and between 
 three-agent (mechanic parked / removed; the scripted 788.6): the paper's 500 and ~900 are
 not means these rules allow. Failures raise every ceiling (a repair pays +10)."""
 SOURCES = sorted(p.parent for p in (ROOT / "results").glob("*/runs.csv"))
+TITLE = "Reproducing VMA3C: the committed results, judged against the paper's claims"
 
 
 def committed_results() -> list:
@@ -38,14 +39,17 @@ def committed_results() -> list:
     return list(results.values())
 
 
+def source_names() -> list[str]:
+    """The results folders as docs/reproduction.md names them."""
+    return [str(p.relative_to(ROOT)) for p in SOURCES]
+
+
 def main() -> None:
     results = committed_results()
-    sources = [str(p.relative_to(ROOT)) for p in SOURCES]
-    title = "Reproducing VMA3C: the committed results, judged against the paper's claims"
-    report = write_report(results, ROOT / "docs", sources, name="reproduction", title=title, intro=INTRO)
+    report = write_report(results, ROOT / "docs", source_names(), name="reproduction", title=TITLE, intro=INTRO)
     readme = ROOT / "README.md"
     readme.write_text(splice_readme(readme.read_text(), report))
-    print(f"docs/reproduction.md and README.md: {report['runs']} runs from {', '.join(sources)}")
+    print(f"docs/reproduction.md and README.md: {report['runs']} runs from {', '.join(source_names())}")
 
 
 if __name__ == "__main__":

@@ -52,8 +52,23 @@ def test_beside_or_inline_a_run_gives_the_same_checkpoints_and_evaluations(tmp_p
     assert a["evaluations"] == b["evaluations"] and [e["step"] for e in b["evaluations"]] == [400, 800]
     assert logged_evaluations(beside) == logged_evaluations(inline)
     timing = read_log(beside).metrics["/timing"][0]
-    assert timing["beside/evaluations"] > 0 and "beside/evaluations" not in read_log(inline).metrics["/timing"][0]
-    assert 0 <= timing["beside/evaluation_steps"] <= 2 * 200  # two evaluations of one 200-step episode
+    assert {"beside/evaluations", "beside/evaluation_steps"} <= set(timing)  # how much the thread played: below
+    assert "beside/evaluations" not in read_log(inline).metrics["/timing"][0]
+
+
+def test_a_thread_left_alone_plays_the_whole_evaluation_with_the_inline_numbers():
+    cfg = config()
+    model = make_model(cfg.game)
+    inline = evaluate(cfg.game, lambda env: model_policy(model, CPU, False, 0), steps=cfg.run.eval_steps)
+    evaluations = CheckpointEvaluations(cfg, CPU, beside=True)
+    try:
+        evaluations.submit(400, model, record=False)
+        evaluations._pending.thread.result(timeout=60)  # the thread finished before the run collects
+        done = evaluations.collect()
+    finally:
+        evaluations.close()
+    assert evaluations.steps_beside == cfg.game.max_steps and evaluations.seconds_beside > 0  # batched steps
+    assert done.result.episode_rewards == inline.episode_rewards and done.result.agent_means == inline.agent_means
 
 
 def logged_evaluations(run_dir) -> list[dict]:
@@ -96,8 +111,12 @@ def test_the_run_plays_what_the_thread_has_not_and_gets_the_inline_numbers(monke
 
 def test_an_error_on_the_thread_is_raised_where_the_run_collects_it(monkeypatch):
     def broken(*args):
-        def act(obs, info):
-            raise RuntimeError("the evaluation broke")
+        policy = model_policy(*args)
+
+        def act(obs, info):  # breaks on the thread alone: the run's own play of the rest would succeed
+            if threading.current_thread() is not threading.main_thread():
+                raise RuntimeError("the evaluation broke")
+            return policy(obs, info)
 
         return act
 
@@ -124,7 +143,7 @@ def test_one_evaluation_is_outstanding_at_most():
         evaluations.close()
 
 
-@pytest.mark.parametrize("stop_at", [600, 800], ids=["between checkpoints", "at the last checkpoint"])
+@pytest.mark.parametrize("stop_at", [600, 800], ids=["between checkpoints", "at a checkpoint"])
 def test_a_stop_with_an_evaluation_outstanding_logs_it_and_resume_finishes(tmp_path, monkeypatch, stop_at):
     """SIGINT while checkpoint 400's evaluation runs beside the training (or 800's is about to be submitted)."""
     runs_dir, sent = tmp_path / "runs", []
@@ -149,6 +168,7 @@ def test_a_stop_with_an_evaluation_outstanding_logs_it_and_resume_finishes(tmp_p
     assert [c["step"] for c in record["checkpoints"]] == ([400, 600] if stop_at == 600 else [400, 800])
     evaluated = [e["step"] for e in record["evaluations"]]
     assert evaluated == [400], "the outstanding evaluation of checkpoint 400 is lost"
+    assert [e["step"] for e in read_log(run_dir).metrics["/eval"]] == [400]  # logged at the stop, not on resume
 
     monkeypatch.setattr(train_module, "run_training", real)
     resumed = run_cli("train", "--resume", run_dir.name, "--runs-dir", runs_dir, "--quiet")

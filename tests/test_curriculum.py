@@ -99,7 +99,7 @@ def test_a_run_resumed_mid_ramp_equals_an_uninterrupted_one():
 
 
 def test_a_schedule_that_stays_at_the_runs_error_rate_trains_exactly_as_none():
-    """So a curriculum method at the ER it starts from is the paper's run, bit for bit (ER 0.01 of the grid)."""
+    """So a curriculum method held at the run's ER is the paper's run, bit for bit."""
     game = make_config("two-agent", observation="grid", error_rate=0.05, max_steps=40)
     plain = SyncTrainer(game, LearnerConfig(total_steps=200, num_envs=2, t_max=5, seed=2))
     flat = SyncTrainer(
@@ -115,16 +115,27 @@ def test_a_schedule_that_stays_at_the_runs_error_rate_trains_exactly_as_none():
 
 
 def test_vmap_train_records_the_schedule_and_evaluates_at_the_runs_error_rate(tmp_path):
+    """At checkpoint 400 the schedule trains at ER 0.025; its evaluation still plays the run's 0.05."""
     runs = tmp_path / "runs"
-    args = ["train", "--observation", "grid", "--steps", "800", "--checkpoints", "1", "--eval-steps", "200"]
-    args += ["--error-rate", "0.05", "--er-schedule", "0:0,400", "--runs-dir", str(runs)]
+    args = ["train", "--observation", "grid", "--steps", "800", "--checkpoints", "2", "--eval-steps", "200"]
+    args += ["--error-rate", "0.05", "--er-schedule", "0:0,800", "--runs-dir", str(runs)]
     result = CliRunner().invoke(cli, args)
     assert result.exit_code == 0, result.output
     (record_file,) = runs.glob("*/run.json")
     record = json.loads(record_file.read_text())
-    assert record["config"]["learner"]["er_schedule"] == [[0, 0.0], [400, 0.05]]
+    assert record["config"]["learner"]["er_schedule"] == [[0, 0.0], [800, 0.05]]
     assert record["config"]["game"]["error_rate"] == 0.05
     assert "er_schedule = [" in (record_file.parent / "config.toml").read_text()
+    logged = next(e["episode_rewards"] for e in record["evaluations"] if e["step"] == 400)
+
+    def replayed(*er: str) -> list[float]:
+        checkpoint = f"{record['id']}:400"
+        args = ["eval", "--checkpoint", checkpoint, "--steps", "200", "--json", "--runs-dir", str(runs), *er]
+        result = CliRunner().invoke(cli, args)
+        assert result.exit_code == 0, result.output
+        return json.loads(result.stdout)["episode_rewards"]
+
+    assert logged == replayed() and logged != replayed("--error-rate", "0.025")
 
 
 @pytest.mark.parametrize(

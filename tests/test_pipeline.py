@@ -58,11 +58,9 @@ def test_pipelined_runs_are_bit_identical_and_differ_from_play_then_learn():
     wa, wb, woff = weights(a), weights(b), weights(off)
     assert all(torch.equal(wa[k], wb[k]) for k in wa)
     assert not all(torch.equal(wa[k], woff[k]) for k in wa)  # the acting policy lags: other rollouts
-    # the games stand one rollout further than the steps learned from
-    assert (
-        a.actor.env.state_dict()["game"]["engine"]["t"].tolist()
-        != off.actor.env.state_dict()["game"]["engine"]["t"].tolist()
-    )
+    # the games stand one rollout (t_max steps) further than the steps learned from
+    ahead, behind = (t.actor.env.state_dict()["game"]["engine"]["t"].tolist() for t in (a, off))
+    assert ahead == [(t + 5) % GAME.max_steps for t in behind]
     for t in (a, b, off):
         t.close()
 
@@ -234,12 +232,20 @@ def test_sweeps_play_then_learn_unless_told_and_old_exported_configs_mean_off(tm
     assert with_added_settings(old)["learner"]["pipeline"] == "off"
 
 
-def test_each_update_logs_the_episodes_that_ended_while_it_played():
-    t = trainer("on")
-    rewards: list[float] = []
-    t.train(1200, on_update=lambda step, record: rewards.append(record.get("train/episode_reward", np.nan)))
-    assert len(rewards) == 60 and np.isfinite(rewards).sum() >= 1  # 200-step episodes, 4 staggered games
+def updates_with_an_episode_reward(pipeline: str) -> np.ndarray:
+    """Per update of a 1200-step run: whether it logged train/episode_reward (an episode ended)."""
+    t = trainer(pipeline)
+    records: list[dict] = []
+    t.train(1200, on_update=lambda step, record: records.append(record))
     t.close()
+    return np.isfinite([r.get("train/episode_reward", np.nan) for r in records])
+
+
+def test_each_update_logs_the_episodes_that_ended_while_it_played():
+    """Update k plays rollout k + 1 (learning from k), so it logs the episodes a play-then-learn run logs at k + 1."""
+    on, off = updates_with_an_episode_reward("on"), updates_with_an_episode_reward("off")
+    assert len(on) == 60 and on.sum() >= 3  # 200-step episodes, 4 staggered games
+    assert np.array_equal(on[:-1], off[1:])
 
 
 def test_a_report_names_pipelined_runs_and_not_play_then_learn_ones():

@@ -1,16 +1,24 @@
-"""The README's across-seed tables are what `vmap report` makes of the committed results/."""
+"""The README's across-seed tables and docs/reproduction.md are what `vmap report` makes of the committed
+results/, and every interval the README's summary quotes is one of them."""
 
 from __future__ import annotations
 
+import csv
+import json
+import re
 import sys
+from collections import defaultdict
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "scripts"))
 
-from readme_results import committed_results  # noqa: E402
+from readme_results import INTRO, TITLE, committed_results, source_names  # noqa: E402
 
-from vmap_cli.report import README_BEGIN, README_END, build_report, summary_markdown  # noqa: E402
+from vmap_cli.report import README_BEGIN, README_END, build_report, method_of, summary_markdown, to_markdown  # noqa: E402
+from vmap_cli.stats import seed_interval  # noqa: E402
+
+INTERVAL = re.compile(r"\d+\.\d \[\d+\.\d, \d+\.\d\]")
 
 
 def test_the_readme_block_is_the_report_of_the_committed_results() -> None:
@@ -19,3 +27,44 @@ def test_the_readme_block_is_the_report_of_the_committed_results() -> None:
     expected = summary_markdown(build_report(committed_results()))
     assert expected, "no committed results under results/"
     assert block == expected, "README.md is out of date: run `make results-report`"
+
+
+def without_figures(markdown: str) -> str:
+    text = "\n".join(line for line in markdown.splitlines() if not line.startswith("!["))
+    return re.sub(r"\n{3,}", "\n\n", text).strip()
+
+
+def test_docs_reproduction_is_the_report_of_the_committed_results() -> None:
+    report = build_report(committed_results())
+    docs = ROOT / "docs"
+    expected = to_markdown(report, {}, source_names(), TITLE, INTRO)
+    assert without_figures((docs / "reproduction.md").read_text()) == without_figures(expected), (
+        "docs/reproduction.md is out of date: run `make results-report`"
+    )
+    assert json.loads((docs / "reproduction.json").read_text()) == json.loads(json.dumps(report))
+
+
+def greedy_intervals() -> set[str]:
+    """The final-performance intervals of results/greedy-vs-sampled, both modes, per preset, method and ER."""
+    runs = {r.id: r for r in committed_results()}
+    means: dict[tuple[str, str], list[float]] = defaultdict(list)
+    with open(ROOT / "results" / "greedy-vs-sampled" / "evaluations.csv", newline="") as stream:
+        for row in csv.DictReader(stream):
+            means[(row["run_id"], row["mode"])].append(float(row["mean"]))
+    finals: dict[tuple, list[float]] = defaultdict(list)
+    for (run_id, mode), values in means.items():
+        run = runs[run_id]
+        finals[(run.row["preset"], method_of(run), run.row["error_rate"], mode)].append(sum(values) / len(values))
+    shown = {seed_interval(values) for values in finals.values() if len(values) > 1}
+    return {f"{s.mean:.1f} [{s.low:.1f}, {s.high:.1f}]" for s in shown}
+
+
+def test_every_interval_the_readme_summary_quotes_is_a_committed_one() -> None:
+    """The summary's prose is typed by hand: each "mean [low, high]" in it must come from the results."""
+    readme = (ROOT / "README.md").read_text()
+    summary = " ".join(readme.split("### Where the reproduction stands", 1)[1].split("### Across seeds", 1)[0].split())
+    quoted = INTERVAL.findall(summary)
+    assert len(quoted) >= 10
+    generated = (ROOT / "docs" / "reproduction.md").read_text()
+    unknown = [q for q in quoted if q not in generated and q not in greedy_intervals()]
+    assert not unknown, f"intervals in the README's summary that no committed result gives: {unknown}"

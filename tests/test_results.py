@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
+import re
 import shutil
 from pathlib import Path
 
@@ -33,6 +34,16 @@ def report_of(*args: object) -> dict:
     result = run_cli("report", *args, "--json")
     assert result.exit_code == 0, result.output + result.stderr
     return json.loads(result.stdout)
+
+
+def test_the_readme_lists_the_exported_columns() -> None:
+    """The columns of runs.csv and evaluations.csv as README's `vmap export` paragraph names them, in order."""
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    paragraph = readme.split("**`vmap export", 1)[1].split("\n\n", 1)[0]
+    runs_part, rest = paragraph.split("`DIR/runs.csv`", 1)[1].split("`DIR/evaluations.csv`", 1)
+    evals_part = rest.split("`DIR/configs/", 1)[0]
+    assert tuple(re.findall(r"`([a-z_]+)`", runs_part)) == RUN_COLUMNS
+    assert tuple(re.findall(r"`([a-z_]+)`", evals_part)) == EVAL_COLUMNS
 
 
 def test_export_writes_the_documented_files(swept: Path, tmp_path: Path) -> None:
@@ -109,8 +120,19 @@ def test_export_merges_into_an_existing_folder(swept: Path, tmp_path: Path) -> N
     ids = [r.id for r in Registry(swept).list(sweep="fix")]
     out = tmp_path / "results"
     assert run_cli("export", ids[0], "--out", out, "--runs-dir", swept).exit_code == 0
-    assert run_cli("export", *ids[:2], "--out", out, "--runs-dir", swept).exit_code == 0
+    assert run_cli("export", ids[1], "--out", out, "--runs-dir", swept).exit_code == 0  # added to the first
     assert sorted(r.id for r in read_results(out)) == sorted(ids[:2])
+    with open(out / "runs.csv", newline="") as stream:  # a row exported before, changed since
+        rows = list(csv.DictReader(stream))
+    changed = next(r for r in rows if r["id"] == ids[0])
+    exported_best, changed["best_mean"] = changed["best_mean"], "-999.0"
+    with open(out / "runs.csv", "w", newline="") as stream:
+        writer = csv.DictWriter(stream, fieldnames=RUN_COLUMNS)
+        writer.writeheader()
+        writer.writerows(rows)
+    assert run_cli("export", ids[0], "--out", out, "--runs-dir", swept).exit_code == 0  # replaces that row
+    merged = {r.id: r.row for r in read_results(out)}
+    assert sorted(merged) == sorted(ids[:2]) and str(merged[ids[0]]["best_mean"]) == exported_best
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # nothing half-written left
 
 
@@ -216,4 +238,5 @@ def test_greedy_against_sampled_replays_the_logged_evaluations(swept: Path, tmp_
     assert len(sampled) == len(logged) and all(
         float(r["mean"]) == logged[(r["run_id"], int(r["step"]))] for r in sampled
     )
-    assert {r["mode"] for r in rows} == {"sampled", "greedy"}
+    greedy = {(r["run_id"], int(r["step"])): float(r["mean"]) for r in rows if r["mode"] == "greedy"}
+    assert greedy.keys() == logged.keys() and greedy != logged  # greedy play replayed, not the sampled again
