@@ -22,6 +22,7 @@ phase is the step number, which the induction walks. Transitions come from
 from __future__ import annotations
 
 import itertools
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -128,16 +129,34 @@ def optimum(cfg: GameConfig, mechanics: str = "removed") -> Optimum:
     if mechanics not in ("removed", "parked"):
         raise ValueError(f"invalid mechanics={mechanics!r}: allowed: removed, parked")
     states = _States(cfg)
-    p = cfg.n_pickup
-    start_bottles = np.arange(cfg.n_bottles)[None, :]
     n_mech = cfg.n_mechanic if mechanics == "parked" else 0
     scores = []
     layouts = itertools.permutations(range(states.tiles), n_mech) if n_mech else [()]
     for mechanic_tiles in layouts:
         value = _values_at_start(cfg, states, mechanic_tiles)
         free = [t for t in range(states.tiles) if t not in mechanic_tiles]
-        for tiles in itertools.permutations(free, p):
-            pos = np.array([[(1 + t // cfg.width, t % cfg.width) for t in tiles]])
-            scores.append(value[states.encode(pos, np.zeros((1, p), bool), start_bottles)][0])
+        for tiles in itertools.permutations(free, cfg.n_pickup):
+            scores.append(value[_start_index(states, [(1 + t // cfg.width, t % cfg.width) for t in tiles])])
     values = np.array(scores)
     return Optimum(float(values.mean()), float(values.min()), float(values.max()), len(values))
+
+
+def best_from(
+    cfg: GameConfig, pickup_tiles: Sequence[tuple[int, int]], mechanic_tiles: Sequence[tuple[int, int]] = ()
+) -> float:
+    """The exact best score at ER 0 from one start: the pick-up robots on ``pickup_tiles`` (row, col).
+
+    Mechanics parked on ``mechanic_tiles`` give what that start surely allows; none (removed)
+    the most it can allow. How far a policy's episode from this start falls short of either.
+    """
+    states = _States(cfg)
+    parked = tuple((row - 1) * cfg.width + col for row, col in mechanic_tiles)
+    return float(_values_at_start(cfg, states, parked)[_start_index(states, pickup_tiles)])
+
+
+def _start_index(states: _States, pickup_tiles: Sequence[tuple[int, int]]) -> int:
+    """The state of an episode's first step: robots on these tiles, empty-handed, the bottles in their first columns."""
+    cfg = states.cfg
+    pos = np.array([list(pickup_tiles)])
+    start_bottles = np.arange(cfg.n_bottles)[None, :]
+    return int(states.encode(pos, np.zeros((1, cfg.n_pickup), bool), start_bottles)[0])

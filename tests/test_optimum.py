@@ -6,7 +6,7 @@ import pytest
 
 from agents.evaluate import evaluate, scripted_policy
 from envs.config import make_config
-from envs.optimum import optimum
+from envs.optimum import best_from, optimum
 
 
 def test_two_agent_matches_the_specs_count_of_440_and_450_near_the_bottle():
@@ -15,9 +15,13 @@ def test_two_agent_matches_the_specs_count_of_440_and_450_near_the_bottle():
     The search finds 450 from 3 of the 20 start tiles ((1,0), (1,1), (2,0): close enough to
     catch the bottle in its first columns), 440 from the others.
     """
-    best = optimum(make_config("two-agent", error_rate=0.0), "removed")
+    cfg = make_config("two-agent", error_rate=0.0)
+    best = optimum(cfg, "removed")
     assert (best.low, best.high, best.starts) == (440.0, 450.0, 20)
     assert best.mean == pytest.approx((17 * 440 + 3 * 450) / 20)
+    floor = [(row, col) for row in range(1, cfg.height) for col in range(cfg.width)]
+    assert {tile for tile in floor if best_from(cfg, [tile]) == 450.0} == {(1, 0), (1, 1), (2, 0)}
+    assert {best_from(cfg, [tile]) for tile in floor} == {440.0, 450.0}
 
 
 def test_the_parked_mechanic_bound_lies_below_and_the_scripted_policy_between():
@@ -25,7 +29,7 @@ def test_the_parked_mechanic_bound_lies_below_and_the_scripted_policy_between():
     upper, lower = optimum(cfg, "removed"), optimum(cfg, "parked")
     assert lower.mean < upper.mean and lower.starts == 20 * 19
     scripted = evaluate(cfg, scripted_policy, steps=4000, seed=0).episode_rewards
-    assert max(scripted) <= upper.high and sum(scripted) / len(scripted) <= upper.mean
+    assert max(scripted) <= upper.high and lower.mean <= sum(scripted) / len(scripted) <= upper.mean
 
 
 def test_a_layout_too_big_to_tabulate_is_refused():

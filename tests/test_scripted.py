@@ -8,6 +8,8 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import envs
+from envs.config import make_config
+from envs.optimum import best_from
 
 BIG = dict(width=7, height=6, n_pickup=3, n_mechanic=2, n_bottles=3, boxes=((5, 0), (5, 3), (5, 6)))
 
@@ -22,11 +24,14 @@ def play(env, policy, seed: int) -> float:
     return total
 
 
-@pytest.mark.parametrize("seed", range(4))
-def test_scripted_two_agent_reaches_the_ceiling_at_er_0(seed):
+@pytest.mark.parametrize("seed", range(6))
+def test_scripted_two_agent_at_er_0_is_at_most_one_bottle_below_its_starts_optimum(seed):
+    """Not optimal: from (1,1) and (2,0) it misses the early bottle the exact search catches (440 of 450)."""
     env = gymnasium.make("MilkFactory-v0", preset="two-agent", error_rate=0.0, observation="grid")
+    _, info = env.reset(seed=seed)
+    best = best_from(make_config("two-agent", error_rate=0.0), [tuple(info["robots"][0])])
     score = play(env, envs.ScriptedPolicy(env), seed)
-    assert score in (440.0, 450.0), score
+    assert best - 10 <= score <= best, (info["robots"][0], score, best)
 
 
 def test_scripted_two_agent_scores_450_when_it_starts_under_the_bottle():
