@@ -24,9 +24,11 @@ from agents.evaluate import evaluate, model_policy, random_policy, scripted_poli
 from agents.learner import ActorLearner, annealed_lr, apply_gradients
 from agents.loss import a3c_loss, n_step_returns
 from agents.network import make_model
+from agents.precision import autocast
 from agents.sync import SyncTrainer
 from envs.config import make_config
 from envs.observe import observation_shape
+from envs.optimum import optimum
 
 torch.set_num_threads(1)
 ROOT = Path(__file__).resolve().parents[1]
@@ -216,12 +218,12 @@ def test_sync_trainer_runs_to_the_budget_and_reports_metrics():
 
 
 def test_a_learner_solves_a_tiny_game():
-    """Measured (seeds 1-10, 40k steps, lr 5e-3): 134-160 per 50-step episode; scripted 195, random ~14."""
+    """Measured (seeds 1-10, 40k steps, lr 5e-3, fp32): 134-160 per 50-step episode; scripted 195, random ~14."""
     steps = 2000  # 40 episodes
     ceiling = evaluate(TINY, scripted_policy, steps=steps).mean
     chance = evaluate(TINY, lambda env: random_policy(env, 0), steps=steps).mean
     assert ceiling >= 150 and chance < 40
-    cfg = LearnerConfig(total_steps=40_000, num_envs=16, lr=5e-3, seed=1)
+    cfg = LearnerConfig(total_steps=40_000, num_envs=16, lr=5e-3, seed=1, precision="fp32")  # whatever the CPU
     trainer = SyncTrainer(TINY, cfg)
     started = time.perf_counter()
     trainer.train(cfg.total_steps)
@@ -387,7 +389,7 @@ def test_evaluate_statistics_are_consistent():
         evaluate(game, lambda env: random_policy(env, 3), steps=29)
 
 
-def test_evaluate_a_model_sampled_and_greedy():
+def test_an_evaluation_is_seeded_in_both_modes():
     game = make_config("two-agent", observation="grid", max_steps=20)
     model = make_model(game)
     for greedy in (False, True):
@@ -416,11 +418,14 @@ def test_greedy_evaluation_plays_the_argmax_and_sampling_does_not():
     assert (sampled != argmax).float().mean() > 0.3  # an untrained model's heads are near uniform over 5 actions
 
 
-def test_scripted_policy_reaches_the_ceiling_at_er_0():
+def test_the_scripted_evaluation_at_er_0_is_one_bottle_from_the_optimum_at_most():
+    """The evaluation's 2 episodes, each within 10 of the exact best from the start it drew (envs.optimum)."""
     game = make_config("two-agent", observation="grid", error_rate=0.0)
     result = evaluate(game, scripted_policy, steps=400)
     assert result.episodes == 2
-    assert min(result.episode_rewards) >= 430, result.episode_rewards
+    bound = optimum(game, "removed")
+    assert all(bound.low - 10 <= r <= bound.high for r in result.episode_rewards), result.episode_rewards
+    assert result.mean <= bound.mean + 10
 
 
 def test_evaluate_records_game_0():
@@ -447,7 +452,7 @@ def test_bf16_autocast_gives_the_fp32_outputs_and_gradient_within_bf16_rounding(
     outputs, grads = {}, {}
     for precision in ("fp32", "bf16"):
         actor.precision = precision
-        with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bf16"):
+        with torch.no_grad(), autocast(precision, torch.device("cpu")):  # the learner's own context
             outputs[precision] = [t.float() for t in model(obs)]
         model.zero_grad()
         actor.loss(model, actor.rollout, partial(actor.value, model, actor.obs_tensor()))[0].backward()
@@ -455,6 +460,7 @@ def test_bf16_autocast_gives_the_fp32_outputs_and_gradient_within_bf16_rounding(
     for exact, rounded in zip(outputs["fp32"], outputs["bf16"], strict=True):
         assert (exact - rounded).abs().max() <= 0.02 * exact.abs().max()
         assert not torch.equal(exact, rounded)  # autocast did run in bf16
+    assert not torch.equal(grads["fp32"], grads["bf16"])  # the learner's loss did run in bf16
     cosine = torch.nn.functional.cosine_similarity(grads["fp32"], grads["bf16"], dim=0)
     assert cosine > 0.99, cosine
 

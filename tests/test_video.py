@@ -174,10 +174,6 @@ def test_eval_writes_an_h264_mp4(tmp_path: Path) -> None:
     assert len(decode(video)) == 201
 
 
-@pytest.mark.skipif(
-    ".gif" not in cli_config.VIDEO_SUFFIXES,
-    reason="vmap_cli/config.py must take VIDEO_SUFFIXES from vmap_cli.video for --video x.gif",
-)
 def test_eval_writes_a_looping_gif(tmp_path: Path) -> None:
     video = tmp_path / "episode.gif"
     result = run_cli("eval", "--policy", "scripted", "--steps", "200", "--video", video, "--runs-dir", tmp_path)
@@ -186,7 +182,8 @@ def test_eval_writes_a_looping_gif(tmp_path: Path) -> None:
         assert gif.n_frames == 201 and gif.info["loop"] == 0
 
 
-def test_the_cli_accepts_every_suffix_the_writer_writes() -> None:
-    if ".gif" not in cli_config.VIDEO_SUFFIXES:
-        pytest.skip("vmap_cli/config.py must take VIDEO_SUFFIXES from vmap_cli.video")
-    assert set(cli_config.VIDEO_SUFFIXES) == set(VIDEO_SUFFIXES)
+@pytest.mark.parametrize("suffix", VIDEO_SUFFIXES)
+def test_the_cli_accepts_every_suffix_the_writer_writes(tmp_path: Path, suffix: str) -> None:
+    assert set(VIDEO_SUFFIXES) >= {".mp4", ".gif", ".avi"}
+    video = str(tmp_path / f"episode{suffix}")
+    assert cli_config.EvalConfig(policy="scripted", video=video).video == video  # accepted, not refused
