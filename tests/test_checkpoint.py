@@ -81,6 +81,7 @@ def test_a_checkpoint_round_trips_every_state(saved):
         {k: v for k, v in payload(trainer).items() if k not in ("rng", "config")},
         {k: v for k, v in state.items() if k not in ("format", "rng", "config")},
     )
+    assert_same_tree(payload(trainer)["rng"], state["rng"])  # the action generator too, not seed 99's
     trainer.train(80)  # and it goes on
     assert trainer.step == 80
 

@@ -8,6 +8,7 @@ import os
 import shutil
 import subprocess
 import sys
+from datetime import timedelta
 from pathlib import Path
 
 import pytest
@@ -47,7 +48,7 @@ def visible(root: Path) -> set[str]:
     return {p.name for p in root.iterdir() if not p.name.startswith("index.sqlite")}
 
 
-def test_create_get_list_update_remove(tmp_path: Path) -> None:
+def test_create_get_list_update_remove(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     reg = Registry(tmp_path)
     run = make_run(reg)
     assert run.id.endswith("-two-agent-vma3c-er0.01-s1") and run.path == tmp_path / run.id
@@ -68,8 +69,10 @@ def test_create_get_list_update_remove(tmp_path: Path) -> None:
 
     updated = reg.update(run.id, steps=5000, best_mean=321.5)
     assert (updated.steps, updated.best_mean, updated.status) == (5000, 321.5, "running")
+    later = registry_module._now() + timedelta(seconds=90)
+    monkeypatch.setattr(registry_module, "_now", lambda: later)
     done = reg.update(run.id, status="finished")
-    assert done.ended is not None and done.wall_time is not None and done.wall_time >= 0
+    assert done.ended is not None and done.wall_time == 90.0  # ended - started
     row = reg.list(status="finished")[0]
     assert (row.id, row.steps, row.best_mean, row.path) == (run.id, 5000, 321.5, run.path)
     assert reg.get(run.id).status == "finished"
@@ -211,6 +214,9 @@ def test_sweeps_group_runs(tmp_path: Path) -> None:
 
 def test_code_version(tmp_path: Path) -> None:
     assert code_version(tmp_path) == {"commit": None, "dirty": None}
-    version = code_version()
-    if version["commit"] is not None:  # the project is a git checkout with git installed
-        assert len(version["commit"]) == 40 and isinstance(version["dirty"], bool)
+    project = Path(__file__).resolve().parents[1]
+    if not ((project / ".git").exists() and shutil.which("git")):
+        pytest.skip("not a git checkout with git installed: the commit is None, as above")
+    git = subprocess.run(["git", "rev-parse", "HEAD"], cwd=project, capture_output=True, text=True, check=True)
+    status = subprocess.run(["git", "status", "--porcelain"], cwd=project, capture_output=True, text=True, check=True)
+    assert code_version() == {"commit": git.stdout.strip(), "dirty": bool(status.stdout.strip())}

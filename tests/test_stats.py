@@ -48,7 +48,7 @@ def test_coverage_over_synthetic_draws() -> None:
         draw = rng.normal(100.0, 15.0, size=10)
         found = seed_interval(draw, seed=t)
         covered += found.low <= 100.0 <= found.high
-    assert 0.86 <= covered / trials <= 0.98
+    assert 0.88 <= covered / trials <= 0.94  # measured 0.91 (seeded); a 90 % interval gives 0.85, a 99 % one 0.96
 
 
 def test_final_performance_is_the_mean_of_the_last_five() -> None:
@@ -71,7 +71,9 @@ def test_probability_of_improvement_known_answers() -> None:
     # 2 of 4 pairs greater, 1 tie: (2 + 0.5) / 4
     assert probability_of_improvement([1, 3], [2, 1]).mean == pytest.approx(0.625)
     found = probability_of_improvement([5, 6, 7, 1], [1, 2, 3, 4])
-    assert found.low <= found.mean <= found.high
+    assert (found.mean, found.low, found.high) == (0.78125, 0.34375, 1.0)  # 12.5 of 16 pairs; seeded bootstrap
+    certain = probability_of_improvement([5, 6, 7], [1, 2, 3])
+    assert (certain.low, certain.high) == (1.0, 1.0)
     assert probability_of_improvement([5], [1, 2]).low is None
 
 

@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
-from vmap_cli.verdicts import judge
+import pytest
+
+from envs.config import make_config
+from envs.optimum import optimum
+from vmap_cli.verdicts import OPTIMUM_AT_ER_0, judge
 
 
 def cell(method: str, er: float, mean: float, ceiling: float = 500.0, seeds: int = 3, pickup: float = 300.0) -> dict:
@@ -82,3 +86,39 @@ def test_e3_a3c_must_be_poor_and_rise_with_the_er():
 
 def test_other_layouts_are_not_judged():
     assert judge({"preset": "custom", "cells": [cell("VMA3C", 0.01, 460.0)]}) == []
+
+
+E1_VMA3C, E2_A3C, RATIO = (
+    "VMA3C, ER 0.01: ~500, about the optimum",
+    "A3C, ER 0.01: at most ~300",
+    "VMA3C ~200 % higher than A3C",
+)
+
+
+@pytest.mark.parametrize(
+    ("mean", "verdict"), [(450.0, "reproduced"), (449.0, "partly"), (101.0, "partly"), (100.0, "not reproduced")]
+)
+def test_vma3c_at_the_edges_of_high_and_poor(mean: float, verdict: str) -> None:
+    """90 % of the scripted ceiling is high, 20 % is poor: the edges themselves (ceiling 500)."""
+    assert verdicts("two-agent", cell("VMA3C", 0.01, mean))[E1_VMA3C] == verdict
+
+
+@pytest.mark.parametrize(
+    ("mean", "verdict"),
+    [(360.0, "reproduced"), (361.0, "not reproduced"), (150.0, "reproduced"), (149.0, "not reproduced")],
+)
+def test_e2_a3c_within_half_and_six_fifths_of_the_papers_300(mean: float, verdict: str) -> None:
+    assert verdicts("three-agent", cell("A3C", 0.01, mean, 770.0))[E2_A3C] == verdict
+
+
+@pytest.mark.parametrize(("vma3c", "verdict"), [(600.0, "reproduced"), (599.0, "not reproduced")])
+def test_vma3c_three_times_a3c_is_200_percent_higher(vma3c: float, verdict: str) -> None:
+    found = verdicts("three-agent", cell("VMA3C", 0.01, vma3c, 770.0), cell("A3C", 0.01, 200.0, 770.0))
+    assert found[RATIO] == verdict
+
+
+@pytest.mark.parametrize("preset", ["two-agent", "three-agent"])
+def test_the_quoted_optima_are_envs_optimums(preset: str) -> None:
+    assert optimum(make_config(preset, error_rate=0.0), "removed").mean == pytest.approx(
+        OPTIMUM_AT_ER_0[preset], abs=0.05
+    )

@@ -24,6 +24,9 @@ SEEDS_FOR_A_CLAIM = 3
 """Seeds a verdict needs before it is more than provisional."""
 E2_A3C_BEST = 300.0
 """The paper's three-agent A3C: "at most ~300" (Figs. 10, 11)."""
+OPTIMUM_AT_ER_0 = {"two-agent": 441.5, "three-agent": 888.1}
+"""The most any policy can average at ER 0 (``envs.optimum``, mechanics removed; 5 s to recompute,
+so quoted here, and tests/test_verdicts.py recomputes them)."""
 E1_E2 = {
     "two-agent": ("E1", "~500, about the optimum", "poor, stuck after picking"),
     "three-agent": ("E2", "up to ~900", "at most ~300"),
@@ -89,12 +92,13 @@ def judge(experiment: dict[str, Any]) -> list[dict[str, str]]:
         share = _share(vma3c)
         verdict = "reproduced" if share >= HIGH else "partly" if share > POOR else "not reproduced"
         reason = f"final {_final(vma3c)}"
+        best = OPTIMUM_AT_ER_0[preset]
         if preset == "three-agent":
             reason += (
-                "; the best mean any policy can reach at ER 0 is 888.1 (envs/optimum.py), so ~900 is a best episode"
+                f"; the best mean any policy can reach at ER 0 is {best} (envs/optimum.py), so ~900 is a best episode"
             )
         else:
-            reason += "; the optimum under the SPEC's rules is 441.5 at ER 0, not 500"
+            reason += f"; the optimum under the SPEC's rules is {best} at ER 0, not 500"
         claim = f"VMA3C, ER 0.01: {vma3c_claim}"
         out.append(_verdict(name, claim, _settle(verdict, [vma3c]), reason + _better_variants(cells, vma3c)))
     if a3c is not None:
