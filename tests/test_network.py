@@ -204,4 +204,4 @@ def test_all_parameters_get_gradients():
     logits, value = model(random_obs((2, 4, 84, 84), 2))
     (logits.sum() + value.sum()).backward()
     for name, p in model.named_parameters():
-        assert p.grad is not None, name
+        assert p.grad is not None and p.grad.abs().sum() > 0, name  # none unused, none dead

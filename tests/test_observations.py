@@ -117,9 +117,16 @@ def test_status_on_robots_ablation_draws_status_into_the_robot():
 
 
 def test_status_on_robots_without_map_changes_the_robot_pixels():
+    """Robot 0 busy (game 1): its own tile changes and nothing else; failed (game 2): the mechanic's too
+    (busy with a repair to do), and nothing else in the picture."""
+    cfg = envs.make_config("three-agent", comm_map="none", status_on_robots=True)
     frames = pictures(comm_map="none", status_on_robots=True)
-    assert not np.array_equal(frames[0], frames[1])
-    assert not np.array_equal(frames[0], frames[2])
+    for game, changed in ((1, [POS[0]]), (2, [POS[0], POS[2]])):
+        inside = np.zeros(frames[0].shape, bool)
+        for tile in changed:
+            inside[tile_box(cfg, *tile)] = True
+            assert not np.array_equal(frames[0][tile_box(cfg, *tile)], frames[game][tile_box(cfg, *tile)])
+        np.testing.assert_array_equal(frames[0][~inside], frames[game][~inside])
 
 
 def test_separate_maps_change_with_status_the_grid_picture_does_not():

@@ -53,10 +53,12 @@ def test_scripted_two_agent_at_er_001_never_below_400():
     assert min(scores) >= 400.0, scores
 
 
-def test_scripted_three_agent_scores_well():
+def test_scripted_three_agent_scores_near_its_documented_ceiling():
+    """The README's scripted ceiling at ER 0.01 is 772.2 (10,000 steps); 8 episodes (measured: 782.5) stay near it."""
     env = gymnasium.make("MilkFactory-v0", preset="three-agent", error_rate=0.01, observation="grid")
-    score = play(env, envs.ScriptedPolicy(env), 0)
-    assert score >= 600.0, score
+    policy = envs.ScriptedPolicy(env)
+    scores = [play(env, policy, seed) for seed in range(8)]
+    assert abs(sum(scores) / len(scores) - 772.2) <= 30 and min(scores) >= 700, scores
 
 
 def test_scripted_policy_needs_a_milk_factory_env():

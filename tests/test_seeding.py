@@ -69,10 +69,15 @@ def test_start_positions_are_distinct_floor_tiles():
     assert len({tuple(row) for row in flat.tolist()}) > 50
 
 
-def test_unseeded_episodes_continue_the_stream():
+def starts_after_seed_3(unseeded: int) -> list[list]:
     env = gymnasium.make("MilkFactory-v0", preset="two-agent")
-    _, first = env.reset(seed=3)
-    _, second = env.reset()
-    _, again = gymnasium.make("MilkFactory-v0", preset="two-agent").reset(seed=3)
-    np.testing.assert_array_equal(first["robots"], again["robots"])
-    assert second["step"] == 0
+    starts = [env.reset(seed=3)[1]["robots"].tolist()]
+    starts += [env.reset()[1]["robots"].tolist() for _ in range(unseeded)]
+    return starts
+
+
+def test_unseeded_episodes_continue_the_stream():
+    """After reset(seed=3), unseeded resets draw new starts from that stream: the same on every env, not reseeded."""
+    starts = starts_after_seed_3(6)
+    assert starts == starts_after_seed_3(6)
+    assert any(start != starts[0] for start in starts[1:])

@@ -57,7 +57,13 @@ def test_same_step_final_obs_survives_the_reset():
     assert info["_final_obs"].tolist() == [True, True]
     assert info["final_info"]["step"].tolist() == [5, 5]
     assert info["step"].tolist() == [0, 0]  # the new episodes
-    assert info["final_obs"][0].shape == obs[0].shape
+    twin = envs.make_vec(2, preset="two-agent", autoreset_mode="disabled", max_steps=5)
+    twin.reset(seed=0)
+    for _ in range(5):
+        last, *_ = twin.step(np.full((2, 2), 4))
+    for game in range(2):  # the last step's observation, not the new episode's first
+        np.testing.assert_array_equal(info["final_obs"][game], last[game])
+        assert not np.array_equal(info["final_obs"][game], obs[game])
 
 
 def test_next_step_mode_ignores_the_action_of_the_reset_step():
@@ -76,10 +82,16 @@ def test_next_step_mode_ignores_the_action_of_the_reset_step():
 
 
 def test_disabled_autoreset_keeps_counting():
+    """No reset at the end: the step count goes on past max_steps, the episode stays truncated."""
     vec = envs.make_vec(1, preset="two-agent", autoreset_mode="disabled", max_steps=3)
     vec.reset(seed=0)
     flags = [bool(vec.step(np.array([[4, 4]]))[3][0]) for _ in range(3)]
     assert flags == [False, False, True]
+    robots = vec.game.engine.pos.copy()
+    for expected in (4, 5):
+        *_, truncated, info = vec.step(np.array([[4, 4]]))  # 4: stay
+        assert info["step"].tolist() == [expected] and truncated.tolist() == [True]
+    np.testing.assert_array_equal(vec.game.engine.pos, robots)  # not put back at a start
 
 
 def test_seed_list_matches_single_envs():
@@ -92,7 +104,10 @@ def test_seed_list_matches_single_envs():
 
 @pytest.mark.parametrize("key", ["agent_rewards", "status", "carrying", "robots", "bottles", "boxes", "step", "score"])
 def test_infos_are_arrays_with_masks(key):
+    """Gymnasium's vector info: each key an array stacking the single envs' values, with its mask."""
     vec = envs.make_vec(3, preset="three-agent")
-    _, info = vec.reset(seed=0)
-    assert len(info[key]) == 3
-    assert info[f"_{key}"].tolist() == [True, True, True]
+    seeds = [7, 3, 5]
+    _, info = vec.reset(seed=seeds)
+    singles = [gymnasium.make("MilkFactory-v0", preset="three-agent").reset(seed=s)[1] for s in seeds]
+    np.testing.assert_array_equal(info[key], np.stack([np.asarray(single[key]) for single in singles]))
+    assert isinstance(info[key], np.ndarray) and info[f"_{key}"].tolist() == [True, True, True]
