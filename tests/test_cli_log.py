@@ -13,8 +13,11 @@ import numpy as np
 from conftest import Trained, read_record, run_cli
 from mcap.reader import make_reader
 
+from agents.evaluate import evaluate, scripted_policy
+from envs.config import GameConfig
 from envs.engine import N_ACTIONS
 from vmap_cli.logread import read_log
+from vmap_cli.training import TRAIN_LOG_EVERY
 
 ACTIONS = range(N_ACTIONS)
 
@@ -52,7 +55,7 @@ def test_the_training_log_reads_with_mcap(cli_trained: Trained) -> None:
     by_id = {c.id: c.topic for c in summary.channels.values()}
     assert {by_id[k]: v for k, v in summary.statistics.channel_message_counts.items()} == dict(counts)
     assert counts["/eval"] == 2  # one per checkpoint
-    assert counts["/ceiling"] == 1 and counts["/train"] >= 1
+    assert counts["/ceiling"] == 1 and counts["/train"] == 40 // TRAIN_LOG_EVERY  # 40 updates, averaged per 20
     assert counts["/timing"] == 1  # the process's seconds per part, at its end
     # Frames at the first checkpoint and the last (frames_every 5): 200 steps and 201 pictures each.
     assert counts["/episode"] == 2 * 200
@@ -70,7 +73,9 @@ def test_the_training_log_reads_with_mcap(cli_trained: Trained) -> None:
     timing = next(p for t, _, p in messages if t == "/timing")
     assert timing["step"] == 800 and {"training", "evaluations", "checkpoints"} <= set(timing["seconds"])
     ceiling = next(p for t, _, p in messages if t == "/ceiling")
-    assert ceiling["policy"] == "scripted" and ceiling["step"] == 0 and isinstance(ceiling["mean"], float)
+    assert ceiling["policy"] == "scripted" and ceiling["step"] == 0
+    game = GameConfig.from_dict(read_record(cli_trained.run_dir)["config"]["game"])
+    assert ceiling["mean"] == evaluate(game, scripted_policy, steps=200, seed=0).mean  # the run's own game
     train = [p for t, _, p in messages if t == "/train"]
     assert all("loss" in p and "policy" in p["loss"] and "train" in p for p in train)
 
@@ -127,3 +132,16 @@ def test_plots_need_only_the_logs_and_the_registry(cli_trained_copy: Trained, tm
     assert shown.exit_code == 0 and len(json.loads(shown.stdout)["evaluations"]) == 2
     again = run_cli("eval", "--checkpoint", cli_trained_copy.run_id, "--runs-dir", cli_trained_copy.runs_dir)
     assert again.exit_code == 2 and "missing checkpoint" in again.stderr
+
+
+def test_frames_are_recorded_every_nth_checkpoint_and_at_the_last(tmp_path: Path) -> None:
+    """--frames-every 3 over 5 checkpoints: the episodes of checkpoints 1, 4 and 5 (the last) are in the log."""
+    budget = ("--steps", "800", "--checkpoints", "5", "--eval-steps", "200", "--num-envs", "4", "--quiet")
+    result = run_cli("train", *budget, "--observation", "grid", "--frames-every", "3", "--runs-dir", tmp_path)
+    assert result.exit_code == 0, result.output
+    (run_dir,) = [p for p in tmp_path.iterdir() if p.is_dir() and (p / "run.json").exists()]
+    steps = [e["step"] for e in read_record(run_dir)["evaluations"]]
+    with open(run_dir / "log.mcap", "rb") as stream:
+        messages = make_reader(stream).iter_messages(topics=["/episode"])
+        framed = {json.loads(m.data)["step"] for _, _, m in messages}
+    assert len(steps) == 5 and framed == {steps[0], steps[3], steps[4]}
