@@ -1,14 +1,30 @@
-"""Shared test helpers: engines with hand-built states, and the action codes."""
+"""Shared test helpers: engines with hand-built states, the action codes, and a run log's resume steps."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import torch
+from mcap.records import Metadata
+from mcap.stream_reader import StreamReader
 
 from envs.config import make_config
 from envs.engine import ACT, DOWN, LEFT, RIGHT, UP, MilkFactoryEngine
 
-__all__ = ["ACT", "DOWN", "LEFT", "RIGHT", "UP", "assert_same_tree", "make_engine", "positions", "set_state", "step"]
+__all__ = [
+    "ACT",
+    "DOWN",
+    "LEFT",
+    "RIGHT",
+    "UP",
+    "assert_same_tree",
+    "make_engine",
+    "positions",
+    "resume_steps",
+    "set_state",
+    "step",
+]
 
 
 def make_engine(preset: str | None = "two-agent", num_games: int = 1, **overrides) -> MilkFactoryEngine:
@@ -66,3 +82,14 @@ def assert_same_tree(a, b, where: str = "") -> None:
         assert isinstance(b, np.ndarray) and a.dtype == b.dtype and np.array_equal(a, b), where
     else:
         assert a == b, where
+
+
+def resume_steps(run_dir: Path) -> dict[str, str | None]:
+    """Segment file -> the ``resume_step`` of its ``vmap.segment`` metadata (streamed: a killed file has no summary)."""
+    out = {}
+    for path in sorted(run_dir.glob("log*.mcap")):
+        with open(path, "rb") as stream:
+            records = StreamReader(stream).records
+            meta = next(r for r in records if isinstance(r, Metadata) and r.name == "vmap.segment")
+        out[path.name] = meta.metadata.get("resume_step")
+    return out

@@ -28,7 +28,7 @@ BASE = {
 STOP_AT = {  # where each command has validated everything and would start to act
     "train": "vmap_cli.commands.train.open_registry",
     "eval": "vmap_cli.commands.evaluate.evaluate",
-    "sweep": "vmap_cli.commands.sweep.open_registry",
+    "sweep": "vmap_cli.commands.sweep.create_or_join",  # after every cell's config is checked
 }
 
 
@@ -70,7 +70,10 @@ def test_a_bad_value_is_refused_in_one_line_or_accepted(tmp_path: Path, monkeypa
     assert not runs_dir.exists(), f"{flag} {value!r} was refused but made {runs_dir}"
 
 
-def test_the_draws_cover_every_command_and_refuse_most_values():
-    cases = drawn_cases()
-    commands = {case.values[0] for case in cases}
-    assert commands == set(BASE) and len(cases) > 200
+def test_the_draws_cover_every_option_of_every_command():
+    drawn = {(case.values[0], case.values[1]) for case in drawn_cases()}
+    for name in BASE:
+        options = [p for p in cli.commands[name].params if isinstance(p, click.Option) and not p.is_flag]
+        expected = {p.opts[0] for p in options if p.name not in NOT_DRAWN and not p.secondary_opts}
+        assert {flag for command, flag in drawn if command == name} == expected, name
+    assert len(drawn_cases()) > 200

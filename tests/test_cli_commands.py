@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.metadata
 import json
 from pathlib import Path
 
@@ -10,6 +11,11 @@ import pytest
 from click.testing import CliRunner
 from conftest import TINY, Trained, read_record, run_cli, run_dirs, vmap_process
 
+from agents.config import LearnerConfig
+from agents.evaluate import model_policy
+from envs.config import make_config
+from envs.optimum import optimum
+from vmap_cli.commands import evaluate as evaluate_command
 from vmap_cli.main import cli
 
 ROW_FIELDS = {"id", "preset", "algo", "error_rate", "seed", "status", "steps", "best_mean"}
@@ -70,7 +76,7 @@ def test_train_writes_a_complete_run(cli_trained: Trained) -> None:
     assert text.exit_code == 0 and "step        400" in text.output
 
 
-def test_eval_of_a_run_a_step_and_a_file(cli_trained: Trained) -> None:
+def test_eval_of_a_run_a_step_and_a_file(cli_trained: Trained, monkeypatch: pytest.MonkeyPatch) -> None:
     runs = ("--runs-dir", cli_trained.runs_dir, "--steps", "200")
     latest = run_cli("eval", "--checkpoint", cli_trained.run_id, *runs)
     assert latest.exit_code == 0, latest.output
@@ -87,16 +93,24 @@ def test_eval_of_a_run_a_step_and_a_file(cli_trained: Trained) -> None:
     assert by_file["label"] == "step-000000800.pt step 800"
     assert by_file["mean"] == by_run["mean"] and by_file["episode_rewards"] == by_run["episode_rewards"]
 
+    asked = []
+
+    def watched(model, device, greedy, seed):
+        asked.append(greedy)
+        return model_policy(model, device, greedy, seed)
+
+    monkeypatch.setattr(evaluate_command, "model_policy", watched)
     greedy_other_er = json_out(
         run_cli("eval", "--checkpoint", cli_trained.run_id, "--greedy", "--error-rate", "0.2", "--json", *runs)
     )
-    assert greedy_other_er["error_rate"] == 0.2
+    assert greedy_other_er["error_rate"] == 0.2 and asked == [True]  # the argmax asked of the policy
 
 
 def test_eval_of_the_reference_policies(tmp_path: Path) -> None:
     scripted = json_out(run_cli("eval", "--policy", "scripted", "--steps", "400", "--json", "--runs-dir", tmp_path))
     assert scripted["policy"] == "scripted" and scripted["episodes"] == 2 and len(scripted["agent_means"]) == 2
-    assert scripted["mean"] > 0  # the hand-written ceiling delivers bottles
+    best = optimum(make_config("two-agent", error_rate=0.0), "removed")  # the ER 0.01 default adds repairs: +10 each
+    assert best.low - 10 <= min(scripted["episode_rewards"]) and scripted["mean"] <= best.high + 50
     three = json_out(run_cli("eval", "--policy", "scripted", "--preset", "three-agent", "--steps", "200", "--json"))
     assert len(three["agent_means"]) == 3
     random = run_cli("eval", "--policy", "random", "--steps", "200", "--runs-dir", tmp_path)
@@ -198,7 +212,7 @@ def test_help_shows_examples(command: tuple[str, ...]) -> None:
 
 def test_version() -> None:
     result = run_cli("--version")
-    assert result.exit_code == 0 and "0.1.0" in result.output
+    assert result.exit_code == 0 and importlib.metadata.version("vmap") in result.output
 
 
 def test_train_help_lists_the_generated_options() -> None:
@@ -206,7 +220,9 @@ def test_train_help_lists_the_generated_options() -> None:
     assert result.exit_code == 0
     for option in ("--steps", "--error-rate", "--comm-map", "--observation", "--lr", "--seed", "--lr-anneal / --no"):
         assert option in result.output, option
-    assert "[default: 4000000]" in result.output  # the help is the field's docstring and default
+    words = " ".join(result.output.split())  # click wraps the help
+    doc = "Training budget in environment steps (summed over games)."  # LearnerConfig.total_steps's docstring
+    assert f"{doc} [default: {LearnerConfig().total_steps}]" in words
 
 
 def test_real_process_train_then_eval_json(tmp_path: Path) -> None:

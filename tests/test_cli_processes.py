@@ -6,13 +6,13 @@ import json
 import os
 import signal
 import subprocess
+import sys
 from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 from conftest import VMAP_BIN, read_record, run_cli, run_dirs, spawn_vmap, subprocess_env, vmap_process, wait_for
-from mcap.records import Metadata
-from mcap.stream_reader import StreamReader
+from helpers import resume_steps
 
 from vmap_cli import training as train_module
 from vmap_cli.logread import read_log
@@ -29,17 +29,6 @@ def registered_checkpoints(runs_dir: Path) -> int:
     if not dirs or not (dirs[0] / "run.json").is_file():
         return 0
     return len(read_record(dirs[0])["checkpoints"])
-
-
-def resume_steps(run_dir: Path) -> dict[str, str | None]:
-    """Segment file -> the ``resume_step`` of its ``vmap.segment`` metadata (streamed: a killed file has no summary)."""
-    out = {}
-    for path in sorted(run_dir.glob("log*.mcap")):
-        with open(path, "rb") as stream:
-            records = StreamReader(stream).records
-            meta = next(r for r in records if isinstance(r, Metadata) and r.name == "vmap.segment")
-        out[path.name] = meta.metadata.get("resume_step")
-    return out
 
 
 def start_and_wait_for_a_checkpoint(
@@ -301,17 +290,35 @@ def test_stopping_a_sweep_stops_its_runs_and_the_same_command_finishes_it(tmp_pa
     assert interrupted["id"] in {r["id"] for r in rows}  # resumed in place
     resumed = next(r for r in rows if r["id"] == interrupted["id"])
     assert resumed["steps"] == 3200
+    segments = resume_steps(runs_dir / interrupted["id"])  # from the stop's checkpoint, not from step 0
+    assert segments == {"log.mcap": None, "log-1.mcap": str(interrupted["steps"])}
     third = vmap_process(*args)
     assert "3 done or running, 0 to run" in third.stdout and len(run_dirs(runs_dir)) == 3
 
 
-def test_the_vmap_command_sets_openmps_passive_wait_unless_the_user_chose(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Beside another CPU-bound process, OpenMP's default spinning cost a run 3/4 of its speed (bench --busy)."""
-    from vmap_cli import entry
+WAIT_POLICY_AT_TORCH_IMPORT = """
+import builtins, os, sys
+real_import = builtins.__import__
+def watching(name, *args, **kwargs):
+    if name == "torch" and "torch" not in sys.modules:
+        print("at torch import:", os.environ.get("OMP_WAIT_POLICY"), file=sys.stderr)
+    return real_import(name, *args, **kwargs)
+builtins.__import__ = watching
+sys.argv = ["vmap", "--version"]
+from vmap_cli.entry import main
+main()
+"""
 
-    monkeypatch.delenv("OMP_WAIT_POLICY", raising=False)
-    entry.configure_process()
-    assert os.environ["OMP_WAIT_POLICY"] == "PASSIVE"
-    monkeypatch.setenv("OMP_WAIT_POLICY", "ACTIVE")
-    entry.configure_process()
-    assert os.environ["OMP_WAIT_POLICY"] == "ACTIVE"
+
+@pytest.mark.parametrize(("given", "seen"), [(None, "PASSIVE"), ("ACTIVE", "ACTIVE")])
+def test_the_vmap_command_sets_openmps_passive_wait_unless_the_user_chose(given: str | None, seen: str) -> None:
+    """Beside another CPU-bound process, OpenMP's default spinning cost a run 3/4 of its speed (bench --busy).
+    OpenMP reads the variable once, when torch loads: the command must set it before."""
+    env = {k: v for k, v in subprocess_env().items() if k != "OMP_WAIT_POLICY"}
+    if given is not None:
+        env["OMP_WAIT_POLICY"] = given
+    done = subprocess.run(
+        [sys.executable, "-c", WAIT_POLICY_AT_TORCH_IMPORT], env=env, capture_output=True, text=True, timeout=120
+    )
+    assert done.returncode == 0, done.stderr
+    assert f"at torch import: {seen}" in done.stderr

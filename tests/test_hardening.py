@@ -227,25 +227,32 @@ def test_8_an_empty_runs_dir_and_a_preset_beside_a_checkpoint_are_refused(cli_tr
     assert_user_error(result, "--preset 'three-agent'", "layout it was trained on")
 
 
-def test_7_plot_out_that_is_a_file_and_a_video_under_a_file_are_one_line(cli_trained_copy: Trained, tmp_path):
+def test_7_plot_out_that_is_a_file_and_a_video_under_a_file_are_one_line(
+    cli_trained_copy: Trained, tmp_path, monkeypatch
+):
     blocker = tmp_path / "file"
     blocker.write_text("x")
     runs = ("--runs-dir", cli_trained_copy.runs_dir)
     assert_user_error(run_cli("plot", cli_trained_copy.run_id, "--out", blocker, *runs), "file")
-    started = time.perf_counter()
+
+    def evaluated(*args, **kwargs):
+        raise AssertionError("the evaluation ran before --video was refused")
+
+    monkeypatch.setattr("vmap_cli.commands.evaluate.evaluate", evaluated)
     video = blocker / "episode.mp4"
     result = run_cli("eval", "--policy", "scripted", "--steps", "10000", "--video", video)
-    assert_user_error(result, "--video", "is a file, not a folder")
-    assert time.perf_counter() - started < 5  # refused before the evaluation, not after it
+    assert_user_error(result, "--video", "is a file, not a folder")  # refused before the evaluation
 
 
-def test_7_read_only_places_are_one_line(tmp_path):
-    if os.geteuid() == 0:
-        pytest.skip("root may write anywhere: a read-only folder cannot be made here (this suite runs as root in CI)")
-    read_only = tmp_path / "ro"
-    read_only.mkdir()
-    read_only.chmod(0o500)
-    assert_user_error(run_cli("train", *GRID_BUDGET, "--runs-dir", read_only / "runs"), "cannot create")
+def test_7_read_only_places_are_one_line(tmp_path, monkeypatch):
+    """A folder the user may not create in (root may write anywhere, so the refusal is the file system's, faked)."""
+
+    def refused(self, *args, **kwargs):
+        raise PermissionError(13, "Permission denied", str(self))
+
+    monkeypatch.setattr(Path, "mkdir", refused)
+    result = run_cli("train", *GRID_BUDGET, "--runs-dir", tmp_path / "ro" / "runs")
+    assert_user_error(result, "cannot create it (Permission denied)")
 
 
 def wait_until_loaded(pid: int, library: str, timeout: float = 30.0) -> None:
@@ -254,12 +261,10 @@ def wait_until_loaded(pid: int, library: str, timeout: float = 30.0) -> None:
     maps = Path(f"/proc/{pid}/maps")
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        try:
-            if library in maps.read_text():
-                return
-        except FileNotFoundError:  # not Linux, or the process is gone: send the signal now
+        if library in maps.read_text():  # not Linux, or the process gone: FileNotFoundError fails the test
             return
         time.sleep(0.01)
+    pytest.fail(f"process {pid} did not load {library} in {timeout:.0f} s")
 
 
 def test_7_ctrl_c_during_start_up_is_a_clean_exit(tmp_path):
@@ -276,6 +281,7 @@ def test_7_ctrl_c_during_start_up_is_a_clean_exit(tmp_path):
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130 and "Traceback" not in err, err
+    assert err.strip().endswith("Aborted.") and not (tmp_path / "runs").exists(), err  # start-up's own handler
 
 
 def test_7_a_diverging_run_is_one_line(tmp_path):

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 from conftest import TINY, run_cli, spawn_vmap
+from helpers import resume_steps
 
 from vmap_cli.registry import Registry
 
@@ -89,7 +90,7 @@ def test_a_lost_node_costs_one_checkpoint_interval(tmp_path: Path) -> None:
             time.sleep(0.5)
         else:
             pytest.fail("no checkpoint within 240 s")
-        host_pid = records[0]["pid"]
+        host_pid, reached = records[0]["pid"], records[0]["checkpoints"][-1]["step"]
         (busy,) = [node for node in nodes if _runs_on(node, host_pid)]
         cluster.remove_node(busy)
         assert sweep.wait(timeout=300) == 0, (tmp_path / "sweep.log").read_text()
@@ -98,7 +99,8 @@ def test_a_lost_node_costs_one_checkpoint_interval(tmp_path: Path) -> None:
         (row,) = Registry(runs_dir).list()
         record = Registry(runs_dir).get(row.id)
         assert record.status == "finished" and record.steps == 3200
-        assert len(list(row.path.glob("log*.mcap"))) >= 2  # one segment per attempt: resumed, not restarted
+        segments = resume_steps(row.path)  # one segment per attempt: resumed, not restarted
+        assert len(segments) >= 2 and int(segments["log-1.mcap"]) >= reached  # lost at most what followed it
     finally:
         if sweep.poll() is None:
             sweep.kill()

@@ -6,6 +6,7 @@ import json
 import shlex
 import signal
 import sys
+from pathlib import Path
 from typing import Any
 
 import click
@@ -112,6 +113,8 @@ def sweep(
             "array jobs need --name: every task finds its sweep by it",
         )
     exported = read_exported(exported_dirs)  # a damaged folder: one line, before anything is made
+    if not Path(runs_dir).exists():  # a new registry holds no sweep to continue: the grid alone, checked first
+        expand(cfg, train_values)
     registry = open_registry(runs_dir, create=not show_status, index=cell_index is None)
     existing = registry.get_sweep(cfg.name) if cfg.name and registry.is_sweep(cfg.name) else None
     if existing is not None:
