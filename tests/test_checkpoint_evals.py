@@ -24,8 +24,8 @@ CPU = torch.device("cpu")
 BUDGET = ("--steps", "800", "--checkpoints", "2", "--eval-steps", "200", "--num-envs", "4", "--quiet")
 
 
-def config(**learner):
-    return resolve(cli_values={"run": {}, "game": {"observation": "grid"}, "learner": learner})
+def config(run: dict | None = None, **learner):
+    return resolve(cli_values={"run": run or {}, "game": {"observation": "grid"}, "learner": learner})
 
 
 def train(runs_dir, *args: str):
@@ -57,13 +57,13 @@ def test_beside_or_inline_a_run_gives_the_same_checkpoints_and_evaluations(tmp_p
 
 
 def test_a_thread_left_alone_plays_the_whole_evaluation_with_the_inline_numbers():
-    cfg = config()
+    cfg = config(run={"eval_steps": 400})
     model = make_model(cfg.game)
     inline = evaluate(cfg.game, lambda env: model_policy(model, CPU, False, 0), steps=cfg.run.eval_steps)
     evaluations = CheckpointEvaluations(cfg, CPU, beside=True)
     try:
         evaluations.submit(400, model, record=False)
-        evaluations._pending.thread.result(timeout=60)  # the thread finished before the run collects
+        evaluations._pending.thread.result(timeout=300)  # the thread (nice 19: slow on a busy machine) finished
         done = evaluations.collect()
     finally:
         evaluations.close()
