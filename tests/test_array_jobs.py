@@ -95,3 +95,11 @@ def test_a_narrower_grid_on_a_named_sweep_says_which_cells_it_keeps(tmp_path):
     assert narrower.stdout == made.stdout  # still the whole recorded grid: 2 ERs x 3 seeds
     assert "sweep keep keeps ER 0.01; seed 3, which this command leaves out" in narrower.stderr
     assert "keeps" not in made.stderr + run_cli(*base).stderr + run_cli(*base, "--seeds", "3").stderr
+
+
+def test_continuing_a_sweep_where_no_registry_is_makes_nothing(tmp_path):
+    runs_dir = tmp_path / "runs"
+    for extra in ((), ("--list",), ("--status",)):
+        result = run_cli("sweep", "--name", "e3", *extra, "--runs-dir", runs_dir)
+        assert result.exit_code == 2 and "no sweep of that name" in result.stderr, result.output
+    assert not runs_dir.exists()

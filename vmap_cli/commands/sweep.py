@@ -114,6 +114,9 @@ def sweep(
         )
     exported = read_exported(exported_dirs)  # a damaged folder: one line, before anything is made
     if not Path(runs_dir).exists():  # a new registry holds no sweep to continue: the grid alone, checked first
+        if cfg.er is None:
+            where = Path(runs_dir).absolute()
+            fail("--name", cfg.name, f"no sweep of that name: {where} does not exist (see --runs-dir)")
         expand(cfg, train_values)
     registry = open_registry(runs_dir, create=not show_status, index=cell_index is None)
     existing = registry.get_sweep(cfg.name) if cfg.name and registry.is_sweep(cfg.name) else None
