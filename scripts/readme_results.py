@@ -45,11 +45,11 @@ def source_names() -> list[str]:
 
 
 def main() -> None:
-    results = committed_results()
-    report = write_report(results, ROOT / "docs", source_names(), name="reproduction", title=TITLE, intro=INTRO)
+    results, sources = committed_results(), source_names()
+    report = write_report(results, ROOT / "docs", sources, name="reproduction", title=TITLE, intro=INTRO)
     readme = ROOT / "README.md"
     readme.write_text(splice_readme(readme.read_text(), report))
-    print(f"docs/reproduction.md and README.md: {report['runs']} runs from {', '.join(source_names())}")
+    print(f"docs/reproduction.md and README.md: {report['runs']} runs from {', '.join(sources)}")
 
 
 if __name__ == "__main__":

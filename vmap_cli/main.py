@@ -10,7 +10,7 @@ what the machine refuses (a full disk, a folder one may not write) is one line a
 from __future__ import annotations
 
 import sqlite3
-from typing import Any
+from typing import Any, NoReturn
 
 import click
 
@@ -32,7 +32,7 @@ ENVIRONMENT_ERRORS = (OSError, sqlite3.OperationalError)
 """A full disk, a read-only folder, a locked database: not the user's input, and not a bug to trace."""
 
 
-def exit_with_usage_error(exc: click.UsageError) -> None:
+def exit_with_usage_error(exc: click.UsageError) -> NoReturn:
     """A bad flag or value as click words it, on one line: click's own three-line form adds the usage."""
     see = f" (see: {exc.ctx.command_path} --help)" if exc.ctx is not None else ""
     click.echo(f"Error: {exc.format_message()}{see}", err=True)
@@ -47,7 +47,6 @@ class VmapGroup(click.Group):
             return super().parse_args(ctx, args)
         except click.UsageError as exc:  # an unknown option of the group itself: vmap --nope
             exit_with_usage_error(exc)
-            raise  # not reached: for the type checker
 
     def invoke(self, ctx: click.Context) -> Any:
         try:

@@ -113,13 +113,9 @@ def sweep(
             "array jobs need --name: every task finds its sweep by it",
         )
     exported = read_exported(exported_dirs)  # a damaged folder: one line, before anything is made
-    if not Path(runs_dir).exists():  # a new registry holds no sweep to continue: the grid alone, checked first
-        if cfg.er is None:
-            where = Path(runs_dir).absolute()
-            fail("--name", cfg.name, f"no sweep of that name: {where} does not exist (see --runs-dir)")
-        expand(cfg, train_values)
-    registry = open_registry(runs_dir, create=not show_status, index=cell_index is None)
-    existing = registry.get_sweep(cfg.name) if cfg.name and registry.is_sweep(cfg.name) else None
+    # A sweep to continue can only be in a registry that exists; a new one is made after the grid is checked.
+    registry = open_registry(runs_dir, index=cell_index is None) if Path(runs_dir).exists() else None
+    existing = registry.get_sweep(cfg.name) if registry and cfg.name and registry.is_sweep(cfg.name) else None
     if existing is not None:
         train_values = same_settings(cfg.name, existing["spec"], train_values)
         seeds_given = click.get_current_context().get_parameter_source("seeds") == ParameterSource.COMMANDLINE
@@ -131,8 +127,11 @@ def sweep(
             )
         cfg = cfg.grown(existing["spec"])
     elif show_status or cfg.er is None:
-        fail("--name", cfg.name, f"no sweep of that name in {registry.root} (vmap runs list shows the sweeps' runs)")
+        where = Path(runs_dir).absolute()
+        fail("--name", cfg.name, f"no sweep of that name in {where} (vmap runs list shows the sweeps' runs)")
     jobs = expand(cfg, train_values)  # every cell's config validated before anything is made
+    if registry is None:
+        registry = open_registry(runs_dir, create=True, index=cell_index is None)
     if cell_index is not None and not 0 <= cell_index < len(jobs):
         fail("--index", cell_index, f"the grid has {len(jobs)} cells: 0..{len(jobs) - 1} (see --list)")
     if existing is None:
