@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+import torch
 from click.testing import CliRunner, Result
 
 from vmap_cli.main import cli
@@ -29,8 +30,16 @@ TINY = ("--steps", "800", "--checkpoints", "2", "--eval-steps", "200", "--num-en
 
 
 def run_cli(*args: str) -> Result:
-    """``vmap ARGS`` in this process, through click's runner (stdout and stderr kept apart)."""
-    return CliRunner().invoke(cli, [str(a) for a in args], env=THREADS_ENV, prog_name="vmap")
+    """``vmap ARGS`` in this process, through click's runner (stdout and stderr kept apart).
+
+    A run sets torch's thread count for its process (``--threads``, or a config's); here that
+    process is pytest's, so the caller's count is given back: a later test's trainer would
+    otherwise resolve pipeline auto from it."""
+    threads = torch.get_num_threads()
+    try:
+        return CliRunner().invoke(cli, [str(a) for a in args], env=THREADS_ENV, prog_name="vmap")
+    finally:
+        torch.set_num_threads(threads)
 
 
 def subprocess_env() -> dict[str, str]:
