@@ -6,7 +6,7 @@ import pytest
 
 from envs.config import make_config
 from envs.optimum import optimum
-from vmap_cli.verdicts import OPTIMUM_AT_ER_0, judge
+from vmap_cli.verdicts import OPTIMUM_AT_ER_0, judge, precision_of
 
 
 def cell(method: str, er: float, mean: float, ceiling: float = 500.0, seeds: int = 3, pickup: float = 300.0) -> dict:
@@ -84,12 +84,51 @@ def test_e3_a3c_must_be_poor_and_rise_with_the_er():
     assert verdicts("two-agent", *good)["two-agent: A3C stays poor, its mean rising with the ER"] == "not reproduced"
 
 
+def test_the_papers_methods_in_fp32_are_judged_apart_and_labelled():
+    """A3C/VMA3C precision=fp32 get verdicts of their own ("E1 (fp32)"); neither precision's numbers
+    leak into the other's verdict: the better variants named are those of the same precision."""
+    cells = [
+        cell("VMA3C", 0.01, 300.0),
+        cell("VMA3C precision=fp32", 0.01, 460.0),
+        cell("A3C precision=fp32", 0.01, 30.0, pickup=10.0),
+        cell("VMA3C comm_map=separate", 0.01, 455.0),
+        cell("VMA3C comm_map=separate precision=fp32", 0.01, 470.0),
+    ]
+    found = {(v["experiment"], v["claim"]): v for v in judge({"preset": "two-agent", "cells": cells})}
+    assert set(found) == {("E1", E1_VMA3C), ("E1 (fp32)", E1_VMA3C), ("E1 (fp32)", E1_A3C)}
+    default, fp32 = found[("E1", E1_VMA3C)], found[("E1 (fp32)", E1_VMA3C)]
+    assert default["verdict"] == "partly"
+    assert "`VMA3C comm_map=separate` reaches 455.0" in default["reason"]
+    assert "precision=fp32" not in default["reason"] and "460.0 (" not in default["reason"]
+    assert fp32["verdict"] == "reproduced"
+    assert "`VMA3C comm_map=separate precision=fp32` reaches 470.0" in fp32["reason"]
+    assert "`VMA3C comm_map=separate` " not in fp32["reason"]
+    assert found[("E1 (fp32)", E1_A3C)]["verdict"] == "reproduced"
+    e3 = judge({"preset": "two-agent", "cells": [cell("VMA3C precision=fp32", 0.05, 100.0)]})
+    assert [(v["experiment"], v["verdict"]) for v in e3] == [("E3 (fp32)", "not reproduced")]
+
+
+@pytest.mark.parametrize(
+    ("method", "precision"),
+    [
+        ("VMA3C", ""),
+        ("A3C precision=fp32", "fp32"),
+        ("VMA3C precision=fp32 entropy_beta=0.03", None),
+        ("VMA3C er_schedule=0:0.01,600000", None),
+        ("PPO", None),
+    ],
+)
+def test_precision_of_names_only_the_papers_methods(method: str, precision: str | None) -> None:
+    assert precision_of(method) == precision
+
+
 def test_other_layouts_are_not_judged():
     assert judge({"preset": "custom", "cells": [cell("VMA3C", 0.01, 460.0)]}) == []
 
 
-E1_VMA3C, E2_A3C, RATIO = (
+E1_VMA3C, E1_A3C, E2_A3C, RATIO = (
     "VMA3C, ER 0.01: ~500, about the optimum",
+    "A3C, ER 0.01: poor, stuck after picking",
     "A3C, ER 0.01: at most ~300",
     "VMA3C ~200 % higher than A3C",
 )

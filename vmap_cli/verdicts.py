@@ -7,6 +7,12 @@ on fewer than :data:`SEEDS_FOR_A_CLAIM` seeds says so ("provisional"). Variants 
 that do better in the same cell (e.g. a curriculum) are named in the reason, never in place
 of the paper's own setting.
 
+Precision is the one setting judged apart rather than as a variant: ``A3C precision=fp32`` is
+the paper's A3C computed in fp32 (what ``--precision auto`` gives on a CPU without bf16), so
+its cells get their own verdicts, labelled ``E1 (fp32)``, beside the default's. Pooling the two
+precisions' seeds would hide a difference the reader may want to see; judging only the
+default would leave a machine without bf16 unable to test a claim.
+
 Thresholds, as fractions of the scripted ceiling of the same preset and ER (the paper's own
 figures, 500 and ~900, are not reachable under the SPEC's rules, see ``envs/optimum.py``):
 "high" is at least :data:`HIGH`, "poor" at most :data:`POOR`.
@@ -53,13 +59,30 @@ def _settle(verdict: str, cells: list[dict[str, Any]]) -> str:
     )
 
 
+def _named_precision(method: str) -> str:
+    """The precision a method's name gives (``"... precision=fp32 ..."``: ``"fp32"``), "" for the default."""
+    named = [c.removeprefix("precision=") for c in method.split()[1:] if c.startswith("precision=")]
+    return named[0] if named else ""
+
+
+def precision_of(method: str) -> str | None:
+    """The precision a paper-faithful method names (``"VMA3C precision=fp32"``: ``"fp32"``; ``"VMA3C"``: ``""``,
+    the default), or None for any other method (a variant or an ablation)."""
+    algo, *changes = method.split()
+    if algo not in ("A3C", "VMA3C") or len(changes) > 1 or (changes and not changes[0].startswith("precision=")):
+        return None
+    return _named_precision(method)
+
+
 def _better_variants(cells: list[dict[str, Any]], paper: dict[str, Any]) -> str:
-    """Variants of the paper's method in the same cell whose mean is higher: named, with their number."""
+    """Variants of the paper's method in the same cell and precision whose mean is higher: named, with their
+    number (the paper's method in another precision is not a variant: it has verdicts of its own)."""
     better = [
         c
         for c in cells
         if c["algo"] == paper["algo"]
-        and c["method"] != paper["method"]
+        and precision_of(c["method"]) is None
+        and _named_precision(c["method"]) == _named_precision(paper["method"])
         and c["error_rate"] == paper["error_rate"]
         and c["final"]
         and c["final"]["mean"] > paper["final"]["mean"]
@@ -81,13 +104,23 @@ def _level(share: float) -> str:
 
 
 def judge(experiment: dict[str, Any]) -> list[dict[str, str]]:
-    """The verdicts one experiment (a preset at one protocol) allows: E1/E2 at ER 0.01, E3 across ERs."""
+    """The verdicts one experiment (a preset at one protocol) allows: E1/E2 at ER 0.01, E3 across ERs,
+    for the paper's methods in each precision they ran in (the default first)."""
     preset, cells = experiment["preset"], experiment["cells"]
     if preset not in E1_E2:
         return []
+    precisions = {p for c in cells if (p := precision_of(c["method"])) is not None}
+    return [v for precision in sorted(precisions) for v in _judge_in(preset, cells, precision)]
+
+
+def _judge_in(preset: str, cells: list[dict[str, Any]], precision: str) -> list[dict[str, str]]:
+    """The verdicts on the paper's methods computed in ``precision`` ("" the default)."""
+    suffix = f" precision={precision}" if precision else ""
+    label = f" ({precision})" if precision else ""
     name, vma3c_claim, a3c_claim = E1_E2[preset]
+    name += label
     out = []
-    vma3c, a3c = _find(cells, "VMA3C", 0.01), _find(cells, "A3C", 0.01)
+    vma3c, a3c = _find(cells, "VMA3C" + suffix, 0.01), _find(cells, "A3C" + suffix, 0.01)
     if vma3c is not None:
         share = _share(vma3c)
         verdict = "reproduced" if share >= HIGH else "partly" if share > POOR else "not reproduced"
@@ -122,14 +155,14 @@ def judge(experiment: dict[str, Any]) -> list[dict[str, str]]:
         verdict = "reproduced" if ratio >= 3 else "not reproduced"
         reason = f"VMA3C / A3C = {ratio:.1f} (the paper: about 3, i.e. ~200 % higher)"
         out.append(_verdict(name, "VMA3C ~200 % higher than A3C", _settle(verdict, [vma3c, a3c]), reason))
-    out += _judge_e3(preset, cells)
+    out += _judge_e3(preset, cells, suffix, label)
     return out
 
 
-def _judge_e3(preset: str, cells: list[dict[str, Any]]) -> list[dict[str, str]]:
+def _judge_e3(preset: str, cells: list[dict[str, Any]], suffix: str, label: str) -> list[dict[str, str]]:
     ers = sorted({c["error_rate"] for c in cells if c["error_rate"] > 0.01 + 1e-9})
     out = []
-    vma3c = [c for er in ers if (c := _find(cells, "VMA3C", er)) is not None]
+    vma3c = [c for er in ers if (c := _find(cells, "VMA3C" + suffix, er)) is not None]
     if vma3c:
         high = [c for c in vma3c if _share(c) >= HIGH]
         verdict = "reproduced" if len(high) == len(vma3c) else "partly" if high else "not reproduced"
@@ -139,9 +172,9 @@ def _judge_e3(preset: str, cells: list[dict[str, Any]]) -> list[dict[str, str]]:
         ]
         variants = "".join(_better_variants(cells, c) for c in vma3c if _share(c) < HIGH)
         claim = "VMA3C stays high whatever the ER"
-        out.append(_verdict("E3", f"{preset}: {claim}", _settle(verdict, vma3c), "; ".join(parts) + variants))
-    a3c = [c for er in ers if (c := _find(cells, "A3C", er)) is not None]
-    low = _find(cells, "A3C", 0.01)
+        out.append(_verdict("E3" + label, f"{preset}: {claim}", _settle(verdict, vma3c), "; ".join(parts) + variants))
+    a3c = [c for er in ers if (c := _find(cells, "A3C" + suffix, er)) is not None]
+    low = _find(cells, "A3C" + suffix, 0.01)
     if a3c:
         series = ([low] if low is not None else []) + a3c
         means = [c["final"]["mean"] for c in series]
@@ -153,7 +186,7 @@ def _judge_e3(preset: str, cells: list[dict[str, Any]]) -> list[dict[str, str]]:
             f"{parts}: {'rising' if rising else 'not rising'} with the ER, {'poor' if poor else 'not poor'} throughout"
         )
         claim = f"{preset}: A3C stays poor, its mean rising with the ER"
-        out.append(_verdict("E3", claim, _settle(verdict, a3c), reason))
+        out.append(_verdict("E3" + label, claim, _settle(verdict, a3c), reason))
     return out
 
 
