@@ -22,7 +22,8 @@ by the settings it changes; P(VMA3C > A3C); and the verdicts on the paper's clai
 (`vmap_cli/verdicts.py`: "reproduced" needs 90 % of the scripted ceiling, "poor" is 20 % or
 less, fewer than 3 seeds is "provisional"). The default precision is bf16 (`--precision auto`
 on the CPUs with bf16 that made most runs); the paper's methods run in fp32 (on a CPU without
-it) are named `precision=fp32` and judged apart, as `E1 (fp32)`, never pooled with bf16 seeds.
+it) are named `precision=fp32`, listed in the first table and judged apart, as `E1 (fp32)`,
+never pooled with bf16 seeds.
 
 The ceilings. The *scripted* column is the hand-written policy's mean at the same ER. The
 exact optimum at ER 0 (`python scripts/optimum.py`, backward induction over every state) is

@@ -26,6 +26,7 @@ from vmap_cli.stats import (
     seed_interval,
     steps_to_threshold,
 )
+from vmap_cli.verdicts import precision_of
 
 THRESHOLDS = (0.9, 0.95)
 """Fractions of the scripted ceiling whose first reaching is reported per seed."""
@@ -236,10 +237,6 @@ STATISTICS_NOTE = (
 )
 
 
-PAPER_METHODS = ("A3C", "VMA3C")
-"""The paper's two methods with every setting at its default; any other method is a variant or an ablation."""
-
-
 def _cells_table(cells: list[dict[str, Any]], agents: list[str]) -> list[str]:
     head = ["method", "ER", "seeds", "final [95 % CI]", "last [95 % CI]", "IQM", *agents]
     head += ["% of ceiling", "scripted", "random", "reach 90 %", "paper"]
@@ -262,8 +259,10 @@ def experiment_markdown(exp: dict[str, Any], level: str = "##") -> list[str]:
     protocol = f"{exp['checkpoints']} checkpoints x {exp['eval_steps']:,} evaluation steps"
     lines = [f"{level} {exp['preset']}, {exp['total_steps']:,} steps ({protocol})", ""]
     agents = list(exp["cells"][0]["robots"]) if exp["cells"] else []
-    paper = [c for c in exp["cells"] if c["method"] in PAPER_METHODS]
-    variants = [c for c in exp["cells"] if c["method"] not in PAPER_METHODS]
+    # The paper's two methods with every setting at its default, in any precision (judged apart);
+    # any other method is a variant or an ablation.
+    paper = [c for c in exp["cells"] if precision_of(c["method"]) is not None]
+    variants = [c for c in exp["cells"] if precision_of(c["method"]) is None]
     if paper:
         lines += _cells_table(paper, agents)
     if variants:
