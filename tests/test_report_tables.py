@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
-from vmap_cli.report import experiment_markdown
+import pytest
+
+from vmap_cli.config import resolve
+from vmap_cli.report import Cell, experiment_markdown
+from vmap_cli.results import RunResult
 
 
 def summary(method: str, mean: float) -> dict:
@@ -15,6 +19,7 @@ def summary(method: str, mean: float) -> dict:
         "final": interval,
         "last": interval,
         "robots": {"pickup_0": 300.0, "mechanic_0": 20.0},
+        "stuck": {"seeds": 0, "of": 3},
         "ceiling": 500.0,
         "random": 25.0,
         "fraction_of_ceiling": mean / 500.0,
@@ -40,3 +45,27 @@ def test_the_papers_methods_in_fp32_sit_in_the_first_table_and_variants_in_the_s
         assert f"| {method} | 0.01 |" in paper
     assert "comm_map=separate" not in paper
     assert f"| {methods[3]} | 0.01 |" in variants and "| VMA3C | 0.01 |" not in variants
+
+
+def run(seed: int, pickup: float) -> RunResult:
+    """A finished two-agent VMA3C run whose last 5 evaluations give ``pickup`` to its pick-up robot."""
+    config = resolve(cli_values={"run": {"preset": "two-agent", "algo": "vma3c"}})
+    row = {"id": f"run-s{seed}", "seed": seed, "preset": "two-agent", "agents": "pickup_0 mechanic_0"}
+    row |= {"ceiling_mean": 460.0, "random_mean": 25.0, "steps": 1_000_000, "status": "finished"}
+    evaluations = [
+        {"step": step, "mean": pickup + 20.0, "agent_means": [pickup, 20.0]}
+        for step in range(100_000, 700_000, 100_000)
+    ]
+    return RunResult(row=row, config=config, evaluations=evaluations)
+
+
+def test_stuck_counts_the_seeds_whose_pick_up_robot_ends_at_20_or_less() -> None:
+    """Two seeds at 400 and one at 10 average 270 a robot: the column says one seed of three is stuck."""
+    cell = Cell("VMA3C", "vma3c", 0.01, [run(1, 400.0), run(2, 10.0), run(3, 20.0)])
+    found = cell.summary()
+    assert found["stuck"] == {"seeds": 2, "of": 3}
+    assert found["robots"]["pickup_0"] == pytest.approx(430.0 / 3)
+    exp = {"preset": "two-agent", "total_steps": 1_000_000, "checkpoints": 40, "eval_steps": 10_000}
+    exp |= {"cells": [found], "improvement": [], "verdicts": []}
+    assert "| 20.0 | 2/3 |" in "\n".join(experiment_markdown(exp))
+    assert Cell("VMA3C", "vma3c", 0.01, [run(1, 20.1)]).summary()["stuck"] == {"seeds": 0, "of": 1}

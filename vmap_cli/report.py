@@ -26,7 +26,7 @@ from vmap_cli.stats import (
     seed_interval,
     steps_to_threshold,
 )
-from vmap_cli.verdicts import precision_of
+from vmap_cli.verdicts import STUCK, precision_of
 
 THRESHOLDS = (0.9, 0.95)
 """Fractions of the scripted ceiling whose first reaching is reported per seed."""
@@ -103,9 +103,12 @@ class Cell:
         finals = [final_performance(r.means) for r in self.runs if r.means]
         lasts = [r.means[-1] for r in self.runs if r.means]
         agents = self.runs[0].row["agents"].split()
-        robot_finals = np.mean(
-            [np.mean([e["agent_means"] for e in r.evaluations[-5:]], axis=0) for r in self.runs if r.evaluations],
-            axis=0,
+        per_seed = [np.mean([e["agent_means"] for e in r.evaluations[-5:]], axis=0) for r in self.runs if r.evaluations]
+        robot_finals = np.mean(per_seed, axis=0)
+        # The robots' means over seeds hide a seed whose robot is stuck beside one whose robot works.
+        stuck = sum(
+            any(v <= STUCK for agent, v in zip(agents, np.atleast_1d(seed), strict=False) if agent.startswith("pickup"))
+            for seed in per_seed
         )
         ceilings = [r.row["ceiling_mean"] for r in self.runs if r.row["ceiling_mean"] is not None]
         ceiling = float(np.mean(ceilings)) if ceilings else None
@@ -126,6 +129,7 @@ class Cell:
             "final": final.to_json() if final else None,
             "last": seed_interval(lasts).to_json() if lasts else None,
             "robots": dict(zip(agents, (float(v) for v in np.atleast_1d(robot_finals)), strict=False)),
+            "stuck": {"seeds": int(stuck), "of": len(per_seed)},
             "ceiling": ceiling,
             "random": float(np.mean(randoms)) if randoms else None,
             "fraction_of_ceiling": final.mean / ceiling if final and ceiling else None,
@@ -232,20 +236,26 @@ STATISTICS_NOTE = (
     "resamples). With 3 seeds such an interval is optimistic: it cannot show variance the seeds did "
     "not. One seed is a point, shown as such. IQM (interquartile mean) appears from 5 seeds. "
     "*reach 90 %* counts the seeds whose evaluation mean reached 90 % of the scripted ceiling, and "
-    "the median step at which they did. P(VMA3C > A3C) is the probability that a seed of one beats a "
+    "the median step at which they did. *stuck* counts the seeds in which a pick-up robot's final mean is "
+    "20 or less an episode (one pick, then never a drop), which the robots' means over seeds can hide. "
+    "P(VMA3C > A3C) is the probability that a seed of one beats a "
     "seed of the other on final performance (rliable's probability of improvement)."
 )
 
 
+def _stuck(stuck: dict[str, int] | None) -> str:
+    return "-" if stuck is None else f"{stuck['seeds']}/{stuck['of']}"
+
+
 def _cells_table(cells: list[dict[str, Any]], agents: list[str]) -> list[str]:
-    head = ["method", "ER", "seeds", "final [95 % CI]", "last [95 % CI]", "IQM", *agents]
+    head = ["method", "ER", "seeds", "final [95 % CI]", "last [95 % CI]", "IQM", *agents, "stuck"]
     head += ["% of ceiling", "scripted", "random", "reach 90 %", "paper"]
     lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
     for c in cells:
         iqm = c["final"]["iqm"] if c["final"] else None
         share = f"{100 * c['fraction_of_ceiling']:.0f} %" if c["fraction_of_ceiling"] is not None else "-"
         row = [c["method"], f"{c['error_rate']:g}", str(len(c["seeds"])), _interval(c["final"])]
-        row += [_interval(c["last"]), _num(iqm), *(_num(c["robots"].get(a)) for a in agents)]
+        row += [_interval(c["last"]), _num(iqm), *(_num(c["robots"].get(a)) for a in agents), _stuck(c.get("stuck"))]
         row += [share, _num(c["ceiling"]), _num(c["random"]), _reach(c["steps_to"].get("0.9", {})), c["paper"]]
         lines.append("| " + " | ".join(row) + " |")
     return [*lines, ""]

@@ -28,6 +28,8 @@ POOR = 0.2
 """At most this share of the scripted ceiling is "poor" (the random policy is at 5-7 %)."""
 SEEDS_FOR_A_CLAIM = 3
 """Seeds a verdict needs before it is more than provisional."""
+STUCK = 20.0
+"""A pick-up robot whose final mean is at most this an episode is stuck: one pick (+10), then never a drop."""
 E2_A3C_BEST = 300.0
 """The paper's three-agent A3C: "at most ~300" (Figs. 10, 11)."""
 OPTIMUM_AT_ER_0 = {"two-agent": 441.5, "three-agent": 888.1}
@@ -137,7 +139,7 @@ def _judge_in(preset: str, cells: list[dict[str, Any]], precision: str) -> list[
     if a3c is not None:
         share = _share(a3c)
         pickups = [v for k, v in a3c["robots"].items() if k.startswith("pickup")]
-        stuck = all(v <= 20 for v in pickups)
+        stuck = all(v <= STUCK for v in pickups)
         detail = f"final {_final(a3c)}; its pick-up robots earn {', '.join(f'{v:.1f}' for v in pickups)} an episode"
         if preset == "three-agent":
             best = a3c["final"]["mean"]
