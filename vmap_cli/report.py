@@ -107,8 +107,8 @@ class Cell:
         robot_finals = np.mean(per_seed, axis=0)
         # The robots' means over seeds hide a seed whose robot is stuck beside one whose robot works.
         stuck = sum(
-            any(v <= STUCK for agent, v in zip(agents, np.atleast_1d(seed), strict=False) if agent.startswith("pickup"))
-            for seed in per_seed
+            any(v <= STUCK for agent, v in zip(agents, robots, strict=False) if agent.startswith("pickup"))
+            for robots in per_seed
         )
         ceilings = [r.row["ceiling_mean"] for r in self.runs if r.row["ceiling_mean"] is not None]
         ceiling = float(np.mean(ceilings)) if ceilings else None
@@ -243,10 +243,6 @@ STATISTICS_NOTE = (
 )
 
 
-def _stuck(stuck: dict[str, int] | None) -> str:
-    return "-" if stuck is None else f"{stuck['seeds']}/{stuck['of']}"
-
-
 def _cells_table(cells: list[dict[str, Any]], agents: list[str]) -> list[str]:
     head = ["method", "ER", "seeds", "final [95 % CI]", "last [95 % CI]", "IQM", *agents, "stuck"]
     head += ["% of ceiling", "scripted", "random", "reach 90 %", "paper"]
@@ -255,7 +251,8 @@ def _cells_table(cells: list[dict[str, Any]], agents: list[str]) -> list[str]:
         iqm = c["final"]["iqm"] if c["final"] else None
         share = f"{100 * c['fraction_of_ceiling']:.0f} %" if c["fraction_of_ceiling"] is not None else "-"
         row = [c["method"], f"{c['error_rate']:g}", str(len(c["seeds"])), _interval(c["final"])]
-        row += [_interval(c["last"]), _num(iqm), *(_num(c["robots"].get(a)) for a in agents), _stuck(c.get("stuck"))]
+        row += [_interval(c["last"]), _num(iqm), *(_num(c["robots"].get(a)) for a in agents)]
+        row += [f"{c['stuck']['seeds']}/{c['stuck']['of']}"]
         row += [share, _num(c["ceiling"]), _num(c["random"]), _reach(c["steps_to"].get("0.9", {})), c["paper"]]
         lines.append("| " + " | ".join(row) + " |")
     return [*lines, ""]

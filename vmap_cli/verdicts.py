@@ -73,7 +73,7 @@ def precision_of(method: str) -> str | None:
     algo, *changes = method.split()
     if algo not in ("A3C", "VMA3C") or len(changes) > 1 or (changes and not changes[0].startswith("precision=")):
         return None
-    return _named_precision(method)
+    return changes[0].removeprefix("precision=") if changes else ""
 
 
 def _better_variants(cells: list[dict[str, Any]], paper: dict[str, Any]) -> str:
