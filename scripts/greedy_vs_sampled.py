@@ -7,8 +7,12 @@ from seed 0 and never touch the learner's generators), so evaluating a finished 
 checkpoints with the heads' argmax gives exactly what a run trained with ``--eval-greedy``
 would have logged, for a fraction of the compute. The sampled side is replayed too, as a
 check that the replay matches what the run logged. Writes OUT/evaluations.csv (run, step,
-mode, mean, stderr) and prints, per preset, method and ER, the final performance (mean of the
-last 5 checkpoints) both ways with its 95 % bootstrap interval over seeds.
+mode, mean, stderr, and the run's preset, training steps, method and ER) and prints, per preset,
+training budget, method and ER,
+the final performance (mean of the last 5 checkpoints) both ways with its 95 % bootstrap
+interval over seeds. An existing OUT/evaluations.csv is added to, not overwritten: the rows of
+runs replayed now replace their old ones and every other row is kept, so that runs held on
+different machines (or deleted since their replay) can be brought into one table.
 """
 
 from __future__ import annotations
@@ -39,6 +43,43 @@ def replay(registry: Registry, run_id: str, step: int, greedy: bool, eval_steps:
     return float(summary["mean"]), float(summary["stderr"])
 
 
+FIELDS = ["run_id", "step", "mode", "mean", "stderr", "preset", "total_steps", "method", "error_rate"]
+
+
+def read_rows(path: Path) -> list[dict]:
+    """The rows an earlier replay wrote to ``path`` (none if it does not exist)."""
+    if not path.exists():
+        return []
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    if rows and set(FIELDS) - set(rows[0]):
+        raise SystemExit(f"error: {path} lacks the columns {sorted(set(FIELDS) - set(rows[0]))}: not a replay table")
+    return rows
+
+
+def final_table(rows: list[dict]) -> list[str]:
+    """Markdown lines: per preset, training budget, method and ER, the final performance both ways over seeds."""
+    means: dict[tuple, list[float]] = defaultdict(list)
+    for row in rows:
+        cell = (row["preset"], int(row["total_steps"]), row["method"], float(row["error_rate"]))
+        means[(cell, row["mode"], row["run_id"])].append(float(row["mean"]))
+    finals: dict[tuple, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
+    for (cell, mode, _), values in sorted(means.items()):
+        finals[cell][mode].append(sum(values) / len(values))
+    lines = [
+        "| preset | steps | method | ER | seeds | sampled: final [95 % CI] | greedy: final [95 % CI] |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for (preset, steps, method, er), modes in sorted(finals.items()):
+        shown = []
+        for mode in ("sampled", "greedy"):
+            s = seed_interval(modes[mode])
+            shown.append(f"{s.mean:.1f}" + (f" [{s.low:.1f}, {s.high:.1f}]" if s.low is not None else " (1 seed)"))
+        seeds = len(modes["sampled"])
+        lines.append(f"| {preset} | {steps:,} | {method} | {er:g} | {seeds} | {shown[0]} | {shown[1]} |")
+    return lines
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--runs-dir", required=True)
@@ -46,41 +87,44 @@ def main() -> None:
     parser.add_argument("--algo", default="vma3c", help="only runs of this algorithm [vma3c]")
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args()
+    table = args.out / "evaluations.csv"
+    kept = read_rows(table)
     torch.set_num_threads(1)
     registry = Registry(Path(args.runs_dir))
-    rows, finals = [], defaultdict(lambda: defaultdict(list))
+    rows: list[dict] = []
     for sweep in args.sweep:
         for row in registry.list(sweep=sweep, status="finished", algo=args.algo):
             record = registry.get(row.id)
             steps = [e["step"] for e in record.evaluations][-LAST:]
             logged = [e["mean"] for e in record.evaluations][-LAST:]
+            method = method_of(RunResult(row={"id": record.id}, config=record.config))
             means = {}
             for greedy in (False, True):
                 mode = "greedy" if greedy else "sampled"
                 means[mode] = []
                 for step in steps:
                     mean, stderr = replay(registry, record.id, step, greedy, record.config.run.eval_steps)
-                    rows.append({"run_id": record.id, "step": step, "mode": mode, "mean": mean, "stderr": stderr})
+                    rows.append(
+                        {"run_id": record.id, "step": step, "mode": mode, "mean": mean, "stderr": stderr}
+                        | {"preset": record.preset, "total_steps": record.config.learner.total_steps}
+                        | {"method": method, "error_rate": record.error_rate}
+                    )
                     means[mode].append(mean)
             if means["sampled"] != logged:
                 print(f"warning: {record.id}: the sampled replay {means['sampled']} differs from the log {logged}")
-            key = (record.preset, method_of(RunResult(row={"id": record.id}, config=record.config)), record.error_rate)
-            for mode, values in means.items():
-                finals[key][mode].append(sum(values) / len(values))
-            print(f"{record.id}: sampled {finals[key]['sampled'][-1]:.1f}, greedy {finals[key]['greedy'][-1]:.1f}")
+            finals = {mode: sum(values) / len(values) for mode, values in means.items()}
+            print(f"{record.id}: sampled {finals['sampled']:.1f}, greedy {finals['greedy']:.1f}")
+    replayed = {row["run_id"] for row in rows}
+    rows = [row for row in kept if row["run_id"] not in replayed] + rows
     args.out.mkdir(parents=True, exist_ok=True)
-    with open(args.out / "evaluations.csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=["run_id", "step", "mode", "mean", "stderr"])
+    partial = table.with_suffix(".csv.partial")
+    with open(partial, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=FIELDS)
         writer.writeheader()
         writer.writerows(rows)
-    print("\n| preset | method | ER | seeds | sampled: final [95 % CI] | greedy: final [95 % CI] |")
-    print("| --- | --- | --- | --- | --- | --- |")
-    for (preset, method, er), modes in sorted(finals.items()):
-        shown = []
-        for mode in ("sampled", "greedy"):
-            s = seed_interval(modes[mode])
-            shown.append(f"{s.mean:.1f}" + (f" [{s.low:.1f}, {s.high:.1f}]" if s.low is not None else " (1 seed)"))
-        print(f"| {preset} | {method} | {er:g} | {len(modes['sampled'])} | {shown[0]} | {shown[1]} |")
+    partial.replace(table)  # the old table stays whole until the new one is
+    print()
+    print("\n".join(final_table(rows)))
 
 
 if __name__ == "__main__":

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from greedy_vs_sampled import final_table, read_rows
+
 from vmap_cli.report import splice_readme, write_report
 from vmap_cli.results import read_results
 
@@ -32,6 +34,15 @@ three-agent (mechanic parked / removed; the scripted 788.6): the paper's 500 and
 not means these rules allow. Failures raise every ceiling (a repair pays +10)."""
 SOURCES = sorted(p.parent for p in (ROOT / "results").glob("*/runs.csv"))
 TITLE = "Reproducing VMA3C: the committed results, judged against the paper's claims"
+GREEDY = ROOT / "results" / "greedy-vs-sampled" / "evaluations.csv"
+GREEDY_INTRO = """\
+The paper evaluates by sampling the heads' softmax, as every table above does. Here the last
+5 checkpoints of VMA3C runs that a machine still held were replayed both ways, sampled and
+with each head's argmax (`python scripts/greedy_vs_sampled.py --runs-dir RUNS --sweep NAME ...
+--out results/greedy-vs-sampled`; evaluations play their own games, so this is what a run
+trained with `--eval-greedy` would have logged). Every sampled replay equals the run's logged
+evaluation to the bit. *final*: per seed, the mean over the 5 checkpoints; per cell, their mean
+over seeds with its 95 % bootstrap interval. Methods are named as in the tables above."""
 
 
 def committed_results() -> list:
@@ -42,6 +53,12 @@ def committed_results() -> list:
     return list(results.values())
 
 
+def greedy_appendix() -> str:
+    """The greedy-against-sampled section of docs/reproduction.md, from results/greedy-vs-sampled."""
+    rows = read_rows(GREEDY)
+    return "\n".join(["## Greedy against sampled evaluation", "", GREEDY_INTRO, "", *final_table(rows)]) if rows else ""
+
+
 def source_names() -> list[str]:
     """The results folders as docs/reproduction.md names them."""
     return [str(p.relative_to(ROOT)) for p in SOURCES]
@@ -49,7 +66,9 @@ def source_names() -> list[str]:
 
 def main() -> None:
     results, sources = committed_results(), source_names()
-    report = write_report(results, ROOT / "docs", sources, name="reproduction", title=TITLE, intro=INTRO)
+    report = write_report(
+        results, ROOT / "docs", sources, name="reproduction", title=TITLE, intro=INTRO, appendix=greedy_appendix()
+    )
     readme = ROOT / "README.md"
     readme.write_text(splice_readme(readme.read_text(), report))
     print(f"docs/reproduction.md and README.md: {report['runs']} runs from {', '.join(sources)}")

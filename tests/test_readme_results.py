@@ -3,20 +3,18 @@ results/, and every interval the README's summary quotes is one of them."""
 
 from __future__ import annotations
 
-import csv
 import json
 import re
 import sys
-from collections import defaultdict
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "scripts"))
 
-from readme_results import INTRO, TITLE, committed_results, source_names  # noqa: E402
+from greedy_vs_sampled import read_rows  # noqa: E402
+from readme_results import GREEDY, INTRO, TITLE, committed_results, greedy_appendix, source_names  # noqa: E402
 
 from vmap_cli.report import README_BEGIN, README_END, build_report, method_of, summary_markdown, to_markdown  # noqa: E402
-from vmap_cli.stats import seed_interval  # noqa: E402
 
 INTERVAL = re.compile(r"\d+\.\d \[\d+\.\d, \d+\.\d\]")
 
@@ -37,26 +35,22 @@ def without_figures(markdown: str) -> str:
 def test_docs_reproduction_is_the_report_of_the_committed_results() -> None:
     report = build_report(committed_results())
     docs = ROOT / "docs"
-    expected = to_markdown(report, {}, source_names(), TITLE, INTRO)
+    expected = to_markdown(report, {}, source_names(), TITLE, INTRO, greedy_appendix())
     assert without_figures((docs / "reproduction.md").read_text()) == without_figures(expected), (
         "docs/reproduction.md is out of date: run `make results-report`"
     )
     assert json.loads((docs / "reproduction.json").read_text()) == json.loads(json.dumps(report))
 
 
-def greedy_intervals() -> set[str]:
-    """The final-performance intervals of results/greedy-vs-sampled, both modes, per preset, method and ER."""
+def test_the_greedy_replays_name_committed_runs_as_the_report_does() -> None:
+    """results/greedy-vs-sampled carries each run's preset, method and ER: they must be its committed run's."""
     runs = {r.id: r for r in committed_results()}
-    means: dict[tuple[str, str], list[float]] = defaultdict(list)
-    with open(ROOT / "results" / "greedy-vs-sampled" / "evaluations.csv", newline="") as stream:
-        for row in csv.DictReader(stream):
-            means[(row["run_id"], row["mode"])].append(float(row["mean"]))
-    finals: dict[tuple, list[float]] = defaultdict(list)
-    for (run_id, mode), values in means.items():
-        run = runs[run_id]
-        finals[(run.row["preset"], method_of(run), run.row["error_rate"], mode)].append(sum(values) / len(values))
-    shown = {seed_interval(values) for values in finals.values() if len(values) > 1}
-    return {f"{s.mean:.1f} [{s.low:.1f}, {s.high:.1f}]" for s in shown}
+    rows = read_rows(GREEDY)
+    assert rows and {r["mode"] for r in rows} == {"sampled", "greedy"}
+    for row in rows:
+        run = runs[row["run_id"]]
+        named = (row["preset"], row["method"], float(row["error_rate"]))
+        assert named == (run.row["preset"], method_of(run), float(run.row["error_rate"])), row["run_id"]
 
 
 def test_every_interval_the_readme_summary_quotes_is_a_committed_one() -> None:
@@ -66,5 +60,5 @@ def test_every_interval_the_readme_summary_quotes_is_a_committed_one() -> None:
     quoted = INTERVAL.findall(summary)
     assert len(quoted) >= 10
     generated = (ROOT / "docs" / "reproduction.md").read_text()
-    unknown = [q for q in quoted if q not in generated and q not in greedy_intervals()]
+    unknown = [q for q in quoted if q not in generated]
     assert not unknown, f"intervals in the README's summary that no committed result gives: {unknown}"

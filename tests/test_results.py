@@ -223,12 +223,24 @@ def test_greedy_against_sampled_replays_the_logged_evaluations(swept: Path, tmp_
 
     script = Path(__file__).resolve().parents[1] / "scripts" / "greedy_vs_sampled.py"
     out = tmp_path / "gvs"
+    vma3c_run = Registry(swept).list(sweep="fix", algo="vma3c")[0].id
+    elsewhere = ["three-agent", 4000, "VMA3C foo=1", 0.05]
+    earlier = [  # a run replayed elsewhere, to be kept; a stale row of a run replayed now, to be replaced
+        ["elsewhere-s1", 100, mode, 7.0, 0.5, *elsewhere] for mode in ("sampled", "greedy")
+    ] + [[vma3c_run, 1, "sampled", -1.0, 0.0, "two-agent", 400, "VMA3C num_envs=4", 0.01]]
+    out.mkdir()
+    with open(out / "evaluations.csv", "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["run_id", "step", "mode", "mean", "stderr", "preset", "total_steps", "method", "error_rate"])
+        writer.writerows(earlier)
     args = [sys.executable, str(script), "--runs-dir", str(swept), "--sweep", "fix", "--out", str(out)]
     done = subprocess.run(args, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
-    assert "warning" not in done.stdout and "| two-agent | VMA3C num_envs=4 | 0.01 | 2 |" in done.stdout
+    assert "warning" not in done.stdout and "| two-agent | 800 | VMA3C num_envs=4 | 0.01 | 2 |" in done.stdout
+    assert "| three-agent | 4,000 | VMA3C foo=1 | 0.05 | 1 | 7.0 (1 seed) | 7.0 (1 seed) |" in done.stdout
     with open(out / "evaluations.csv", newline="") as f:
-        rows = list(csv.DictReader(f))
+        rows = [r for r in csv.DictReader(f) if r["run_id"] != "elsewhere-s1"]
+    assert not list(out.glob("*.partial")) and -1.0 not in [float(r["mean"]) for r in rows]
     logged = {
         (r.id, e["step"]): e["mean"]
         for r in Registry(swept).list(sweep="fix", algo="vma3c")

@@ -294,7 +294,9 @@ def to_markdown(
     sources: list[str],
     title: str = "vmap report",
     intro: str = "",
+    appendix: str = "",
 ) -> str:
+    """The report as markdown: ``intro`` under the title, ``appendix`` (sections not made of runs) at the end."""
     lines = [f"# {title}", "", *([intro, ""] if intro else [])]
     lines += [f"{report['runs']} runs, from: {', '.join(sources)}.", "", STATISTICS_NOTE, ""]
     for exp in report["experiments"]:
@@ -302,6 +304,8 @@ def to_markdown(
         for path in figures.get(exp["name"], []):
             if path.endswith(".png"):
                 lines += [f"![{Path(path).stem}]({path})", ""]
+    if appendix:
+        lines += [appendix, ""]
     return "\n".join(lines)
 
 
@@ -322,14 +326,15 @@ def write_report(
     name: str = "report",
     title: str = "vmap report",
     intro: str = "",
+    appendix: str = "",
 ) -> dict[str, Any]:
-    """NAME.md, NAME.json and figures/ under ``out`` (``intro``: a paragraph under the title); returns the numbers."""
+    """NAME.md, NAME.json and figures/ under ``out`` (``intro``, ``appendix``: see to_markdown); returns the numbers."""
     from vmap_cli.report_figures import draw_figures
 
     report = build_report(results)
     out.mkdir(parents=True, exist_ok=True)
     figures = draw_figures(results, experiments_of(results), report, out / "figures")
     relative = {name: [str(Path(p).relative_to(out)) for p in paths] for name, paths in figures.items()}
-    (out / f"{name}.md").write_text(to_markdown(report, relative, sources, title, intro) + "\n")
+    (out / f"{name}.md").write_text(to_markdown(report, relative, sources, title, intro, appendix) + "\n")
     (out / f"{name}.json").write_text(json.dumps(report, indent=2) + "\n")
     return report
