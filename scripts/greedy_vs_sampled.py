@@ -26,6 +26,7 @@ import torch
 
 from agents.evaluate import evaluate, model_policy
 from agents.policy import load_policy
+from vmap_cli.record import RegistryError, RunRecord
 from vmap_cli.registry import Registry
 from vmap_cli.report import method_of
 from vmap_cli.results import RunResult
@@ -51,10 +52,11 @@ def read_rows(path: Path) -> list[dict]:
     if not path.exists():
         return []
     with open(path, newline="") as f:
-        rows = list(csv.DictReader(f))
-    if rows and set(FIELDS) - set(rows[0]):
-        raise SystemExit(f"error: {path} lacks the columns {sorted(set(FIELDS) - set(rows[0]))}: not a replay table")
-    return rows
+        reader = csv.DictReader(f)
+        missing = sorted(set(FIELDS) - set(reader.fieldnames or []))
+        if missing:
+            raise SystemExit(f"error: {path} is not a replay table: it lacks the columns {missing}")
+        return list(reader)
 
 
 def final_table(rows: list[dict]) -> list[str]:
@@ -80,6 +82,39 @@ def final_table(rows: list[dict]) -> list[str]:
     return lines
 
 
+def runs_to_replay(registry: Registry, sweeps: list[str], algo: str) -> list[RunRecord]:
+    """The finished ``algo`` runs of each sweep; a sweep with none is an error, before anything is played."""
+    records = []
+    for sweep in sweeps:
+        found = registry.list(sweep=sweep, status="finished", algo=algo)
+        if not found:
+            raise SystemExit(f"error: invalid --sweep {sweep!r}: no finished {algo} runs of it in {registry.root}")
+        records += [registry.get(row.id) for row in found]
+    return records
+
+
+def replay_run(registry: Registry, record: RunRecord) -> list[dict]:
+    """The run's last checkpoints played sampled and greedy: one row per checkpoint and mode."""
+    steps = [e["step"] for e in record.evaluations][-LAST:]
+    logged = [e["mean"] for e in record.evaluations][-LAST:]
+    named = {"preset": record.preset, "total_steps": record.config.learner.total_steps}
+    named |= {"method": method_of(RunResult(row={"id": record.id}, config=record.config))}
+    named |= {"error_rate": record.error_rate}
+    rows, means = [], {}
+    for greedy in (False, True):
+        mode = "greedy" if greedy else "sampled"
+        means[mode] = []
+        for step in steps:
+            mean, stderr = replay(registry, record.id, step, greedy, record.config.run.eval_steps)
+            rows.append({"run_id": record.id, "step": step, "mode": mode, "mean": mean, "stderr": stderr} | named)
+            means[mode].append(mean)
+    if means["sampled"] != logged:
+        print(f"warning: {record.id}: the sampled replay {means['sampled']} differs from the log {logged}")
+    finals = {mode: sum(values) / len(values) for mode, values in means.items()}
+    print(f"{record.id}: sampled {finals['sampled']:.1f}, greedy {finals['greedy']:.1f}")
+    return rows
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--runs-dir", required=True)
@@ -89,31 +124,13 @@ def main() -> None:
     args = parser.parse_args()
     table = args.out / "evaluations.csv"
     kept = read_rows(table)
+    try:
+        registry = Registry(Path(args.runs_dir), create=False)
+    except RegistryError as exc:
+        raise SystemExit(f"error: {exc}") from None
+    records = runs_to_replay(registry, args.sweep, args.algo)
     torch.set_num_threads(1)
-    registry = Registry(Path(args.runs_dir))
-    rows: list[dict] = []
-    for sweep in args.sweep:
-        for row in registry.list(sweep=sweep, status="finished", algo=args.algo):
-            record = registry.get(row.id)
-            steps = [e["step"] for e in record.evaluations][-LAST:]
-            logged = [e["mean"] for e in record.evaluations][-LAST:]
-            method = method_of(RunResult(row={"id": record.id}, config=record.config))
-            means = {}
-            for greedy in (False, True):
-                mode = "greedy" if greedy else "sampled"
-                means[mode] = []
-                for step in steps:
-                    mean, stderr = replay(registry, record.id, step, greedy, record.config.run.eval_steps)
-                    rows.append(
-                        {"run_id": record.id, "step": step, "mode": mode, "mean": mean, "stderr": stderr}
-                        | {"preset": record.preset, "total_steps": record.config.learner.total_steps}
-                        | {"method": method, "error_rate": record.error_rate}
-                    )
-                    means[mode].append(mean)
-            if means["sampled"] != logged:
-                print(f"warning: {record.id}: the sampled replay {means['sampled']} differs from the log {logged}")
-            finals = {mode: sum(values) / len(values) for mode, values in means.items()}
-            print(f"{record.id}: sampled {finals['sampled']:.1f}, greedy {finals['greedy']:.1f}")
+    rows = [row for record in records for row in replay_run(registry, record)]
     replayed = {row["run_id"] for row in rows}
     rows = [row for row in kept if row["run_id"] not in replayed] + rows
     args.out.mkdir(parents=True, exist_ok=True)

@@ -216,6 +216,29 @@ def test_a_damaged_exported_folder_is_one_line_and_makes_nothing(tmp_path: Path)
     assert not runs.exists()
 
 
+def test_greedy_against_sampled_refuses_bad_input_before_playing(swept: Path, tmp_path: Path) -> None:
+    """A missing registry, a sweep with no finished runs, a foreign table: one line each, nothing written."""
+    import subprocess
+    import sys
+
+    script = Path(__file__).resolve().parents[1] / "scripts" / "greedy_vs_sampled.py"
+    foreign = tmp_path / "foreign"
+    foreign.mkdir()
+    (foreign / "evaluations.csv").write_text("run_id,step,mean\n")
+    cases = [
+        (tmp_path / "no-runs", "fix", tmp_path / "out1", "no registry at"),
+        (swept, "nosuch", tmp_path / "out2", "invalid --sweep 'nosuch': no finished vma3c runs"),
+        (swept, "fix", foreign, "is not a replay table: it lacks the columns"),
+    ]
+    for runs_dir, sweep, out, message in cases:
+        args = [sys.executable, str(script), "--runs-dir", str(runs_dir), "--sweep", sweep, "--out", str(out)]
+        done = subprocess.run(args, capture_output=True, text=True, timeout=120)
+        assert done.returncode == 1 and message in done.stderr and "Traceback" not in done.stderr, done.stderr
+        assert len(done.stderr.strip().splitlines()) == 1 and not done.stdout
+    assert not (tmp_path / "no-runs").exists() and not (tmp_path / "out1").exists()
+    assert not (tmp_path / "out2").exists() and (foreign / "evaluations.csv").read_text() == "run_id,step,mean\n"
+
+
 def test_greedy_against_sampled_replays_the_logged_evaluations(swept: Path, tmp_path: Path) -> None:
     """scripts/greedy_vs_sampled.py: the sampled replay of each checkpoint is what the run logged, to the bit."""
     import subprocess
