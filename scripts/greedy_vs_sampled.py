@@ -7,12 +7,12 @@ from seed 0 and never touch the learner's generators), so evaluating a finished 
 checkpoints with the heads' argmax gives exactly what a run trained with ``--eval-greedy``
 would have logged, for a fraction of the compute. The sampled side is replayed too, as a
 check that the replay matches what the run logged. Writes OUT/evaluations.csv (run, step,
-mode, mean, stderr, and the run's preset, training steps, method and ER) and prints, per preset,
-training budget, method and ER,
-the final performance (mean of the last 5 checkpoints) both ways with its 95 % bootstrap
-interval over seeds. An existing OUT/evaluations.csv is added to, not overwritten: the rows of
-runs replayed now replace their old ones and every other row is kept, so that runs held on
-different machines (or deleted since their replay) can be brought into one table.
+mode, mean, stderr, and the run's preset, training steps, method and ER) and prints, per
+preset, training budget, method and ER, the final performance (mean of the last 5
+checkpoints) both ways with its 95 % bootstrap interval over seeds. An existing
+OUT/evaluations.csv is added to, not overwritten: the rows of runs replayed now replace their
+old ones and every other row is kept, so that runs held on different machines (or deleted
+since their replay) can be brought into one table.
 """
 
 from __future__ import annotations
@@ -34,17 +34,17 @@ from vmap_cli.stats import seed_interval
 
 LAST = 5
 """Checkpoints per run: the final performance's own window."""
+FIELDS = ["run_id", "step", "mode", "mean", "stderr", "preset", "total_steps", "method", "error_rate"]
+"""The replay table's columns: the run's cell is carried so that rows outlive the run's folder."""
 
 
 def replay(registry: Registry, run_id: str, step: int, greedy: bool, eval_steps: int) -> tuple[float, float]:
+    """One checkpoint's evaluation (mean, stderr), played as the run played it: seed 0, on the CPU."""
     path, _ = registry.checkpoint(run_id, step)
     policy, cpu = load_policy(path, torch.device("cpu")), torch.device("cpu")
     result = evaluate(policy.game, lambda env: model_policy(policy.model, cpu, greedy, 0), eval_steps, 0)
     summary = result.summary()
     return float(summary["mean"]), float(summary["stderr"])
-
-
-FIELDS = ["run_id", "step", "mode", "mean", "stderr", "preset", "total_steps", "method", "error_rate"]
 
 
 def read_rows(path: Path) -> list[dict]:
