@@ -68,6 +68,9 @@ class RunRecord:
     code: dict[str, Any] = field(default_factory=dict)
     """``commit`` and ``dirty``, see :func:`vmap_cli.provenance.code_version`."""
     versions: dict[str, str | None] = field(default_factory=dict)
+    machines: list[dict[str, Any]] = field(default_factory=list)
+    """Each machine that trained the run, in order (:func:`vmap_cli.provenance.machine`): one, unless it was
+    resumed on another kind. A record written before machines were recorded has none."""
     checkpoints: list[dict[str, Any]] = field(default_factory=list)
     """One entry per checkpoint: ``path`` (relative to the run folder), ``step``, ``sha256``, ``size`` and ``kind``.
 
@@ -150,6 +153,7 @@ class RunRecord:
             ("sweep", self.sweep is None or isinstance(self.sweep, str)),
             ("evaluations", isinstance(self.evaluations, list) and all(_is_evaluation(e) for e in self.evaluations)),
             ("ceiling", self.ceiling is None or (isinstance(self.ceiling, dict) and _number(self.ceiling.get("mean")))),
+            ("machines", isinstance(self.machines, list) and all(_is_machine(m) for m in self.machines)),
             ("pid", self.pid is None or (isinstance(self.pid, int) and not isinstance(self.pid, bool))),
         ]
         for name, ok in problems:
@@ -185,6 +189,15 @@ def _is_evaluation(entry: Any) -> bool:
         and isinstance(entry.get("step"), int)
         and all(entry.get(k) is None or _number(entry.get(k)) for k in ("mean", "stderr"))
     )
+
+
+def _is_machine(entry: Any) -> bool:
+    return isinstance(entry, dict) and isinstance(entry.get("id"), str)
+
+
+def machine_ids(record: RunRecord) -> str | None:
+    """The short ids of the machines that trained the run, ``+``-joined in order (None: not recorded)."""
+    return "+".join(dict.fromkeys(m["id"] for m in record.machines)) or None
 
 
 def _is_entry(entry: Any) -> bool:

@@ -142,6 +142,7 @@ class Registry:
             pid_start=provenance.process_start(pid),
             code=provenance.code_version(),
             versions=provenance.library_versions(),
+            machines=[provenance.machine()],
         )
         if sweep is not None:
             self.get_sweep(sweep)  # an unknown sweep is an error before anything is made
@@ -269,6 +270,9 @@ class Registry:
             record.pid = os.getpid() if pid is None else pid
             record.pid_start = provenance.process_start(record.pid)
             record.hostname = provenance.hostname()
+            here = provenance.machine()
+            if not record.machines or record.machines[-1]["id"] != here["id"]:
+                record.machines.append(here)
             self._save(conn, record)
         return record
 

@@ -25,7 +25,7 @@ from agents.evaluate import evaluate, random_policy
 from envs.config import GameConfig
 from vmap_cli.config import Config, read_toml, resolve
 from vmap_cli.evaluations import run_evaluations
-from vmap_cli.record import RegistryError, RunRecord, with_added_settings
+from vmap_cli.record import RegistryError, RunRecord, machine_ids, with_added_settings
 from vmap_cli.stats import final_performance
 
 RUN_COLUMNS = (
@@ -52,7 +52,13 @@ RUN_COLUMNS = (
     "device",
     "mode",
     "sweep",
+    "machine",
+    "machine_source",
 )
+"""``machine``: the short ids of the machines that trained the run (:func:`vmap_cli.provenance.machine_id`);
+``machine_source``: ``recorded`` (by the run itself) or ``inferred: WHY`` (a run older than the record of it)."""
+MACHINE_COLUMNS = ("machine", "machine_source")
+"""Added to runs.csv since its first layout; a folder exported before them reads with both empty."""
 EVAL_COLUMNS = ("run_id", "step", "mean", "stderr", "episodes", "agent_means", "episode_rewards")
 """``agent_means`` and ``episode_rewards`` are space-separated numbers (robots in ``agents`` order)."""
 
@@ -133,6 +139,8 @@ def result_of(record: RunRecord) -> tuple[RunResult, str | None]:
         "device": config.learner.device,
         "mode": config.learner.mode,
         "sweep": record.sweep,
+        "machine": machine_ids(record),
+        "machine_source": "recorded" if record.machines else None,
     }
     return RunResult(row, config, evaluations), found.damage
 
@@ -218,9 +226,10 @@ def read_results(folder: Path) -> list[RunResult]:
     try:
         with open(runs_csv, newline="") as stream:
             reader = csv.DictReader(stream)
-            if tuple(reader.fieldnames or ()) != RUN_COLUMNS:
+            columns = tuple(reader.fieldnames or ())
+            if columns not in (RUN_COLUMNS, tuple(c for c in RUN_COLUMNS if c not in MACHINE_COLUMNS)):
                 raise ResultsError(f"{runs_csv}: unexpected columns {reader.fieldnames}")
-            rows = [{k: _value(k, v) for k, v in row.items()} for row in reader]
+            rows = [{**dict.fromkeys(MACHINE_COLUMNS), **{k: _value(k, v) for k, v in row.items()}} for row in reader]
         with open(evals_csv, newline="") as stream:
             reader = csv.DictReader(stream)
             if tuple(reader.fieldnames or ()) != EVAL_COLUMNS:
