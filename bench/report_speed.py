@@ -42,7 +42,8 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=100)
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
-        folder = write_results(Path(tmp) / "results", synthetic(read_results(Path(args.runs_from)), args.runs))
+        folder = Path(tmp) / "results"
+        write_results(folder, synthetic(read_results(Path(args.runs_from)), args.runs))
         size = sum(p.stat().st_size for p in folder.rglob("*") if p.is_file())
         start = time.perf_counter()
         results = read_results(folder)

@@ -17,6 +17,7 @@ from typing import Any
 from agents.checkpoint import KINDS as CHECKPOINT_KINDS
 from envs.validation import ConfigError
 from vmap_cli.config import Config
+from vmap_cli.schedule import checkpoint_steps, unevaluated_checkpoints
 
 STATUSES = ("running", "finished", "failed", "interrupted")
 """Every status a run can have; all but ``running`` are final."""
@@ -106,6 +107,18 @@ class RunRecord:
     @property
     def device(self) -> str:
         return self.config.learner.device
+
+    def unevaluated_checkpoints(self) -> list[int]:
+        """Steps of the run's scheduled checkpoints that are saved but have no evaluation (a kill between the two)."""
+        learner = self.config.learner
+        return [
+            step
+            for _, step in unevaluated_checkpoints(
+                checkpoint_steps(learner.total_steps, learner.checkpoints),
+                (c["step"] for c in self.checkpoints),
+                (e["step"] for e in self.evaluations),
+            )
+        ]
 
     def index_row(self) -> dict[str, Any]:
         """The run's row in the index: its columns, all derived from this record."""

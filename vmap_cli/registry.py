@@ -258,13 +258,14 @@ class Registry:
         """Mark a run ``running`` again in this process (or ``pid``), for a resumption.
 
         Checked inside the write transaction, so that of two processes resuming one run at
-        once only the first gets it; a running or finished run is refused.
+        once only the first gets it; a running run is refused, and so is a finished one unless
+        a checkpoint of it has no evaluation (which the resumption adds).
         """
         with self.index.write() as conn:
             record = self.get(run_id)
             if record.status == "running":
                 raise RegistryError(f"run {run_id} is running (pid {record.pid}); stop it before resuming")
-            if record.status == "finished":
+            if record.status == "finished" and not record.unevaluated_checkpoints():
                 raise RegistryError(f"run {run_id} is finished: nothing to resume")
             record.status, record.ended = "running", None
             record.pid = os.getpid() if pid is None else pid

@@ -15,8 +15,10 @@ from __future__ import annotations
 
 import csv
 import io
-import shutil
+import os
 import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -165,35 +167,128 @@ def _cell(value: Any) -> str:
     return str(value)
 
 
-def write_results(out: Path, results: list[RunResult]) -> Path:
-    """Write (or merge into) the results folder ``out``: rows of these runs replace earlier ones.
+OWN_ENTRIES = ("runs.csv", "evaluations.csv", "configs")
+"""What ``vmap export`` writes in a results folder; it never touches anything else there."""
+TEMP_PREFIX = ".vmap-export-"
+"""A file being written (then renamed into place); one a killed export left behind is cleared by the next."""
 
-    The folder is built beside ``out`` and swapped in, so a failure never leaves half a folder.
+
+class ExportRefused(ResultsError):
+    """A results folder export may not write into (it holds other things, or is not a folder)."""
+
+
+def foreign_entries(out: Path) -> list[str]:
+    """What ``out`` holds that export did not write (a folder of other results, a README, ...)."""
+    if not out.exists():
+        return []
+    found = [p.name for p in out.iterdir() if p.name not in OWN_ENTRIES and not p.name.startswith(TEMP_PREFIX)]
+    configs = out / "configs"
+    if configs.is_dir():
+        found += [
+            f"configs/{p.name}"
+            for p in configs.iterdir()
+            if not (p.suffix == ".toml" and p.is_file()) and not p.name.startswith(TEMP_PREFIX)
+        ]
+    elif configs.exists():
+        found.append("configs (not a folder)")
+    return sorted(found)
+
+
+@contextmanager
+def folder_lock(folder: Path, exclusive: bool) -> Iterator[None]:
+    """An advisory lock on the folder itself (``flock`` on its descriptor; no lock file is left in it).
+
+    Exports take it exclusive, so two exports into one folder run one after the other and the
+    second merges the first's runs; readers take it shared, so they never see runs.csv of one
+    export beside evaluations.csv of another. Where ``flock`` does not exist, nothing is locked.
     """
-    kept = [
-        r for r in (read_results(out) if (out / "runs.csv").exists() else []) if r.id not in {n.id for n in results}
-    ]
-    every = sorted(kept + results, key=lambda r: r.id)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
     try:
-        (tmp / "configs").mkdir()
-        (tmp / "runs.csv").write_text(_csv_text(RUN_COLUMNS, [r.row for r in every]))
-        rows = [{"run_id": r.id, **e} for r in every for e in r.evaluations]
-        (tmp / "evaluations.csv").write_text(_csv_text(EVAL_COLUMNS, rows))
-        for r in every:
-            (tmp / "configs" / f"{r.id}.toml").write_text(r.config.to_toml())
-        if out.exists():
-            old = out.with_name(f".{out.name}-old-{tmp.name[-8:]}")
-            out.rename(old)
-            tmp.rename(out)
-            shutil.rmtree(old)
-        else:
-            tmp.rename(out)
+        import fcntl
+    except ImportError:  # not POSIX
+        yield
+        return
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
+def _replace(path: Path, text: str) -> None:
+    """Write ``path`` whole or not at all: a temporary file beside it, flushed, then renamed over it."""
+    fd, tmp = tempfile.mkstemp(prefix=TEMP_PREFIX, dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as stream:
+            stream.write(text)
+            stream.flush()
+            os.fsync(stream.fileno())
+        os.replace(tmp, path)
     except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
+        Path(tmp).unlink(missing_ok=True)
         raise
-    return out
+
+
+def _clear_leftovers(out: Path) -> None:
+    """Temporary files a killed export left (only export's own: their prefix is its own)."""
+    for folder in (out, out / "configs"):
+        if folder.is_dir():
+            for leftover in folder.glob(f"{TEMP_PREFIX}*"):
+                leftover.unlink(missing_ok=True)
+
+
+def check_export_folder(out: Path, force: bool) -> None:
+    """Refuse ``out`` where export may not write: a file, or a folder holding what export did not write."""
+    if out.exists() and not out.is_dir():
+        raise ExportRefused(f"invalid --out {str(out)!r}: it is a file, not a folder")
+    foreign = foreign_entries(out)
+    if foreign and not force:
+        shown = ", ".join(foreign[:3]) + (f" and {len(foreign) - 3} more" if len(foreign) > 3 else "")
+        raise ExportRefused(
+            f"invalid --out {str(out)!r}: it holds {shown}, which export did not write "
+            "(give a new or empty folder, or --force to add runs.csv, evaluations.csv and configs/ beside them)"
+        )
+
+
+def write_results(out: Path, results: list[RunResult], force: bool = False) -> tuple[int, int]:
+    """Add these runs to the results folder ``out`` (made if missing); returns (runs added, runs replaced).
+
+    Export adds or replaces its own files only (:data:`OWN_ENTRIES`), each written whole and
+    renamed into place, configs first and runs.csv last; it never removes anything. A folder
+    that holds anything else is refused unless ``force`` (then the rest is left as it is).
+    Exports into one folder take its lock in turn, so each merges what the others wrote.
+    """
+    check_export_folder(out, force)
+    made = next((p for p in [*reversed(out.absolute().parents), out.absolute()] if not p.exists()), None)
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        with folder_lock(out, exclusive=True):
+            check_export_folder(out, force)  # again under the lock: what another process wrote meanwhile
+            _clear_leftovers(out)
+            earlier = _read_unlocked(out) if (out / "runs.csv").exists() else []
+            new_ids = {r.id for r in results}
+            replaced = sum(r.id in new_ids for r in earlier)
+            every = sorted([r for r in earlier if r.id not in new_ids] + results, key=lambda r: r.id)
+            (out / "configs").mkdir(exist_ok=True)
+            for r in results:
+                _replace(out / "configs" / f"{r.id}.toml", r.config.to_toml())
+            rows = [{"run_id": r.id, **e} for r in every for e in r.evaluations]
+            _replace(out / "evaluations.csv", _csv_text(EVAL_COLUMNS, rows))
+            _replace(out / "runs.csv", _csv_text(RUN_COLUMNS, [r.row for r in every]))
+    except BaseException:
+        if made is not None:
+            _remove_empty_folders(made)  # nothing written: no empty folder left either
+        raise
+    return len(results) - replaced, replaced
+
+
+def _remove_empty_folders(top: Path) -> None:
+    """Remove ``top`` and its subfolders, bottom up, as long as they hold no file."""
+    for folder in sorted((p for p in top.rglob("*") if p.is_dir()), key=lambda p: len(p.parts), reverse=True):
+        if not any(folder.iterdir()):
+            folder.rmdir()
+    if top.is_dir() and not any(top.iterdir()):
+        top.rmdir()
 
 
 # Reading --------------------------------------------------------------------------------------
@@ -218,7 +313,17 @@ def _numbers(text: str) -> list[float]:
 
 
 def read_results(folder: Path) -> list[RunResult]:
-    """The runs of an exported results folder; a damaged file is a :class:`ResultsError` naming it."""
+    """The runs of an exported results folder; a damaged file is a :class:`ResultsError` naming it.
+
+    Read under the folder's shared lock: an export writing into it meanwhile is seen whole or not at all.
+    """
+    if not folder.is_dir():
+        raise ResultsError(f"not a results folder: {folder} is missing (vmap export writes it)")
+    with folder_lock(folder, exclusive=False):
+        return _read_unlocked(folder)
+
+
+def _read_unlocked(folder: Path) -> list[RunResult]:
     runs_csv, evals_csv = folder / "runs.csv", folder / "evaluations.csv"
     for path in (runs_csv, evals_csv):
         if not path.is_file():

@@ -34,6 +34,7 @@ from agents.checkpoint import (
     save_checkpoint,
 )
 from agents.evaluate import EvalResult, evaluate, scripted_policy
+from agents.network import ActorCritic, make_acting_model
 from agents.precision import resolve_threads
 from agents.trainer import Trainer, make_trainer
 from vmap_cli.checkpoint_evals import CheckpointEvaluations, resolve_beside
@@ -43,6 +44,7 @@ from vmap_cli.logformat import plain, segment_paths
 from vmap_cli.logread import read_log
 from vmap_cli.record import RegistryError, RunRecord
 from vmap_cli.registry import Registry
+from vmap_cli.schedule import checkpoint_steps, frames_recorded, unevaluated_checkpoints
 
 TRAIN_LOG_EVERY = 20
 """Updates averaged into one ``/train`` record (keeps a 4 M-step log small)."""
@@ -55,11 +57,6 @@ def set_threads(config: Config) -> int:
     threads = resolve_threads(config.learner.threads)
     torch.set_num_threads(threads)
     return threads
-
-
-def checkpoint_steps(total: int, count: int) -> list[int]:
-    """The steps of ``count`` checkpoints evenly spread over ``total`` steps (the last at ``total``)."""
-    return sorted({max(1, round(total * k / count)) for k in range(1, count + 1)})
 
 
 @contextmanager
@@ -185,6 +182,18 @@ def logged_so_far(record: RunRecord, step: int) -> tuple[set[int], bool]:
     return evaluated, bool(logged.get("/ceiling"))
 
 
+def checkpoint_model(registry: Registry, run_id: str, step: int, config: Config) -> ActorCritic:
+    """The weights of the run's checkpoint at ``step`` (full or model-only), checked, in an fp32 model."""
+    found = registry.checkpoint(run_id, step)
+    if found is None:
+        raise RegistryError(f"run {run_id} has no checkpoint at step {step:,}")
+    state = load_checkpoint(found[0], map_location="cpu")
+    check_compatible(state, config.game.to_dict(), found[0])
+    model = make_acting_model(config.game, torch.float32)
+    model.load_state_dict(state["model"])
+    return model
+
+
 def open_log(record: RunRecord, resume_step: int | None) -> RunLog:
     """The run's log: a new one, or the next segment of a resumed run's log."""
     return RunLog.open(record.path) if resume_step is None else RunLog.append(record.path, resume_step=resume_step)
@@ -291,11 +300,22 @@ def run_training(
                         log_evaluation(log, done.step, done.result, wall_time())
                     best = done.result.mean if best is None else max(best, done.result.mean)
                     entry = evaluation_entry(done.step, done.result)
-                    registry.update(record.id, steps=done.step, best_mean=best, evaluation=entry)
+                    steps = done.step if done.step > registry.get(record.id).steps else None  # a recovered one: earlier
+                    registry.update(record.id, steps=steps, best_mean=best, evaluation=entry)
                     if on_evaluation is not None:
                         on_evaluation(done.step, done.result)
 
                 targets = checkpoint_steps(config.learner.total_steps, config.learner.checkpoints)
+                registered = [c["step"] for c in registry.get(record.id).checkpoints]
+                # saved, then killed before its evaluation was stored: evaluated first, as it would have been
+                for index, step in [] if stop_asked() else unevaluated_checkpoints(targets, registered, evaluated):
+                    model = (
+                        trainer.model if step == trainer.step else checkpoint_model(registry, record.id, step, config)
+                    )
+                    with clock("evaluations"):
+                        evaluations.submit(step, model, frames_recorded(index, len(targets), config.run.frames_every))
+                    log_outstanding_evaluation()
+                    evaluated.add(step)
                 finished = False
                 # A stop asked during the set-up or the ceiling's evaluation: no training at all.
                 # Asked later, the trainer stops at the next update boundary (one update at least).
@@ -314,14 +334,16 @@ def run_training(
                             _save(registry, record, trainer, config.run.keep_checkpoints)
                         if stopped_by_its_update:  # the update that reached it was stopped: evaluated on resume
                             break
-                    record_frames = index % config.run.frames_every == 0 or index == len(targets) - 1
                     with clock("evaluations"):
-                        evaluations.submit(trainer.step, trainer.model, record_frames)
+                        evaluations.submit(
+                            trainer.step, trainer.model, frames_recorded(index, len(targets), config.run.frames_every)
+                        )
                     if not evaluations.beside:
                         log_outstanding_evaluation()
                 else:
                     finished = trainer.step >= targets[-1]
                 log_outstanding_evaluation()
+                finished = finished and not registry.get(record.id).unevaluated_checkpoints()
                 if not finished and trainer.step > registry.get(record.id).steps:  # stopped: keep this moment
                     with clock("checkpoints"):
                         _save(registry, record, trainer, config.run.keep_checkpoints)

@@ -16,9 +16,14 @@ from vmap_cli.registry import Registry
 @click.command("export")
 @click.argument("ids", nargs=-1, required=True)
 @click.option("--out", type=click.Path(file_okay=False), required=True, help="The results folder to write or add to.")
+@click.option(
+    "--force",
+    is_flag=True,
+    help="Write into a folder that holds other things too (they are left as they are).",
+)
 @click.option("--finished-only", is_flag=True, help="Leave out runs not finished yet (a sweep still running).")
 @runs_dir_option
-def export(ids: tuple[str, ...], out: str, finished_only: bool, runs_dir: str) -> None:
+def export(ids: tuple[str, ...], out: str, force: bool, finished_only: bool, runs_dir: str) -> None:
     """Write runs and sweeps as a results folder: runs.csv, evaluations.csv, configs/RUN.toml.
 
     A few hundred KB for a sweep, small enough to commit: `vmap report` reads it with no
@@ -32,8 +37,9 @@ def export(ids: tuple[str, ...], out: str, finished_only: bool, runs_dir: str) -
       vmap export RUN OTHER_RUN --out results/e1
       vmap export SWEEP --out results/e3 --finished-only    # a batch of a sweep still running
     """
-    from vmap_cli.results import result_of, write_results
+    from vmap_cli.results import check_export_folder, result_of, write_results
 
+    check_export_folder(Path(out), force)  # before any run is read
     registry = open_registry(runs_dir)
     records = records_of(registry, ids)
     if finished_only:
@@ -48,10 +54,15 @@ def export(ids: tuple[str, ...], out: str, finished_only: bool, runs_dir: str) -
         if record.status != "finished":
             click.echo(f"Note: run {record.id} is {record.status} at step {record.steps:,}", err=True)
         results.append(result)
-    folder = write_results(Path(out), results)
-    size = sum(p.stat().st_size for p in folder.rglob("*") if p.is_file())
+    folder = Path(out)
+    added, replaced = write_results(folder, results, force=force)
+    size = sum((folder / name).stat().st_size for name in ("runs.csv", "evaluations.csv"))
+    size += sum(p.stat().st_size for p in (folder / "configs").glob("*.toml"))
     noun = "run" if len(results) == 1 else "runs"
-    click.echo(f"{folder}: {len(results)} {noun} exported ({size / 1024:.0f} KB in the folder)")
+    click.echo(
+        f"{folder}: {len(results)} {noun} exported ({added} added, {replaced} replaced; "
+        f"{size / 1024:.0f} KB of results in the folder)"
+    )
 
 
 def records_of(registry: Registry, ids: tuple[str, ...]) -> list[RunRecord]:

@@ -85,6 +85,9 @@ def runs_list(
 def runs_show(run_id: str, runs_dir: str, as_json: bool) -> None:
     """One run: its record, config, checkpoints and evaluations (a damaged log is named).
 
+    A checkpoint saved but never evaluated (the run was killed between the two) is named, with
+    the command that evaluates it.
+
     \b
     Examples:
       vmap runs show RUN
@@ -98,6 +101,7 @@ def runs_show(run_id: str, runs_dir: str, as_json: bool) -> None:
         click.echo(f"Warning: {found.damage}", err=True)
     data["evaluations"] = [{k: e[k] for k in ("step", "mean", "stderr")} for e in found.evaluations]
     data["ceiling"] = found.ceiling
+    data["unevaluated_checkpoints"] = record.unevaluated_checkpoints()
     if as_json:
         echo_json(data)
         return
@@ -113,6 +117,9 @@ def runs_show(run_id: str, runs_dir: str, as_json: bool) -> None:
         click.echo(f"scripted ceiling {data['ceiling']:.1f}")
     for e in data["evaluations"]:
         click.echo(f"  step {e['step']:>10,}  mean {e['mean']:7.1f} ± {e['stderr']:.1f}")
+    if data["unevaluated_checkpoints"]:
+        steps = ", ".join(f"{s:,}" for s in data["unevaluated_checkpoints"])
+        click.echo(f"checkpoints without an evaluation: {steps} (vmap train --resume {record.id} evaluates them)")
 
 
 @runs.command("rm")
