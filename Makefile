@@ -10,7 +10,7 @@ STAMP := $(VENV)/.installed
 # Test processes (pytest-xdist): CI's 2 cores; each test uses one torch thread. `make test TEST_WORKERS=0`: in one process.
 TEST_WORKERS ?= 2
 
-.PHONY: install run test lint bench results-report clean
+.PHONY: install run test test-fast lint bench results-report clean
 
 $(STAMP): pyproject.toml Makefile
 	@$(PYTHON) -c 'import sys; sys.exit(sys.version_info < (3, 11))' 2>/dev/null || \
@@ -25,11 +25,16 @@ $(STAMP): pyproject.toml Makefile
 install: $(STAMP)
 
 run: install
-	$(BIN)/python -m vmap_cli.demo
+	$(BIN)/python -m vmap_cli.cli.demo
 
 test: install
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadscope
+
+# For editing: no test that trains, starts a process or starts Ray (the `slow` marker); under a minute on 2 cores.
+test-fast: install
+	$(BIN)/ruff check .
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadscope -m "not slow"
 
 lint: install
 	$(BIN)/ruff check .
@@ -39,9 +44,9 @@ bench: install
 	$(BIN)/python bench/env_speed.py
 	$(BIN)/python bench/train_speed.py --async --busy
 
-# docs/reproduction.md and the README's across-seed tables, from the committed results/
+# docs/reproduction.md (+ .json, figures/) from the committed results/: the docs build
 results-report: install
-	$(BIN)/python scripts/readme_results.py
+	$(BIN)/python scripts/build_docs.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -11,9 +11,9 @@ failures it will be evaluated under.
 A schedule is a tuple of ``(step, error_rate)`` points, piecewise linear between them in
 training steps, held at the first value before the first point and at the last after it;
 the last value must be the run's ``--error-rate`` (the ER every checkpoint is evaluated
-at), which :class:`vmap_cli.config.Config` checks. On the command line the last point may
+at), which :class:`vmap_cli.store.config.Config` checks. On the command line the last point may
 leave its ER out (``500000`` for ``500000:ER``): the run's own, so that one schedule serves
-every cell of a sweep (:func:`vmap_cli.config.resolve` fills it in). The empty schedule (the
+every cell of a sweep (:func:`vmap_cli.store.config.resolve` fills it in). The empty schedule (the
 default) trains at the run's ER throughout, as the paper did.
 """
 

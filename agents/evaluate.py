@@ -96,7 +96,7 @@ class Evaluation:
     """One evaluation, played a step of all its games at a time (:meth:`step`), so that it can change threads.
 
     ``steps // max_steps`` whole episodes run at once; ``record`` keeps game 0's episode. The
-    steps are the same whichever thread plays each (see :mod:`vmap_cli.checkpoint_evals`).
+    steps are the same whichever thread plays each (see :mod:`vmap_cli.experiment.checkpoint_evals`).
     """
 
     def __init__(

@@ -1,4 +1,4 @@
-"""What every runner is: the :class:`Trainer` protocol, its checkpoint layout, and ``make_trainer``.
+"""What every runner is: the :class:`Trainer` protocol and its checkpoint layout (made by :mod:`agents.runners`).
 
 A trainer's ``state_dict()`` alone is a loadable checkpoint (:mod:`agents.checkpoint`): it
 holds the model, the optimiser, the step and update counts, torch's random state and the
@@ -45,17 +45,6 @@ class Trainer(Protocol):
     def load_state_dict(self, state: dict[str, Any]) -> None: ...
 
     def close(self) -> None: ...
-
-
-def make_trainer(game: GameConfig, cfg: LearnerConfig) -> Trainer:
-    """The runner ``cfg.mode`` asks for."""
-    if cfg.mode == "async":
-        from agents.async_ import AsyncTrainer  # spawns processes: imported only when asked for
-
-        return AsyncTrainer(game, cfg)
-    from agents.sync import SyncTrainer
-
-    return SyncTrainer(game, cfg)
 
 
 def trainer_state(

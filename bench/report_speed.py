@@ -15,8 +15,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from vmap_cli.report import write_report
-from vmap_cli.results import RunResult, read_results, write_results
+from vmap_cli.analysis.report_files import write_report
+from vmap_cli.store.results import RunResult, read_results, write_results
 
 
 def synthetic(source: list[RunResult], count: int) -> list[RunResult]:

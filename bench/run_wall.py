@@ -27,7 +27,7 @@ def main() -> None:
     parser.add_argument("extra", nargs="*", help="more vmap train options (after --)")
     args = parser.parse_args()
     sys.path.insert(0, str(ROOT))
-    from vmap_cli.logread import read_log
+    from vmap_cli.store.logread import read_log
 
     with tempfile.TemporaryDirectory() as tmp:
         runs_dir = Path(tmp) / "runs"

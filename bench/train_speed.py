@@ -70,7 +70,7 @@ VARIANTS = {  # --variants: what the defaults were chosen from
 
 def new_defaults() -> dict:
     """What ``vmap train`` uses now: auto precision, channels-last, its own thread and wait-policy defaults."""
-    from vmap_cli import entry
+    from vmap_cli.cli import entry
 
     return {**variant(precision="auto", pipeline="auto"), "omp_wait": entry.OMP_WAIT_POLICY}
 

@@ -26,11 +26,11 @@ import torch
 
 from agents.evaluate import evaluate, model_policy
 from agents.policy import load_policy
-from vmap_cli.record import RegistryError, RunRecord
-from vmap_cli.registry import Registry
-from vmap_cli.report import method_of
-from vmap_cli.results import RunResult
-from vmap_cli.stats import seed_interval
+from vmap_cli.analysis.report import method_of
+from vmap_cli.analysis.stats import seed_interval
+from vmap_cli.store.record import RegistryError, RunRecord
+from vmap_cli.store.registry import Registry
+from vmap_cli.store.results import RunResult
 
 LAST = 5
 """Checkpoints per run: the final performance's own window."""

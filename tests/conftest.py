@@ -1,4 +1,4 @@
-"""Fixtures of the CLI tests (tests/test_cli_*.py): the click runner, real ``vmap`` processes, a trained run.
+"""Fixtures of the CLI tests (tests/cli/): the click runner, real ``vmap`` processes, a trained run.
 
 Every budget is tiny (a run is a few seconds) and every command gets ``--runs-dir`` under a
 temporary folder. Torch uses one thread (``VMAP_THREADS=1``), in-process and in subprocesses.
@@ -21,7 +21,7 @@ import pytest
 import torch
 from click.testing import CliRunner, Result
 
-from vmap_cli.main import cli
+from vmap_cli.cli.main import cli
 
 VMAP_BIN = Path(sys.executable).with_name("vmap")
 THREADS_ENV = {"VMAP_THREADS": "1", "OMP_NUM_THREADS": "1"}

@@ -1,5 +1,5 @@
 """``python -m vmap_cli`` is the ``vmap`` command."""
 
-from vmap_cli.entry import main
+from vmap_cli.cli.entry import main
 
 main()

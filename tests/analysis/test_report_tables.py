@@ -1,0 +1,71 @@
+"""The report's two tables (vmap_cli/analysis/report.py): the paper's methods, in any precision, then the variants."""
+
+from __future__ import annotations
+
+import pytest
+
+from vmap_cli.analysis.report import MethodCell, experiment_markdown
+from vmap_cli.store.config import resolve
+from vmap_cli.store.results import RunResult
+
+
+def summary(method: str, mean: float) -> dict:
+    interval = {"mean": mean, "low": mean - 5, "high": mean + 5, "iqm": None}
+    return {
+        "method": method,
+        "algo": method.split()[0].lower(),
+        "error_rate": 0.01,
+        "seeds": [1, 2, 3],
+        "final": interval,
+        "last": interval,
+        "robots": {"pickup_0": 300.0, "mechanic_0": 20.0},
+        "stuck": {"seeds": 0, "of": 3},
+        "ceiling": 500.0,
+        "random": 25.0,
+        "fraction_of_ceiling": mean / 500.0,
+        "steps_to": {"0.9": {1: None, 2: None, 3: None}},
+        "paper": "-",
+    }
+
+
+def test_the_papers_methods_in_fp32_sit_in_the_first_table_and_variants_in_the_second() -> None:
+    methods = ["VMA3C", "VMA3C precision=fp32", "A3C precision=fp32", "VMA3C comm_map=separate precision=fp32"]
+    exp = {
+        "preset": "two-agent",
+        "total_steps": 1_000_000,
+        "checkpoints": 40,
+        "eval_steps": 10_000,
+        "cells": [summary(m, 400.0 + i) for i, m in enumerate(methods)],
+        "improvement": [],
+        "verdicts": [],
+    }
+    text = "\n".join(experiment_markdown(exp))
+    paper, variants = text.split("Variants and ablations")
+    for method in methods[:3]:
+        assert f"| {method} | 0.01 |" in paper
+    assert "comm_map=separate" not in paper
+    assert f"| {methods[3]} | 0.01 |" in variants and "| VMA3C | 0.01 |" not in variants
+
+
+def run(seed: int, pickup: float) -> RunResult:
+    """A finished two-agent VMA3C run whose last 5 evaluations give ``pickup`` to its pick-up robot."""
+    config = resolve(cli_values={"run": {"preset": "two-agent", "algo": "vma3c"}})
+    row = {"id": f"run-s{seed}", "seed": seed, "preset": "two-agent", "agents": "pickup_0 mechanic_0"}
+    row |= {"ceiling_mean": 460.0, "random_mean": 25.0, "steps": 1_000_000, "status": "finished"}
+    evaluations = [
+        {"step": step, "mean": pickup + 20.0, "agent_means": [pickup, 20.0]}
+        for step in range(100_000, 700_000, 100_000)
+    ]
+    return RunResult(row=row, config=config, evaluations=evaluations)
+
+
+def test_stuck_counts_the_seeds_whose_pick_up_robot_ends_at_20_or_less() -> None:
+    """Two seeds at 400 and one at 10 average 270 a robot: the column says one seed of three is stuck."""
+    cell = MethodCell("VMA3C", "vma3c", 0.01, [run(1, 400.0), run(2, 10.0), run(3, 20.0)])
+    found = cell.summary()
+    assert found["stuck"] == {"seeds": 2, "of": 3}
+    assert found["robots"]["pickup_0"] == pytest.approx(430.0 / 3)
+    exp = {"preset": "two-agent", "total_steps": 1_000_000, "checkpoints": 40, "eval_steps": 10_000}
+    exp |= {"cells": [found], "improvement": [], "verdicts": []}
+    assert "| 20.0 | 2/3 |" in "\n".join(experiment_markdown(exp))
+    assert MethodCell("VMA3C", "vma3c", 0.01, [run(1, 20.1)]).summary()["stuck"] == {"seeds": 0, "of": 1}

@@ -1,0 +1,223 @@
+"""The run registry: folders, run.json, the SQLite index, concurrency, stale runs and checkpoints."""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import os
+import shutil
+import subprocess
+import sys
+from datetime import timedelta
+from pathlib import Path
+
+import pytest
+
+from vmap_cli.store import registry as registry_module
+from vmap_cli.store.config import Config, resolve
+from vmap_cli.store.provenance import code_version, pid_alive, process_start
+from vmap_cli.store.registry import Registry, RegistryError
+
+
+def config_of(preset: str = "two-agent", algo: str = "vma3c", error_rate: float = 0.01, seed: int = 1) -> Config:
+    return resolve(
+        cli_values={
+            "run": {"preset": preset, "algo": algo},
+            "game": {"error_rate": error_rate},
+            "learner": {"seed": seed},
+        }
+    )
+
+
+CONFIG = config_of()
+
+
+def make_run(reg: Registry, seed: int = 1, sweep: str | None = None, pid: int | None = None, **kwargs):
+    return reg.create_run(config_of(seed=seed, **kwargs), sweep=sweep, pid=pid)
+
+
+@pytest.fixture(autouse=True)
+def frozen_clock(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every run of a test is created in the same second, as on a fast machine: twins must get a suffix."""
+    moment = registry_module._now()
+    monkeypatch.setattr(registry_module, "_now", lambda: moment)
+
+
+def visible(root: Path) -> set[str]:
+    """Entries of the registry root other than the index files."""
+    return {p.name for p in root.iterdir() if not p.name.startswith("index.sqlite")}
+
+
+def test_create_get_list_update_remove(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    reg = Registry(tmp_path)
+    run = make_run(reg)
+    assert run.id.endswith("-two-agent-vma3c-er0.01-s1") and run.path == tmp_path / run.id
+    assert (run.path / "checkpoints").is_dir()
+    stored = json.loads((run.path / "run.json").read_text())
+    assert stored["config"] == CONFIG.to_dict() and stored["status"] == "running" and stored["pid"] == os.getpid()
+    assert "seed" not in stored and "preset" not in stored  # the columns are read from the config, not stored twice
+    assert set(stored["versions"]) == {"python", "torch", "numpy", "gymnasium"}
+    assert set(stored["code"]) == {"commit", "dirty"}
+    assert reg.get(run.id) == run
+
+    other = make_run(reg, algo="a3c", error_rate=0.02, seed=2)
+    twin = make_run(reg)
+    assert twin.id != run.id and twin.id.startswith(run.id[:15])
+    assert [r.id for r in reg.list()] == sorted([run.id, other.id, twin.id], key=lambda i: (reg.get(i).created, i))
+    assert {r.id for r in reg.list(algo="vma3c")} == {run.id, twin.id}
+    assert [r.id for r in reg.list(error_rate=0.02)] == [other.id]
+
+    updated = reg.update(run.id, steps=5000, best_mean=321.5)
+    assert (updated.steps, updated.best_mean, updated.status) == (5000, 321.5, "running")
+    later = registry_module._now() + timedelta(seconds=90)
+    monkeypatch.setattr(registry_module, "_now", lambda: later)
+    done = reg.update(run.id, status="finished")
+    assert done.ended is not None and done.wall_time == 90.0  # ended - started
+    row = reg.list(status="finished")[0]
+    assert (row.id, row.steps, row.best_mean, row.path) == (run.id, 5000, 321.5, run.path)
+    assert reg.get(run.id).status == "finished"
+    with pytest.raises(RegistryError, match="unknown status"):
+        reg.update(run.id, status="done")
+
+    reg.remove(run.id)
+    assert not run.path.exists()
+    assert {r.id for r in reg.list()} == {other.id, twin.id}
+    with pytest.raises(RegistryError, match=r"unknown run .*vmap runs list"):
+        reg.get(run.id)
+    with pytest.raises(RegistryError, match="unknown run"):
+        reg.remove(run.id)
+    with pytest.raises(RegistryError, match="invalid run id"):
+        reg.get("../etc")
+    shutil.rmtree(other.path)  # a folder deleted by hand: remove() still drops its row
+    reg.remove(other.id)
+    assert [r.id for r in reg.list()] == [twin.id]
+
+
+def test_failed_creation_leaves_nothing(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    reg = Registry(tmp_path)
+
+    def broken_rename(src, dst):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(registry_module.os, "rename", broken_rename)
+    with pytest.raises(OSError, match="disk full"):
+        make_run(reg)
+    assert visible(tmp_path) == set() and reg.list() == []
+
+
+def _worker(root: str, worker: int, count: int) -> None:
+    reg = Registry(root)
+    for i in range(count):
+        run = reg.create_run(config_of(seed=worker * 1000 + i))
+        reg.update(run.id, steps=1000 * (i + 1))
+        reg.update(run.id, status="finished", best_mean=float(worker * 100 + i))
+
+
+@pytest.mark.slow  # starts processes
+def test_concurrent_writers_lose_nothing(tmp_path: Path) -> None:
+    workers, count = 4, 20
+    ctx = multiprocessing.get_context("spawn")
+    procs = [ctx.Process(target=_worker, args=(str(tmp_path), w, count)) for w in range(workers)]
+    for p in procs:
+        p.start()
+    for p in procs:
+        p.join(120)
+    assert [p.exitcode for p in procs] == [0] * workers
+    reg = Registry(tmp_path)
+    rows = reg.list()
+    assert len(rows) == workers * count == len({r.id for r in rows})
+    assert {r.status for r in rows} == {"finished"}
+    assert sorted(r.best_mean for r in rows) == sorted(float(w * 100 + i) for w in range(workers) for i in range(count))
+    for row in rows:
+        record = reg.get(row.id)
+        assert record.steps == row.steps == 1000 * (record.seed % 1000 + 1)
+    assert reg.reindex() == workers * count
+
+
+def test_stale_running_run_becomes_failed(tmp_path: Path) -> None:
+    reg = Registry(tmp_path)
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    killed = make_run(reg, pid=dead.pid)  # its process was SIGKILLed: it never marked the run
+    alive = make_run(reg, seed=2)
+    finished = make_run(reg, seed=3, pid=dead.pid)
+    reg.update(finished.id, status="finished")
+    assert reg.mark_stale() == [killed.id]
+    assert reg.get(killed.id).status == "failed" and reg.get(killed.id).ended is not None
+    assert reg.get(alive.id).status == "running" and reg.get(finished.id).status == "finished"
+    assert reg.list(status="failed")[0].id == killed.id
+    assert reg.mark_stale() == []
+    assert reg.reopen(killed.id).status == "running"
+
+
+def test_pid_reuse_is_detected() -> None:
+    start = process_start(os.getpid())
+    assert start is not None and pid_alive(os.getpid(), start)
+    assert not pid_alive(os.getpid(), start + 1)  # the same pid, another process
+
+
+def test_checkpoint_hash_catches_a_flipped_byte(tmp_path: Path) -> None:
+    reg = Registry(tmp_path)
+    run = make_run(reg)
+    ckpt = run.path / "checkpoints" / "step-1000.pt"
+    ckpt.write_bytes(bytes(range(256)) * 40)
+    entry = reg.add_checkpoint(run.id, ckpt, step=1000)
+    assert entry["path"] == "checkpoints/step-1000.pt" and len(entry["sha256"]) == 64
+    assert reg.get(run.id).checkpoints == [entry]
+    assert reg.checkpoint(run.id) == (ckpt, entry) == reg.checkpoint(run.id, step=1000)
+    with pytest.raises(RegistryError, match="no checkpoint at step 5"):
+        reg.checkpoint(run.id, step=5)
+
+    data = bytearray(ckpt.read_bytes())
+    data[5000] ^= 0x01
+    ckpt.write_bytes(bytes(data))
+    with pytest.raises(RegistryError, match="corrupt checkpoint"):
+        reg.checkpoint(run.id)
+    ckpt.unlink()
+    with pytest.raises(RegistryError, match="missing checkpoint"):
+        reg.checkpoint(run.id, step=1000)
+
+
+def test_corrupt_run_json_is_reported(tmp_path: Path) -> None:
+    reg = Registry(tmp_path)
+    run = make_run(reg)
+    (run.path / "run.json").write_text('{"id": "half a rec')
+    with pytest.raises(RegistryError, match="corrupt run record"):
+        reg.get(run.id)
+    with pytest.raises(RegistryError, match="corrupt run record"):
+        reg.update(run.id, steps=10)
+    assert [r.id for r in reg.list()] == [run.id]  # the index still lists it
+    (run.path / "run.json").write_text('["not", "a", "record"]')
+    with pytest.raises(RegistryError, match="corrupt run record"):
+        reg.get(run.id)
+
+
+def test_sweeps_group_runs(tmp_path: Path) -> None:
+    reg = Registry(tmp_path)
+    spec = {"preset": ["two-agent"], "algo": ["a3c", "vma3c"], "error_rate": [0.01, 0.02]}
+    sweep = reg.create_sweep(spec, name="e3")
+    assert sweep == "e3" and reg.create_sweep(spec) != reg.create_sweep(spec)
+    with pytest.raises(RegistryError, match="exists already"):
+        reg.create_sweep(spec, name="e3")
+    with pytest.raises(RegistryError, match="invalid --name"):
+        reg.create_sweep(spec, name="../e3")
+    assert reg.get_sweep(sweep)["spec"] == spec and reg.is_sweep(sweep) and not reg.is_sweep("sweep-nope")
+    assert json.loads((tmp_path / "sweeps" / f"{sweep}.json").read_text())["spec"] == spec  # the file is the truth
+    reg.update_sweep(sweep, {**spec, "seeds": 3})
+    assert reg.get_sweep(sweep)["spec"]["seeds"] == 3 and reg.get_sweep(sweep)["name"] == "e3"
+    in_sweep = make_run(reg, sweep=sweep)
+    make_run(reg, seed=2)
+    assert [r.id for r in reg.list(sweep=sweep)] == [in_sweep.id]
+    assert reg.get(in_sweep.id).sweep == sweep
+    with pytest.raises(RegistryError, match="unknown sweep"):
+        make_run(reg, sweep="sweep-nope")
+
+
+def test_code_version(tmp_path: Path) -> None:
+    assert code_version(tmp_path) == {"commit": None, "dirty": None}
+    project = Path(__file__).resolve().parents[2]
+    if not ((project / ".git").exists() and shutil.which("git")):
+        pytest.skip("not a git checkout with git installed: the commit is None, as above")
+    git = subprocess.run(["git", "rev-parse", "HEAD"], cwd=project, capture_output=True, text=True, check=True)
+    status = subprocess.run(["git", "status", "--porcelain"], cwd=project, capture_output=True, text=True, check=True)
+    assert code_version() == {"commit": git.stdout.strip(), "dirty": bool(status.stdout.strip())}

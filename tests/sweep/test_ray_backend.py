@@ -1,0 +1,140 @@
+"""`vmap sweep --backend ray`: a local Ray instance runs cells as the local backend does (sync
+mode: the same numbers), ships runs back without shared storage, survives a lost node, and
+without Ray installed says how to install it."""
+
+from __future__ import annotations
+
+import builtins
+import json
+import time
+from pathlib import Path
+
+import pytest
+from conftest import TINY, run_cli, spawn_vmap
+from helpers import resume_steps
+
+from vmap_cli.store.registry import Registry
+
+pytestmark = pytest.mark.slow  # starts Ray and training processes
+
+ray = pytest.importorskip("ray")  # installed by `make test` ('.[dev,ray]')
+
+GRID = ("--er", "0.01,0.02", "--algo", "vma3c", *TINY)
+
+
+def evaluations(runs_dir: Path) -> dict[float, list]:
+    registry = Registry(runs_dir)
+    found = {}
+    for row in registry.list():
+        record = registry.get(row.id)
+        assert record.status == "finished" and record.checkpoints
+        found[record.error_rate] = [(e["step"], e["episode_rewards"]) for e in record.evaluations]
+    return found
+
+
+@pytest.fixture(scope="module")
+def local_ray():
+    # "local": a new instance even where a stale one is registered (/tmp/ray/ray_current_cluster)
+    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
+    yield
+    ray.shutdown()
+
+
+@pytest.fixture(scope="module")
+def local_backend_runs(tmp_path_factory: pytest.TempPathFactory) -> dict[float, list]:
+    runs_dir = tmp_path_factory.mktemp("local") / "runs"
+    assert run_cli("sweep", *GRID, "--runs-dir", runs_dir).exit_code == 0
+    return evaluations(runs_dir)
+
+
+@pytest.mark.parametrize("storage", ["shared", "ship"])
+def test_a_ray_sweep_equals_the_local_one(local_ray, local_backend_runs, tmp_path: Path, storage: str) -> None:
+    runs_dir = tmp_path / "runs"
+    result = run_cli("sweep", *GRID, "--backend", "ray", "--storage", storage, "--runs-dir", runs_dir)
+    assert result.exit_code == 0, result.output + result.stderr
+    assert evaluations(runs_dir) == local_backend_runs  # every run back in the driver's registry
+    assert result.output.count("finished on ") == 2
+    if storage == "ship":  # the run folder came whole: the log too, and the checkpoints resume
+        (row,) = [r for r in Registry(runs_dir).list() if r.error_rate == 0.01]
+        assert (row.path / "log.mcap").is_file() and (row.path / "config.toml").is_file()
+
+
+def test_a_cell_that_fails_for_its_own_reason_is_reported_not_retried(local_ray, tmp_path: Path) -> None:
+    diverging = ("--reward-scale", "1e300", "--reward-clip", "none")  # a NaN gradient: the run's own fault
+    args = ("sweep", "--er", "0.01", "--algo", "vma3c", *TINY, *diverging, "--backend", "ray")
+    result = run_cli(*args, "--runs-dir", tmp_path / "runs")
+    assert result.exit_code == 1
+    assert "failed (exit 2): Error: training diverged" in result.output and "retr" not in result.output
+    (row,) = Registry(tmp_path / "runs").list()
+    assert row.status == "failed"
+
+
+def test_a_lost_node_costs_one_checkpoint_interval(tmp_path: Path) -> None:
+    """Two 1-CPU worker nodes; the node training a cell is removed mid-run: Ray retries the
+    task on the other node, which resumes the run from its last checkpoint."""
+    from ray.cluster_utils import Cluster
+
+    if ray.is_initialized():
+        ray.shutdown()
+    cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 0})
+    nodes = [cluster.add_node(num_cpus=1) for _ in range(2)]
+    cluster.wait_for_nodes()
+    runs_dir = tmp_path / "runs"
+    args = ("sweep", "--name", "lost", "--er", "0.01", "--algo", "vma3c", "--steps", "3200", "--checkpoints", "8")
+    args += ("--eval-steps", "200", "--num-envs", "4", "--backend", "ray", "--address", cluster.address)
+    sweep = spawn_vmap(*args, "--runs-dir", runs_dir, log=tmp_path / "sweep.log")
+    try:
+        deadline = time.time() + 240
+        while time.time() < deadline:
+            records = [json.loads(p.read_text()) for p in runs_dir.glob("2*/run.json")] if runs_dir.exists() else []
+            if records and len(records[0]["checkpoints"]) >= 2:
+                break
+            time.sleep(0.5)
+        else:
+            pytest.fail("no checkpoint within 240 s")
+        host_pid, reached = records[0]["pid"], records[0]["checkpoints"][-1]["step"]
+        (busy,) = [node for node in nodes if _runs_on(node, host_pid)]
+        cluster.remove_node(busy)
+        assert sweep.wait(timeout=300) == 0, (tmp_path / "sweep.log").read_text()
+        output = (tmp_path / "sweep.log").read_text()
+        assert "retry after a lost worker" in output and "resumed from its checkpoint" in output
+        (row,) = Registry(runs_dir).list()
+        record = Registry(runs_dir).get(row.id)
+        assert record.status == "finished" and record.steps == 3200
+        segments = resume_steps(row.path)  # one segment per attempt: resumed, not restarted
+        assert len(segments) >= 2 and int(segments["log-1.mcap"]) >= reached  # lost at most what followed it
+    finally:
+        if sweep.poll() is None:
+            sweep.kill()
+        cluster.shutdown()
+
+
+def _runs_on(node, pid: int) -> bool:
+    """Whether process ``pid`` descends from ``node``'s raylet."""
+    import psutil
+
+    try:
+        process = psutil.Process(pid)
+    except psutil.NoSuchProcess:
+        return False
+    raylet = node.all_processes["raylet"][0].process.pid
+    return any(parent.pid == raylet for parent in process.parents())
+
+
+def test_without_ray_installed_the_backend_says_how_to_install_it(monkeypatch: pytest.MonkeyPatch, tmp_path) -> None:
+    real_import = builtins.__import__
+
+    def no_ray(name, *args, **kwargs):
+        if name == "ray" or name.startswith("ray."):
+            raise ImportError("No module named 'ray'")
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_ray)
+    result = run_cli("sweep", *GRID, "--backend", "ray", "--runs-dir", tmp_path / "runs")
+    assert result.exit_code == 2 and "pip install -e '.[ray]'" in result.stderr
+    assert result.stderr.count("\n") == 1 and not (tmp_path / "runs" / "sweeps").exists()
+
+
+def test_ray_options_need_the_ray_backend(tmp_path: Path) -> None:
+    result = run_cli("sweep", *GRID, "--address", "auto", "--runs-dir", tmp_path / "runs")
+    assert result.exit_code == 2 and "--backend ray" in result.stderr

@@ -1,0 +1,309 @@
+"""``vmap report``: tables and figures across seeds, from committed results or from runs.
+
+Runs are grouped into experiments (a preset and a training budget), methods (the algorithm
+and every setting that differs from its defaults, e.g. ``VMA3C entropy_beta=0.03``) and error
+rates; each cell's seeds give the statistics of :mod:`vmap_cli.analysis.stats`. Everything is computed
+from :class:`~vmap_cli.store.results.RunResult` alone, so a report from an exported folder equals
+the report from the registry it was exported from.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents.curriculum import schedule_text
+from vmap_cli.analysis.stats import (
+    FINAL_LAST,
+    final_performance,
+    probability_of_improvement,
+    seed_interval,
+    steps_to_threshold,
+)
+from vmap_cli.analysis.verdicts import STUCK, precision_of
+from vmap_cli.store.config import resolve
+from vmap_cli.store.results import RunResult
+
+THRESHOLDS = (0.9, 0.95)
+"""Fractions of the scripted ceiling whose first reaching is reported per seed."""
+IGNORED = {
+    ("learner", "seed"),
+    ("learner", "threads"),
+    ("learner", "device"),
+    ("learner", "total_steps"),
+    ("run", "keep_checkpoints"),
+    ("run", "frames_every"),
+    ("learner", "checkpoints"),
+    ("run", "eval_steps"),
+}
+"""Not part of a method: the seed, the machine's share, the protocol (the experiment's), what is kept on disk."""
+PAPER = {
+    ("two-agent", "vma3c", 0.01): "~500 (the optimum) by ~1 M of 4 M steps (Figs. 8, 9)",
+    ("two-agent", "a3c", 0.01): "poor: the pick-up robot stuck after picking (Figs. 8, 9)",
+    ("three-agent", "vma3c", 0.01): "up to ~900, varying widely (Figs. 10, 11)",
+    ("three-agent", "a3c", 0.01): "at most ~300 (Figs. 10, 11)",
+}
+PAPER_E3 = {"vma3c": "high whatever the ER (Figs. 12, 13)", "a3c": "poor, rising with ER (Figs. 12, 13)"}
+
+
+def _setting_text(key: str, value: Any, error_rate: float) -> str:
+    """A setting as a method name shows it: a schedule ending at the run's ER in its open form (one name, every ER)."""
+    if key == "er_schedule":
+        steps = [tuple(point) for point in value]
+        if steps[-1][1] == error_rate:
+            steps[-1] = (steps[-1][0], None)
+        return schedule_text(tuple(steps))
+    return str(value)
+
+
+def method_of(result: RunResult) -> str:
+    """The algorithm, and each setting that differs from what ``vmap train --algo`` would use."""
+    config = result.config
+    default = resolve(
+        cli_values={
+            "run": {"preset": config.run.preset, "algo": config.run.algo},
+            "game": {"error_rate": config.game.error_rate},
+        }
+    ).to_dict()
+    mine = config.to_dict()
+    changes = []
+    for section, values in mine.items():
+        for key, value in values.items():
+            if (section, key) in IGNORED:
+                continue
+            if key == "precision" and value == "bf16" and default[section][key] == "auto":
+                continue  # auto resolves to bf16 on these CPUs: the default
+            if key == "pipeline" and value == "off":
+                continue  # play then learn, as the paper's A3C: the plain method; pipeline=on is named
+            if value != default[section][key]:
+                changes.append(f"{key}={_setting_text(key, value, config.game.error_rate)}")
+    return " ".join([config.run.algo.upper(), *changes])
+
+
+def paper_claim(preset: str, algo: str, error_rate: float) -> str:
+    if (preset, algo, round(error_rate, 6)) in PAPER:
+        return PAPER[(preset, algo, round(error_rate, 6))]
+    return PAPER_E3.get(algo, "-") if error_rate > 0.01 else "-"
+
+
+@dataclass
+class MethodCell:
+    """The seeds of one method at one error rate of one experiment."""
+
+    method: str
+    algo: str
+    error_rate: float
+    runs: list[RunResult]
+
+    def summary(self) -> dict[str, Any]:
+        finals = [final_performance(r.means) for r in self.runs if r.means]
+        lasts = [r.means[-1] for r in self.runs if r.means]
+        agents = self.runs[0].row["agents"].split()
+        robots_per_seed = [
+            np.mean([e["agent_means"] for e in r.evaluations[-FINAL_LAST:]], axis=0) for r in self.runs if r.evaluations
+        ]
+        robot_finals = np.mean(robots_per_seed, axis=0)
+        # The robots' means over seeds hide a seed whose robot is stuck beside one whose robot works.
+        stuck = sum(
+            any(v <= STUCK for agent, v in zip(agents, robots, strict=False) if agent.startswith("pickup"))
+            for robots in robots_per_seed
+        )
+        ceilings = [r.row["ceiling_mean"] for r in self.runs if r.row["ceiling_mean"] is not None]
+        ceiling = float(np.mean(ceilings)) if ceilings else None
+        randoms = [r.row["random_mean"] for r in self.runs if r.row["random_mean"] is not None]
+        reach = {}
+        for fraction in THRESHOLDS:
+            if ceiling is None:
+                continue
+            reach[f"{fraction:g}"] = {
+                r.row["seed"]: steps_to_threshold(r.steps, r.means, fraction * ceiling) for r in self.runs
+            }
+        final = seed_interval(finals) if finals else None
+        return {
+            "method": self.method,
+            "algo": self.algo,
+            "error_rate": self.error_rate,
+            "seeds": sorted(r.row["seed"] for r in self.runs),
+            "runs": [r.id for r in self.runs],
+            "final": final.to_json() if final else None,
+            "last": seed_interval(lasts).to_json() if lasts else None,
+            "robots": dict(zip(agents, (float(v) for v in np.atleast_1d(robot_finals)), strict=False)),
+            "stuck": {"seeds": int(stuck), "of": len(robots_per_seed)},
+            "ceiling": ceiling,
+            "random": float(np.mean(randoms)) if randoms else None,
+            "fraction_of_ceiling": final.mean / ceiling if final and ceiling else None,
+            "steps_to": reach,
+            "total_steps": [r.row["steps"] for r in self.runs],
+            "paper": paper_claim(self.runs[0].row["preset"], self.algo, self.error_rate),
+        }
+
+
+ExperimentKey = tuple[str, int, int, int]
+"""preset, training budget, checkpoints, evaluation steps: a protocol on a layout."""
+
+
+def experiments_of(results: list[RunResult]) -> dict[ExperimentKey, list[MethodCell]]:
+    """Each experiment's cells, ordered by method then error rate."""
+    grouped: dict[ExperimentKey, dict[tuple[str, float], list[RunResult]]] = defaultdict(lambda: defaultdict(list))
+    for r in results:
+        run = r.config.run
+        key = (r.row["preset"], int(r.row["total_steps"]), r.config.learner.checkpoints, run.eval_steps)
+        grouped[key][(method_of(r), round(float(r.row["error_rate"]), 9))].append(r)
+    out = {}
+    for key in sorted(grouped):
+        cells = [
+            MethodCell(method, runs[0].row["algo"], er, one_per_seed(runs))
+            for (method, er), runs in sorted(grouped[key].items())
+        ]
+        out[key] = cells
+    return out
+
+
+def one_per_seed(runs: list[RunResult]) -> list[RunResult]:
+    """A cell's runs, one per seed: a seed run twice (a rerun, two exports) is one sample, not two.
+
+    The finished run wins, then the latest (run ids start with their UTC creation time)."""
+    best: dict[int, RunResult] = {}
+    for r in sorted(runs, key=lambda r: (r.row["status"] == "finished", r.id)):
+        best[int(r.row["seed"])] = r
+    return [best[seed] for seed in sorted(best)]
+
+
+def improvements(cells: list[MethodCell]) -> list[dict[str, Any]]:
+    """Per error rate, P(a seed of VMA3C beats a seed of A3C) on final performance, for every
+    VMA3C method whose A3C twin (the same other settings) is there too."""
+    found = []
+    by = {(c.method, c.error_rate): c for c in cells}
+    for cell in cells:
+        if cell.algo != "vma3c":
+            continue
+        twin = by.get(("A3C" + cell.method[len("VMA3C") :], cell.error_rate))
+        if twin is None:
+            continue
+        fa = [final_performance(r.means) for r in cell.runs if r.means]
+        fb = [final_performance(r.means) for r in twin.runs if r.means]
+        if fa and fb:
+            pair = {"error_rate": cell.error_rate, "a": cell.method, "b": twin.method}
+            found.append({**pair, **probability_of_improvement(fa, fb).to_json()})
+    return found
+
+
+def build_report(results: list[RunResult]) -> dict[str, Any]:
+    """Every number of the report, as plain JSON."""
+    from vmap_cli.analysis.verdicts import judge
+
+    experiments = []
+    for (preset, budget, checkpoints, eval_steps), cells in experiments_of(results).items():
+        experiment = {
+            "name": f"{preset}-{budget // 1000}k-c{checkpoints}-e{eval_steps}",
+            "preset": preset,
+            "total_steps": budget,
+            "checkpoints": checkpoints,
+            "eval_steps": eval_steps,
+            "cells": [c.summary() for c in cells],
+            "improvement": improvements(cells),
+        }
+        experiment["verdicts"] = judge(experiment)
+        experiments.append(experiment)
+    return {"runs": len(results), "experiments": experiments}
+
+
+# Markdown -------------------------------------------------------------------------------------
+def _num(value: float | None, digits: int = 1) -> str:
+    return "-" if value is None else f"{value:.{digits}f}"
+
+
+def _interval(data: dict[str, Any] | None) -> str:
+    if data is None:
+        return "-"
+    if data["low"] is None:
+        return f"{data['mean']:.1f} (1 seed)"
+    return f"{data['mean']:.1f} [{data['low']:.1f}, {data['high']:.1f}]"
+
+
+def _reach(per_seed: dict[Any, int | None]) -> str:
+    reached = [s for s in per_seed.values() if s is not None]
+    if not reached:
+        return f"0/{len(per_seed)}"
+    return f"{len(reached)}/{len(per_seed)}, median {np.median(reached) / 1e6:.2f} M"
+
+
+STATISTICS_NOTE = (
+    f"Statistics: each seed is one sample. *final* is a run's mean over its last {FINAL_LAST} checkpoints' "
+    "evaluations, *last* its last checkpoint's; the table gives their mean over seeds with, in "
+    "brackets, the **seed range** (lowest and highest seed) below 5 seeds, which is not a "
+    "confidence interval (with 3 seeds the 95 % percentile bootstrap interval is exactly that "
+    "range), and from 5 seeds a 95 % percentile bootstrap interval over seeds "
+    "(scipy.stats.bootstrap, 10,000 resamples). One seed is a point, shown as such. IQM "
+    "(interquartile mean) appears from 5 seeds. "
+    "*reach 90 %* counts the seeds whose evaluation mean reached 90 % of the scripted ceiling, and "
+    "the median step at which they did. *stuck* counts the seeds in which a pick-up robot's final mean is "
+    "20 or less an episode (one pick, then never a drop), which the robots' means over seeds can hide. "
+    "P(VMA3C > A3C) is the probability that a seed of one beats a "
+    "seed of the other on final performance (rliable's probability of improvement)."
+)
+
+
+def _cells_table(cells: list[dict[str, Any]], agents: list[str]) -> list[str]:
+    head = ["method", "ER", "seeds", "final [range or CI]", "last [range or CI]", "IQM", *agents, "stuck"]
+    head += ["% of ceiling", "scripted", "random", "reach 90 %", "paper"]
+    lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+    for c in cells:
+        iqm = c["final"]["iqm"] if c["final"] else None
+        share = f"{100 * c['fraction_of_ceiling']:.0f} %" if c["fraction_of_ceiling"] is not None else "-"
+        row = [c["method"], f"{c['error_rate']:g}", str(len(c["seeds"])), _interval(c["final"])]
+        row += [_interval(c["last"]), _num(iqm), *(_num(c["robots"].get(a)) for a in agents)]
+        row += [f"{c['stuck']['seeds']}/{c['stuck']['of']}"]
+        row += [share, _num(c["ceiling"]), _num(c["random"]), _reach(c["steps_to"].get("0.9", {})), c["paper"]]
+        lines.append("| " + " | ".join(row) + " |")
+    return [*lines, ""]
+
+
+def experiment_markdown(exp: dict[str, Any], level: str = "##") -> list[str]:
+    """An experiment's heading, the paper's methods' table, the variants' and ablations' table, P(VMA3C > A3C)
+    and the verdicts on the paper's claims."""
+    from vmap_cli.analysis.verdicts import verdicts_markdown
+
+    protocol = f"{exp['checkpoints']} checkpoints x {exp['eval_steps']:,} evaluation steps"
+    lines = [f"{level} {exp['preset']}, {exp['total_steps']:,} steps ({protocol})", ""]
+    agents = list(exp["cells"][0]["robots"]) if exp["cells"] else []
+    # The paper's two methods with every setting at its default, in any precision (judged apart);
+    # any other method is a variant or an ablation.
+    paper = [c for c in exp["cells"] if precision_of(c["method"]) is not None]
+    variants = [c for c in exp["cells"] if precision_of(c["method"]) is None]
+    if paper:
+        lines += _cells_table(paper, agents)
+    if variants:
+        lines += ["Variants and ablations (every setting not named is the default):", ""]
+        lines += _cells_table(variants, agents)
+    for imp in exp["improvement"]:
+        ci = f" [{imp['low']:.2f}, {imp['high']:.2f}]" if imp["low"] is not None else " (too few seeds for an interval)"
+        lines.append(f"- ER {imp['error_rate']:g}: P({imp['a']} > {imp['b']}) = {imp['mean']:.2f}{ci}")
+    if exp["improvement"]:
+        lines.append("")
+    return lines + verdicts_markdown(exp)
+
+
+def to_markdown(
+    report: dict[str, Any],
+    figures: dict[str, list[str]],
+    sources: list[str],
+    title: str = "vmap report",
+    intro: str = "",
+    appendix: str = "",
+) -> str:
+    """The report as markdown: ``intro`` under the title, ``appendix`` (sections not made of runs) at the end."""
+    lines = [f"# {title}", "", *([intro, ""] if intro else [])]
+    lines += [f"{report['runs']} runs, from: {', '.join(sources)}.", "", STATISTICS_NOTE, ""]
+    for exp in report["experiments"]:
+        lines += experiment_markdown(exp)
+        for path in figures.get(exp["name"], []):
+            if path.endswith(".png"):
+                lines += [f"![{Path(path).stem}]({path})", ""]
+    if appendix:
+        lines += [appendix, ""]
+    return "\n".join(lines)

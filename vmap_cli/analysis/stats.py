@@ -1,0 +1,155 @@
+"""Statistics across seeds: what a claim about an RL method rests on.
+
+Each seed is one sample; a run's 50 evaluation episodes are not (they share one network), so
+every interval here is over seeds, never over pooled episodes. Following rliable (Agarwal et
+al., NeurIPS 2021), intervals are percentile bootstrap intervals (``scipy.stats.bootstrap``,
+``method="percentile"``): BCa, scipy's default, needs a jackknife that is degenerate at the
+3-5 seeds RL papers run, and rliable itself uses the percentile method. scipy rather than
+rliable: scipy is already a dependency of matplotlib's stack here, rliable pulls in arch and
+pandas for the same few functions.
+
+Below :data:`BOOTSTRAP_MIN_SEEDS` seeds no interval is claimed: the lowest and highest seed
+are given and called the seed range. With 3 seeds the 95 % percentile bootstrap interval of
+the mean is exactly that range anyway (a resample of the lowest seed alone has probability
+1/27 > 2.5 %), so naming it a confidence interval would only mislead. One seed gives a point.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+from scipy import stats as sps
+
+CONFIDENCE = 0.95
+RESAMPLES = 10_000
+FINAL_LAST = 5
+"""The final performance of a run: the mean of its last 5 checkpoints' evaluation means."""
+IQM_MIN_SEEDS = 5
+"""The interquartile mean trims a quarter each side: below 5 seeds it would trim nothing or one."""
+BOOTSTRAP_MIN_SEEDS = 5
+"""From this many seeds a 95 % bootstrap interval; below, the seed range (see the module's docstring)."""
+RANGE, BOOTSTRAP, POINT = "seed range", "95 % bootstrap interval", "one seed"
+"""What an :class:`Interval`'s low and high are."""
+
+
+@dataclass(frozen=True)
+class Interval:
+    """A mean over seeds with its seed range (below 5 seeds) or 95 % bootstrap interval (None for one seed)."""
+
+    mean: float
+    low: float | None
+    high: float | None
+    seeds: int
+    iqm: float | None = None
+    """The interquartile mean, from 5 seeds on."""
+    note: str | None = None
+    kind: str = BOOTSTRAP
+    """:data:`RANGE`, :data:`BOOTSTRAP` or :data:`POINT`: what ``low`` and ``high`` are."""
+
+    def to_json(self) -> dict[str, Any]:
+        return asdict(self)
+
+    def text(self, digits: int = 1) -> str:
+        """``431.2 [425.0, 437.9]``, or ``431.2 (1 seed)``."""
+        if self.low is None or self.high is None:
+            return f"{self.mean:.{digits}f} ({self.seeds} seed{'s' if self.seeds != 1 else ''})"
+        return f"{self.mean:.{digits}f} [{self.low:.{digits}f}, {self.high:.{digits}f}]"
+
+
+def seed_interval(values: Sequence[float], seed: int = 0) -> Interval:
+    """The mean of per-seed ``values`` with its seed range (2-4 seeds) or percentile bootstrap interval (5 or more)."""
+    data = np.asarray(values, dtype=float)
+    if data.size == 0:
+        raise ValueError("seed_interval needs at least one seed's value")
+    mean = float(data.mean())
+    iqm = float(sps.trim_mean(data, 0.25)) if data.size >= IQM_MIN_SEEDS else None
+    if data.size == 1:
+        return Interval(mean, None, None, 1, iqm, "one seed: a point, no interval across seeds", POINT)
+    if data.size < BOOTSTRAP_MIN_SEEDS:
+        note = f"{data.size} seeds: the lowest and highest seed, not a confidence interval"
+        return Interval(mean, float(data.min()), float(data.max()), int(data.size), iqm, note, RANGE)
+    if np.all(data == data[0]):  # every resample is the same: the interval is the point
+        return Interval(mean, mean, mean, int(data.size), iqm)
+    result = sps.bootstrap(
+        (data,),
+        np.mean,
+        confidence_level=CONFIDENCE,
+        n_resamples=RESAMPLES,
+        method="percentile",
+        random_state=np.random.default_rng(seed),
+    )
+    ci = result.confidence_interval
+    return Interval(mean, float(ci.low), float(ci.high), int(data.size), iqm)
+
+
+def final_performance(means: Sequence[float], last: int = FINAL_LAST) -> float | None:
+    """A run's final performance: the mean of its last ``last`` evaluation means (None: none yet)."""
+    tail = [m for m in means if m is not None][-last:]
+    return float(np.mean(tail)) if tail else None
+
+
+def steps_to_threshold(steps: Sequence[int], means: Sequence[float], threshold: float) -> int | None:
+    """The first checkpoint whose evaluation mean reaches ``threshold`` (None: never)."""
+    for step, mean in zip(steps, means, strict=True):
+        if mean is not None and mean >= threshold:
+            return int(step)
+    return None
+
+
+def _improvement(x: np.ndarray, y: np.ndarray) -> float:
+    """P(X > Y) + P(X = Y) / 2 over every pair of a seed of X and a seed of Y (Mann-Whitney U / nm)."""
+    greater = (x[:, None] > y[None, :]).mean()
+    ties = (x[:, None] == y[None, :]).mean()
+    return float(greater + 0.5 * ties)
+
+
+def probability_of_improvement(a: Sequence[float], b: Sequence[float], seed: int = 0) -> Interval:
+    """The probability that a seed of method A scores above a seed of method B, with its interval.
+
+    rliable's definition on one task: the Mann-Whitney U statistic over ``len(a) * len(b)``;
+    the interval resamples the seeds of each method independently.
+    """
+    x, y = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if x.size == 0 or y.size == 0:
+        raise ValueError("probability_of_improvement needs seeds of both methods")
+    point = _improvement(x, y)
+    if x.size == 1 or y.size == 1:
+        return Interval(point, None, None, min(x.size, y.size), note="one seed of a method: no interval")
+
+    def statistic(xs: np.ndarray, ys: np.ndarray, axis: int = -1) -> np.ndarray:
+        greater = (xs[..., :, None] > ys[..., None, :]).mean(axis=(-1, -2))
+        ties = (xs[..., :, None] == ys[..., None, :]).mean(axis=(-1, -2))
+        return greater + 0.5 * ties
+
+    result = sps.bootstrap(
+        (x, y),
+        statistic,
+        confidence_level=CONFIDENCE,
+        n_resamples=RESAMPLES,
+        method="percentile",
+        vectorized=True,
+        random_state=np.random.default_rng(seed),
+    )
+    ci = result.confidence_interval
+    return Interval(point, float(ci.low), float(ci.high), min(x.size, y.size))
+
+
+@dataclass(frozen=True)
+class SeedCurve:
+    """Per checkpoint, the mean over seeds with its interval, at the steps every seed reached."""
+
+    steps: list[int]
+    intervals: list[Interval]
+    seeds: int
+
+
+def seed_curve(curves: Sequence[tuple[Sequence[int], Sequence[float]]]) -> SeedCurve:
+    """Across-seed curve of runs given as ``(steps, means)``: the checkpoints they all have."""
+    if not curves:
+        return SeedCurve([], [], 0)
+    by_run = [dict(zip(steps, means, strict=True)) for steps, means in curves]
+    common = sorted(set.intersection(*(set(k for k, v in run.items() if v is not None) for run in by_run)))
+    return SeedCurve(common, [seed_interval([run[s] for run in by_run]) for s in common], len(curves))

@@ -1,0 +1,1 @@
+"""One module a ``vmap`` command: train, eval, sweep, plot, export, report, runs."""

@@ -1,0 +1,63 @@
+"""``vmap report``: the tables and figures across seeds, from results folders, sweeps or runs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from envs.validation import fail
+from vmap_cli.cli.display import echo_json
+from vmap_cli.cli.options import json_option, runs_dir_option
+
+
+@click.command("report")
+@click.argument("sources", nargs=-1, required=True)
+@click.option("--out", type=click.Path(file_okay=False), required=True, help="Folder for report.md and figures/.")
+@runs_dir_option
+@json_option
+def report(sources: tuple[str, ...], out: str, runs_dir: str, as_json: bool) -> None:
+    """Tables (mean and 95 % CI over seeds), figures and verdicts on the paper's claims, per preset, method and ER.
+
+    A SOURCE is an exported results folder (vmap export), a sweep or a run of --runs-dir.
+    Writes OUT/report.md, OUT/report.json and OUT/figures/ (PNG and SVG); a report from an
+    exported folder alone equals the one from the runs it came from.
+
+    \b
+    Examples:
+      vmap report results/e3 --out docs/e3
+      vmap report SWEEP --out reports/today --json
+    """
+    from vmap_cli.analysis.report_files import write_report
+
+    results = load_sources(sources, runs_dir)
+    if not results:
+        fail("report", " ".join(sources), "no run to report on")
+    found = write_report(results, Path(out), list(sources))
+    if as_json:
+        echo_json(found)
+    else:
+        click.echo(f"{Path(out) / 'report.md'}: {found['runs']} runs, {len(found['experiments'])} experiment(s)")
+
+
+def load_sources(sources: tuple[str, ...], runs_dir: str) -> list:
+    """Every run of the sources, each once: folders with runs.csv read alone, ids from the registry."""
+    from vmap_cli.analysis.export import result_of
+    from vmap_cli.cli.context import open_registry
+    from vmap_cli.store.results import read_results
+
+    results, ids = {}, []
+    for source in sources:
+        if (Path(source) / "runs.csv").is_file():
+            for r in read_results(Path(source)):
+                results.setdefault(r.id, r)
+        else:
+            ids.append(source)
+    if ids:
+        registry = open_registry(runs_dir)
+        for record in registry.records(tuple(ids)):
+            result, damage = result_of(record)
+            if damage:
+                click.echo(f"Warning: {damage}", err=True)
+            results.setdefault(result.id, result)
+    return list(results.values())

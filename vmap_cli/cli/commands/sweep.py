@@ -1,0 +1,288 @@
+"""``vmap sweep``: one run per preset x algo x ER x seed, every other training option passed to each run."""
+
+from __future__ import annotations
+
+import json
+import shlex
+import signal
+import sys
+from pathlib import Path
+from typing import Any
+
+import click
+from click.core import ParameterSource
+
+from envs.validation import fail
+from vmap_cli.cli.context import open_registry
+from vmap_cli.cli.display import echo_json, print_cells, print_runs
+from vmap_cli.cli.options import (
+    config_options,
+    dataclass_options,
+    json_option,
+    runs_dir_option,
+    take_config_values,
+    take_values,
+)
+from vmap_cli.store.config import resolve
+from vmap_cli.store.config_args import to_args
+from vmap_cli.store.record import RegistryError
+from vmap_cli.store.registry import Registry
+from vmap_cli.sweep.grid import (
+    CELL_STATES,
+    GRID_AXES,
+    Backend,
+    Job,
+    LocalBackend,
+    SweepCell,
+    SweepConfig,
+    cells_of,
+    expand,
+    read_exported,
+    with_exported,
+    with_sweep_defaults,
+)
+from vmap_cli.sweep.progress import SweepProgress
+from vmap_cli.sweep.ray_backend import RayBackend, import_ray
+
+
+@click.command("sweep")
+@dataclass_options(SweepConfig)
+@click.option(
+    "--status", "show_status", is_flag=True, help="Print the named sweep's grid with each cell's state; run nothing."
+)
+@click.option(
+    "--list", "list_cells", is_flag=True, help="Print the cells, one a line: index, state, vmap train command."
+)
+@click.option(
+    "--index",
+    "cell_index",
+    type=int,
+    default=None,
+    help="Run cell I alone (an array job's task), writing no SQLite index: for a cluster's compute node.",
+)
+@click.option(
+    "--exported",
+    "exported_dirs",
+    multiple=True,
+    metavar="DIR",
+    help="An exported results folder (vmap export): a cell whose finished run is there with the same settings is "
+    "done, not run again (a sweep continued where its run folders are gone). Repeatable.",
+)
+@runs_dir_option
+@json_option
+@config_options(exclude=GRID_AXES, rename={("learner", "workers"): "async-workers"})
+def sweep(
+    runs_dir: str,
+    as_json: bool,
+    show_status: bool,
+    list_cells: bool,
+    cell_index: int | None,
+    exported_dirs: tuple[str, ...],
+    **kwargs: Any,
+) -> None:
+    """The paper's robustness experiment (E3): one run per preset x algo x ER x seed.
+
+    Every `vmap train` option but the grid's own (--preset, --algo, --error-rate, --seed)
+    is passed to each run, e.g. --steps, --checkpoints, --eval-steps, --mode, --lr; train's
+    --workers (async processes) is --async-workers here, --workers being the runs in parallel.
+    A sweep's runs play, then learn (--pipeline off) unless it is given --pipeline on, so
+    that every seed of a cell runs one algorithm whatever the machine's cores.
+
+    A sweep with --name continues when run again: finished cells are kept, interrupted or
+    failed ones resume from their last checkpoint, missing ones run; more seeds or another
+    ER add only the new cells. Cells run seed-major: seed 1 of every cell first.
+
+    \b
+    Examples:
+      vmap sweep --er 0.02..0.05 --algo a3c,vma3c --preset two-agent,three-agent
+      vmap sweep --name e3 --er 0.01..0.05 --seeds 3 --workers 2 --steps 1000000
+      vmap sweep --name e3                     # continue it (or --status: where it stands)
+      vmap sweep --name e3 --list              # array jobs: one line a cell; then, per task,
+      vmap sweep --name e3 --index $SLURM_ARRAY_TASK_ID
+      vmap sweep --name e3 --er 0.01..0.05 --seeds 3 --steps 1000000 --exported results/e3   # on a new machine
+    """
+    train_values = take_config_values(kwargs)
+    cfg = SweepConfig(**take_values(SweepConfig, kwargs))
+    if cfg.backend == "ray":
+        import_ray()  # not installed: one line saying how, before anything is made
+    if (list_cells or cell_index is not None) and cfg.name is None:
+        flag = "--list" if list_cells else "--index"
+        fail(
+            flag,
+            cell_index if cell_index is not None else True,
+            "array jobs need --name: every task finds its sweep by it",
+        )
+    exported = read_exported(exported_dirs)  # a damaged folder: one line, before anything is made
+    # A sweep to continue can only be in a registry that exists; a new one is made after the grid is checked.
+    registry = open_registry(runs_dir, index=cell_index is None) if Path(runs_dir).exists() else None
+    existing = registry.get_sweep(cfg.name) if registry and cfg.name and registry.is_sweep(cfg.name) else None
+    if existing is not None:
+        train_values = same_settings(cfg.name, existing["spec"], train_values)
+        seeds_given = click.get_current_context().get_parameter_source("seeds") == ParameterSource.COMMANDLINE
+        if kept := cfg.kept_beyond(existing["spec"], seeds_given):
+            click.echo(
+                f"sweep {cfg.name} keeps {'; '.join(kept)}, which this command leaves out: a continued sweep only "
+                "adds cells (a new --name makes a smaller one)",
+                err=True,
+            )
+        cfg = cfg.grown(existing["spec"])
+    elif show_status or cfg.er is None:
+        where = Path(runs_dir).absolute()
+        fail("--name", cfg.name, f"no sweep of that name in {where} (vmap runs list shows the sweeps' runs)")
+    jobs = expand(cfg, train_values)  # every cell's config validated before anything is made
+    if registry is None:
+        registry = open_registry(runs_dir, create=True, index=cell_index is None)
+    if cell_index is not None and not 0 <= cell_index < len(jobs):
+        fail("--index", cell_index, f"the grid has {len(jobs)} cells: 0..{len(jobs) - 1} (see --list)")
+    if existing is None:
+        sweep_id = create_or_join(registry, cfg.spec(train_values), cfg.name)
+    else:
+        sweep_id = existing["id"]
+    if existing is not None and existing["spec"] != cfg.spec(train_values) and not show_status and cell_index is None:
+        registry.update_sweep(sweep_id, cfg.spec(train_values))  # grown: --list shows, and --index runs, the new grid
+    cells = with_exported(cells_of(jobs, registry.list(sweep=sweep_id)), exported)
+    if show_status:
+        show_cells(sweep_id, cells, as_json)
+        return
+    if list_cells:
+        print_commands(cells, runs_dir, sweep_id, as_json)
+        return
+    if cell_index is not None:
+        run_one_cell(cells, cell_index, runs_dir, sweep_id)
+        return
+    todo = [job for job in (cell.to_run() for cell in cells) if job is not None]
+    kept = len(cells) - len(todo)
+    click.echo(
+        f"sweep {sweep_id}: {len(cells)} cells, {kept} done or running, {len(todo)} to run, {cfg.workers} at a time",
+        err=as_json,
+    )
+    done = [0]
+
+    def on_done(job: Job, code: int) -> None:
+        done[0] += 1
+        state = "ok" if code == 0 else f"exit {code}"
+        click.echo(f"[{done[0]}/{len(todo)}] {job.label}: {state}", err=as_json)
+
+    # SIGTERM (a scheduler stopping the sweep) is handled like Ctrl-C: the runs checkpoint.
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
+    total_steps = resolve(cli_values=train_values).learner.total_steps
+    live = sys.stderr.isatty() and not as_json  # a terminal: the live table; a log file: one line a cell
+    try:
+        backend = make_backend(cfg, registry, runs_dir, sweep_id)
+        with SweepProgress(runs_dir, sweep_id, [c.job for c in cells], total_steps, enabled=live):
+            codes = backend.run(todo, on_done)
+    except KeyboardInterrupt:
+        again = f"vmap sweep --name {sweep_id} --runs-dir {runs_dir}"
+        click.echo(f"sweep {sweep_id} interrupted: continue it with {again}", err=True)
+        raise SystemExit(130) from None
+    registry.reconcile()  # runs made by workers that write no index
+    rows = registry.list(sweep=sweep_id)
+    if isinstance(backend, RayBackend) and not as_json:
+        print_outcomes(backend.outcomes)
+    if as_json:
+        echo_json([r.to_json() for r in rows])
+    else:
+        print_runs(rows)
+        click.echo(f"plot it: vmap plot {sweep_id} --runs-dir {runs_dir}")
+    if any(codes):
+        raise SystemExit(1)
+
+
+def make_backend(cfg: SweepConfig, registry: Registry, runs_dir: str, sweep_id: str) -> Backend:
+    if cfg.backend == "ray":
+        ship = cfg.storage == "ship"
+        return RayBackend(cfg.address, cfg.cpus_per_run, runs_dir, registry.get_sweep(sweep_id), ship)
+    return LocalBackend(cfg.workers, runs_dir, sweep_id)
+
+
+def print_outcomes(outcomes: dict[str, dict[str, Any]]) -> None:
+    """The Ray sweep's cells: where each ran, after how many attempts, and why one failed."""
+    for label, o in outcomes.items():
+        state = "finished" if o["code"] == 0 else f"failed (exit {o['code']}): {o.get('error') or '-'}"
+        tries = o.get("attempt", 1)
+        again = f", {tries - 1} retr{'y' if tries == 2 else 'ies'} after a lost worker" if tries > 1 else ""
+        resumed = ", resumed from its checkpoint" if o.get("resumed") else ""
+        click.echo(f"{label}: {state} on {o.get('node', '?')}{again}{resumed}")
+
+
+def create_or_join(registry: Registry, spec: dict[str, Any], name: str | None) -> str:
+    """A new sweep, or (array tasks starting together) the one another task made a moment ago."""
+    try:
+        return registry.create_sweep(spec, name=name)
+    except RegistryError:
+        if name is not None and registry.is_sweep(name) and registry.get_sweep(name)["spec"] == spec:
+            return name
+        raise
+
+
+def cell_command(job: Job, runs_dir: str, sweep_id: str) -> str:
+    return shlex.join(["vmap", "train", *job.args, "--runs-dir", runs_dir, "--sweep", sweep_id])
+
+
+def print_commands(cells: list[SweepCell], runs_dir: str, sweep_id: str, as_json: bool) -> None:
+    """Each cell's index, state and the `vmap train` command that completes it (resumes a stopped one)."""
+    rows = []
+    for i, cell in enumerate(cells):
+        job = cell.to_run() or cell.job
+        rows.append(
+            {"index": i, **cell_json(cell.job), "state": cell.state, "command": cell_command(job, runs_dir, sweep_id)}
+        )
+    if as_json:
+        echo_json(rows)
+        return
+    for row in rows:
+        click.echo(f"{row['index']}\t{row['state']}\t{row['command']}")
+
+
+def run_one_cell(cells: list[SweepCell], index: int, runs_dir: str, sweep_id: str) -> None:
+    """An array task: cell ``index`` alone (kept if finished, resumed if stopped), no SQLite index written."""
+    cell = cells[index]
+    job = cell.to_run()
+    if job is None:
+        click.echo(f"cell {index} ({cell.job.label}): {cell.state}, run {cell.run.id if cell.run else cell.exported}")
+        return
+    click.echo(f"cell {index} ({cell.job.label}): {'resuming ' + cell.run.id if cell.run else 'starting'}")
+    signal.signal(signal.SIGTERM, signal.default_int_handler)  # a scheduler's SIGTERM: checkpoint and stop
+    try:
+        (code,) = LocalBackend(1, runs_dir, sweep_id, extra=("--no-index",)).run([job], lambda job, code: None)
+    except KeyboardInterrupt:
+        raise SystemExit(130) from None
+    if code:
+        raise SystemExit(code)
+
+
+def same_settings(name: str, recorded: dict[str, Any], given: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """The training settings of a continued sweep: the recorded ones; other ones given are refused.
+
+    Given options that only repeat what the sweep's runs do anyway (``--pipeline off``, a sweep default)
+    are the same settings.
+    """
+    mine = json.loads(json.dumps({s: v for s, v in given.items() if v}))  # as the sweep file holds them: lists
+    if mine and with_sweep_defaults(mine) != with_sweep_defaults(recorded.get("train", {})):
+        was = " ".join(to_args(recorded.get("train", {}))) or "no option"
+        fail("--name", name, f"this sweep was made with {was}: continue it with those, or name a new sweep")
+    return recorded.get("train", {})
+
+
+def show_cells(sweep_id: str, cells: list[SweepCell], as_json: bool) -> None:
+    """The grid with each cell's state, run, steps and best evaluation."""
+    if as_json:
+        echo_json(
+            [
+                {
+                    **cell_json(cell.job),
+                    "state": cell.state,
+                    "run": cell.run.to_json() if cell.run else None,
+                    "exported": cell.exported,
+                }
+                for cell in cells
+            ]
+        )
+        return
+    counts = {state: sum(cell.state == state for cell in cells) for state in CELL_STATES}
+    print_cells(cells)
+    click.echo(f"sweep {sweep_id}: " + ", ".join(f"{n} {state}" for state, n in counts.items() if n))
+
+
+def cell_json(job: Job) -> dict[str, Any]:
+    return {"preset": job.preset, "algo": job.algo, "error_rate": job.error_rate, "seed": job.seed}

@@ -1,0 +1,84 @@
+"""``vmap``: train, evaluate, sweep and plot VMA3C / A3C runs over a registry in ``runs/``.
+
+The group is thin: each command lives in its own module of ``vmap_cli.cli.commands``. The errors
+a user can cause (a bad setting, an unknown run, a missing or corrupt checkpoint or log) are
+vmap's own exception types, shown as one line on stderr with exit status 2 and no traceback;
+what the machine refuses (a full disk, a folder one may not write) is one line and exit status
+1; any other exception is a bug and keeps its traceback.
+"""
+
+from __future__ import annotations
+
+import sqlite3
+from typing import Any, NoReturn
+
+import click
+
+from agents.checkpoint import CheckpointError
+from agents.learner import TrainingDiverged
+from envs.validation import ConfigError
+from vmap_cli.cli.commands.evaluate import evaluate_command
+from vmap_cli.cli.commands.export import export
+from vmap_cli.cli.commands.plot import plot
+from vmap_cli.cli.commands.report import report
+from vmap_cli.cli.commands.runs import runs
+from vmap_cli.cli.commands.sweep import sweep
+from vmap_cli.cli.commands.train import train
+from vmap_cli.store.logformat import LogError
+from vmap_cli.store.record import RegistryError
+
+USER_ERRORS = (ConfigError, CheckpointError, RegistryError, LogError, TrainingDiverged)
+ENVIRONMENT_ERRORS = (OSError, sqlite3.OperationalError)
+"""A full disk, a read-only folder, a locked database: not the user's input, and not a bug to trace."""
+
+
+def exit_with_usage_error(exc: click.UsageError) -> NoReturn:
+    """A bad flag or value as click words it, on one line: click's own three-line form adds the usage."""
+    see = f" (see: {exc.ctx.command_path} --help)" if exc.ctx is not None else ""
+    click.echo(f"Error: {exc.format_message()}{see}", err=True)
+    raise click.exceptions.Exit(exc.exit_code)
+
+
+class VmapGroup(click.Group):
+    """Turns the errors a user can cause into one line and exit status 2 (the machine's: exit status 1)."""
+
+    def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
+        try:
+            return super().parse_args(ctx, args)
+        except click.UsageError as exc:  # an unknown option of the group itself: vmap --nope
+            exit_with_usage_error(exc)
+
+    def invoke(self, ctx: click.Context) -> Any:
+        try:
+            return super().invoke(ctx)
+        except click.UsageError as exc:  # a command's bad flag or value, or an unknown command
+            exit_with_usage_error(exc)
+        except USER_ERRORS as exc:
+            click.echo(f"Error: {exc}", err=True)
+            ctx.exit(2)
+        except ENVIRONMENT_ERRORS as exc:
+            where = f" ({exc.filename})" if isinstance(exc, OSError) and exc.filename else ""
+            reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+            click.echo(f"Error: {reason}{where}", err=True)
+            ctx.exit(1)
+
+
+@click.group(cls=VmapGroup, context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 110})
+@click.version_option(package_name="vmap")
+def cli() -> None:
+    """vmap: Milk Factory and VMA3C, the visual communication map for multi-agent deep RL.
+
+    \b
+    Examples:
+      vmap train --preset two-agent --algo vma3c --error-rate 0.01 --steps 1000000
+      vmap eval --checkpoint RUN --steps 10000
+      vmap sweep --er 0.02..0.05 --algo a3c,vma3c --preset two-agent --seeds 3 --workers 2
+      vmap plot RUN OTHER_RUN --out figures/
+      vmap export SWEEP --out results/e3
+      vmap report results/e3 --out docs/e3
+      vmap runs list --algo vma3c
+    """
+
+
+for _command in (train, evaluate_command, sweep, plot, export, report, runs):
+    cli.add_command(_command)

@@ -1,1 +1,0 @@
-"""The ``vmap`` commands, one module each: train, eval, sweep, plot and runs."""

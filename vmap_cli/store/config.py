@@ -1,0 +1,310 @@
+"""A run's config: one value (:class:`Config`: run, game and learner settings) with one serialised form.
+
+The three dataclasses (``envs.config.GameConfig``, ``agents.config.LearnerConfig`` and
+:class:`RunConfig` here) are the single source: the click options of ``vmap train`` and the
+sections of a TOML config file are derived from their fields (:mod:`vmap_cli.cli.options`), and
+each option's help is its field's docstring. Precedence: defaults < preset < ``--algo`` <
+TOML file < options given on the command line.
+
+:meth:`Config.to_dict` is the serialised form: run.json holds it (the registry's columns,
+preset, algo, ER, seed, are read from it), a checkpoint holds its game and learner sections
+(``agents.trainer.trainer_state``), and ``config.toml`` in a run folder is the same dict in
+TOML, so that ``vmap train --config runs/RUN/config.toml`` reproduces the run.
+"""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import inspect
+import os
+import tomllib
+from dataclasses import dataclass
+from functools import cache
+from pathlib import Path
+from typing import Any
+
+import tomli_w
+
+from agents.config import SEED_LIMIT, LearnerConfig, check_device_name
+from agents.curriculum import close_schedule, schedule_text
+from agents.evaluate import POLICIES
+from envs.config import PRESETS, GameConfig, check_error_rate, make_config
+from envs.validation import ConfigError, check_names, check_types, fail
+
+ALGOS = {"a3c": "none", "vma3c": "holder"}
+"""An algorithm is the learner with a map mode: A3C sees no map, VMA3C the holder picture."""
+VIDEO_SUFFIXES = (".mp4", ".gif", ".avi")
+"""The video formats ``vmap eval --video`` writes, by suffix."""
+KEEP_CHECKPOINTS = ("all", "last", "models")
+"""Which checkpoints a run keeps (see :func:`vmap_cli.experiment.training.keep_checkpoints`)."""
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """What a run is, beyond the game and the learner."""
+
+    preset: str = dataclasses.field(default="two-agent", metadata={"choices": tuple(PRESETS)})
+    """Factory layout the game starts from (two-agent, three-agent)."""
+    algo: str = dataclasses.field(default="vma3c", metadata={"choices": tuple(ALGOS)})
+    """a3c (no map) or vma3c (the visual communication map; holder unless --comm-map says otherwise)."""
+    eval_steps: int = 10_000
+    """Steps each checkpoint is evaluated over (the paper: 10,000 = 50 episodes)."""
+    eval_greedy: bool = False
+    """Evaluate with the heads' argmax instead of sampling from them."""
+    frames_every: int = 5
+    """Log the frames of one evaluation episode at every n-th checkpoint (and the last)."""
+    keep_checkpoints: str = dataclasses.field(default="models", metadata={"choices": KEEP_CHECKPOINTS})
+    """Which checkpoints stay on disk: models (the latest full; older ones rewritten model-only, which evaluate but do
+    not resume, under half the size), last (the latest only) or all (every one full)."""
+
+    def __post_init__(self) -> None:
+        check_types(self)
+        for name in ("eval_steps", "frames_every"):
+            if getattr(self, name) < 1:
+                fail(name, getattr(self, name), "must be an integer >= 1")
+
+
+SECTIONS: dict[str, type] = {"run": RunConfig, "game": GameConfig, "learner": LearnerConfig}
+
+
+def check_writable_file(flag: str, path: Path, suffixes: tuple[str, ...]) -> None:
+    """A file to be written later: its suffix, and a folder for it that is (or can be made) writable, now."""
+    if path.suffix.lower() not in suffixes:
+        fail(flag, str(path), f"the file must end in {' or '.join(suffixes)}")
+    if path.is_dir():
+        fail(flag, str(path), "it is a folder")
+    folder = next((p for p in (path.parent, *path.parent.parents) if p.exists()), Path("."))
+    if not folder.is_dir():
+        fail(flag, str(path), f"{folder} is a file, not a folder")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        fail(flag, str(path), f"this user may not write in {folder}")
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """What ``vmap eval`` plays: a checkpoint's network or a reference policy, and how."""
+
+    checkpoint: str | None = None
+    """RUN, RUN:STEP or a checkpoint file."""
+    policy: str = dataclasses.field(default="model", metadata={"choices": POLICIES})
+    """The checkpoint's network, or a reference policy (scripted, random: no checkpoint needed)."""
+    steps: int = 10_000
+    """Steps to play, in whole episodes (the paper: 10,000 = 50 episodes of 200)."""
+    greedy: bool = False
+    """Argmax of the actor heads instead of sampling."""
+    error_rate: float | None = None
+    """Evaluate at another ER than the training one."""
+    preset: str | None = dataclasses.field(default=None, metadata={"choices": tuple(PRESETS)})
+    """Layout for --policy scripted or random (a checkpoint brings its own) [two-agent when not given]."""
+    seed: int = 0
+    """Seed of the evaluation games."""
+    video: str | None = None
+    """Write the first episode to this file (.mp4: H.264, .gif, or .avi: MJPEG)."""
+    device: str = "cpu"
+    """Torch device for the network."""
+
+    def __post_init__(self) -> None:
+        check_types(self)
+        if self.steps < 1:
+            fail("--steps", self.steps, "must be >= 1")
+        if self.error_rate is not None:
+            check_error_rate("--error-rate", self.error_rate)
+        if not 0 <= self.seed < SEED_LIMIT:
+            fail("--seed", self.seed, f"must be in 0..{SEED_LIMIT - 1}")
+        check_device_name("--device", self.device)
+        if self.video is not None:
+            check_writable_file("--video", Path(self.video), VIDEO_SUFFIXES)
+        if self.policy == "model" and self.checkpoint is None:
+            raise ConfigError("missing --checkpoint: give RUN, RUN:STEP or a file (or --policy scripted / random)")
+        if self.policy != "model" and self.checkpoint is not None:
+            raise ConfigError(f"invalid --checkpoint with --policy {self.policy}: the reference policies need none")
+        if self.policy == "model" and self.preset is not None:
+            fail("--preset", self.preset, "a checkpoint plays the layout it was trained on (no --preset)")
+
+
+@dataclass(frozen=True)
+class Config:
+    """Everything that defines a run; validated as a whole (the sections must agree)."""
+
+    run: RunConfig
+    game: GameConfig
+    learner: LearnerConfig
+
+    def __post_init__(self) -> None:
+        if self.run.algo == "a3c" and self.game.shows_status:
+            allowed = "A3C sees no map (none, or blank for the control; --algo vma3c for a map)"
+            fail(f"comm_map={self.game.comm_map!r} for algo", "a3c", allowed)
+        if self.run.algo == "vma3c" and not self.game.shows_status:
+            fail(f"comm_map={self.game.comm_map!r} for algo", "vma3c", "VMA3C needs a map (holder or separate)")
+        if self.run.eval_steps < self.game.max_steps:
+            fail("eval_steps", self.run.eval_steps, f"at least one episode ({self.game.max_steps} steps)")
+        learner = self.learner
+        updates = max(1, learner.total_steps // learner.steps_per_update)
+        if learner.checkpoints > updates:  # a checkpoint every few steps is a typo, and gigabytes of files
+            per_update = f"{learner.steps_per_update:,} steps per update (t_max x num_envs)"
+            fail(
+                "checkpoints",
+                learner.checkpoints,
+                f"at most {updates} in {learner.total_steps:,} steps at {per_update}",
+            )
+        if self.learner.mode == "async" and self.learner.device != "cpu":
+            fail("device", self.learner.device, "async mode runs its Hogwild workers on the cpu")
+        schedule = learner.er_schedule
+        if schedule and schedule[-1][1] != self.game.error_rate:
+            fail(
+                "er_schedule",
+                schedule_text(schedule),
+                f"must end at the run's error rate {self.game.error_rate:g}, the one its checkpoints are evaluated at",
+            )
+        if schedule and schedule[-1][0] > learner.total_steps:
+            fail("er_schedule", schedule_text(schedule), f"its last step is past the budget ({learner.total_steps:,})")
+
+    def to_dict(self) -> dict[str, dict[str, Any]]:
+        """The serialised form: plain JSON values, every field of every section."""
+        learner = dataclasses.asdict(self.learner)
+        learner["er_schedule"] = [list(point) for point in self.learner.er_schedule]
+        return {"run": dataclasses.asdict(self.run), "game": self.game.to_dict(), "learner": learner}
+
+    @classmethod
+    def from_dict(cls, data: Any) -> Config:
+        """The inverse of :meth:`to_dict`: every section and field must be there (a record is never guessed)."""
+        if not isinstance(data, dict) or set(data) != set(SECTIONS):
+            fail("config sections", sorted(data) if isinstance(data, dict) else data, f"need {', '.join(SECTIONS)}")
+        for section, kind in SECTIONS.items():
+            values = data[section]
+            if not isinstance(values, dict):
+                fail(f"config section [{section}]", values, "must be a table of settings")
+            check_names(kind, values, f"config key in [{section}]")
+            missing = sorted({f.name for f in dataclasses.fields(kind)} - set(values))
+            if missing:
+                fail(f"config [{section}]", f"no {missing[0]}", "a recorded config holds every setting")
+        game = dict(data["game"])
+        game["boxes"] = _boxes(game["boxes"])
+        try:
+            return cls(RunConfig(**data["run"]), GameConfig(**game), LearnerConfig(**data["learner"]))
+        except TypeError as exc:
+            raise ConfigError(f"invalid config: {exc}") from None
+
+    def for_this_machine(self) -> Config:
+        """This config with ``precision``, ``pipeline`` auto and ``threads`` 0 resolved here: what a new run records."""
+        from agents.devices import resolve_device
+        from agents.precision import resolve_pipeline, resolve_precision, resolve_threads
+
+        learner = self.learner
+        device = resolve_device(learner.device)
+        precision = resolve_precision(learner.precision, device)
+        threads = 1 if learner.mode == "async" else resolve_threads(learner.threads)  # a worker: one thread
+        pipeline = resolve_pipeline(learner.pipeline, device, learner.mode, threads)
+        resolved = learner.replace(precision=precision, threads=threads, pipeline=pipeline)
+        return dataclasses.replace(self, learner=resolved)
+
+    def machine_notices(self) -> list[str]:
+        """What this machine does to a run of this config: slower, or other numbers than where it was recorded.
+
+        Said at every new run, not only for ``--config``: a sweep's cells name their precision on
+        the command line, and a bf16 cell on a CPU without bf16 trained at 238 steps/s against fp32's
+        1,342 (a 2-core AMD EPYC without AVX-512, one thread) with nothing telling why.
+        """
+        from agents.devices import resolve_device
+        from agents.precision import hardware_bf16
+
+        notices = []
+        learner = self.learner
+        cores = len(os.sched_getaffinity(0))
+        if learner.threads > cores:
+            notices.append(
+                f"the run asks for {learner.threads} torch threads and this process may use {cores} cores: "
+                "the numbers match, the run is slower"
+            )
+        if learner.precision == "bf16" and not hardware_bf16(resolve_device(learner.device)):
+            notices.append(
+                "the run trains in bf16 and this machine has no bf16 hardware (AMX, AVX-512 BF16 or a CUDA GPU "
+                "with it): torch emulates it, several times slower than fp32, and the numbers may differ from a "
+                "machine that has it; --precision auto trains in fp32 here"
+            )
+        return notices
+
+    def to_toml(self) -> str:
+        """TOML has no null: a None (e.g. no reward clipping) is written as the string "none"."""
+        data = self.to_dict()
+        for section in data.values():
+            for key, value in section.items():
+                if value is None:
+                    section[key] = "none"
+        return tomli_w.dumps(data)
+
+    @property
+    def label(self) -> str:
+        """One line for people: algo, preset, ER, seed, budget and mode."""
+        return (
+            f"{self.run.algo} {self.run.preset} ER {self.game.error_rate:g} seed {self.learner.seed}, "
+            f"{self.learner.total_steps:,} steps, {self.learner.mode}"
+        )
+
+
+@cache
+def field_docs(cls: type) -> dict[str, str]:
+    """Each field's docstring (the string literal under it in the class body)."""
+    tree = ast.parse(inspect.getsource(cls))
+    body = tree.body[0].body  # type: ignore[attr-defined]
+    docs: dict[str, str] = {}
+    for node, after in zip(body, body[1:], strict=False):
+        if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
+            if isinstance(after, ast.Expr) and isinstance(after.value, ast.Constant):
+                docs[node.target.id] = " ".join(str(after.value.value).split())
+    return docs
+
+
+def read_toml(path: Path) -> dict[str, dict[str, Any]]:
+    """A TOML config file as sections; unknown sections or keys are a ConfigError naming them."""
+    try:
+        data = tomllib.loads(Path(path).read_text())
+    except FileNotFoundError:
+        fail("config", str(path), "no such file")
+    except (IsADirectoryError, PermissionError) as exc:
+        fail("config", str(path), f"cannot read it ({exc.strerror})")
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        fail("config", str(path), f"not valid TOML ({exc})")
+    for section, values in data.items():
+        if section not in SECTIONS or not isinstance(values, dict):
+            raise ConfigError(f"invalid config section [{section}] in {path}: allowed: {', '.join(SECTIONS)}")
+        known = {f.name for f in dataclasses.fields(SECTIONS[section])}
+        for key in values:
+            if key not in known:
+                allowed = ", ".join(sorted(known))
+                raise ConfigError(f"invalid config key {section}.{key} in {path}: allowed: {allowed}")
+    return data
+
+
+def _none(value: Any) -> Any:
+    return None if isinstance(value, str) and value.lower() == "none" else value
+
+
+def _boxes(boxes: Any) -> Any:
+    """TOML and JSON give lists of lists; the game wants tuples (it checks the items itself)."""
+    if isinstance(boxes, list | tuple) and all(isinstance(b, list | tuple) for b in boxes):
+        return tuple(tuple(b) for b in boxes)
+    return boxes
+
+
+def resolve(
+    file_values: dict[str, dict[str, Any]] | None = None, cli_values: dict[str, dict[str, Any]] | None = None
+) -> Config:
+    """Merge defaults < preset < algo < file < command line into one validated :class:`Config`."""
+    merged: dict[str, dict[str, Any]] = {s: {} for s in SECTIONS}
+    for layer in (file_values or {}, cli_values or {}):
+        for section, values in layer.items():
+            check_names(SECTIONS[section], values, f"setting in [{section}]")
+            merged[section].update(values)
+    run = RunConfig(**merged["run"])
+    game_values = dict(merged["game"])
+    game_values.setdefault("comm_map", ALGOS[run.algo])
+    if "boxes" in game_values:
+        game_values["boxes"] = _boxes(game_values["boxes"])
+    game = make_config(run.preset, **game_values)
+    learner_values = {k: _none(v) for k, v in merged["learner"].items()}
+    if "er_schedule" in learner_values:
+        learner_values["er_schedule"] = close_schedule(learner_values["er_schedule"], game.error_rate)
+    learner = LearnerConfig(**learner_values)
+    return Config(run, game, learner)

@@ -1,0 +1,562 @@
+"""The registry of runs: one self-describing folder per run, a file per sweep, and an index to list them.
+
+Layout under the root (``runs/`` by default)::
+
+    runs/
+      index.sqlite                 the index (:mod:`vmap_cli.store.index`): a cache, rebuilt from the folders
+      sweeps/<sweep_id>.json       a sweep: its id, creation time, name and spec
+      <run_id>/
+        run.json                   the run record (:class:`~vmap_cli.store.record.RunRecord`): the truth
+        config.toml                the record's config in TOML, for ``vmap train --config``
+        checkpoints/               checkpoint files, registered in run.json with step, SHA-256 and kind
+        log.mcap, log-1.mcap ...   the MCAP log (see :mod:`vmap_cli.store.log`)
+
+The run folders and the sweep files are the truth; :meth:`Registry.reindex` rebuilds the index
+from them, and so does opening a registry whose index is unreadable or missing (with a notice in
+:attr:`Registry.notices`). Run ids read as ``<UTC time>-<preset>-<algo>-er<error rate>-s<seed>``,
+with ``-<4 hex>`` added when taken.
+
+Every write happens inside one write transaction of the index, which is the registry's lock:
+run.json is read, changed and atomically replaced while it is held, so no update is lost. A
+run folder is built under a temporary name and renamed into place, so a failed creation leaves
+neither a folder nor an index row. A process killed with SIGKILL cannot mark its run:
+:meth:`Registry.mark_stale`, which the next command calls, turns ``running`` runs of this host
+whose process is gone into ``failed``.
+"""
+
+from __future__ import annotations
+
+import builtins
+import hashlib
+import json
+import os
+import re
+import secrets
+import shutil
+import tempfile
+import time
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from agents.checkpoint import KINDS as CHECKPOINT_KINDS
+from agents.checkpoint import atomic_write
+from vmap_cli.store import provenance
+from vmap_cli.store.config import Config
+from vmap_cli.store.index import FolderIndex, RunIndex
+from vmap_cli.store.logrecover import recover_log
+from vmap_cli.store.record import STATUSES, CorruptRecord, RegistryError, RunRecord, RunRow, UnknownRun
+
+RUN_ID_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
+CHECKPOINT_NAME_RE = re.compile(r"^step-\d+(-model)?\.pt$")
+"""How the training names its checkpoint files: ``step-000400000.pt``, ``step-000400000-model.pt``."""
+ABANDONED_AFTER_S = 600
+"""A ``.new-*`` folder with no record yet, this old, belongs to a creator that died."""
+
+
+def _now() -> datetime:
+    return datetime.now(UTC)
+
+
+def _iso(moment: datetime) -> str:
+    return moment.isoformat(timespec="seconds")
+
+
+def _slug(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9._-]+", "-", text).strip("-") or "x"
+
+
+def atomic_write_json(path: Path, data: Any) -> None:
+    """Write ``data`` as JSON to ``path`` so that readers see the old or the new file, never half of one."""
+    text = json.dumps(data, indent=2, allow_nan=False) + "\n"
+    atomic_write(path, lambda f: f.write(text.encode()))
+
+
+def _plain_json(spec: Any) -> None:
+    try:
+        json.dumps(spec, allow_nan=False)
+    except (TypeError, ValueError) as exc:
+        raise RegistryError(f"sweep spec is not plain JSON: {exc}") from exc
+
+
+def sha256_file(path: Path) -> str:
+    """Hex SHA-256 of a file, read in 1 MiB blocks."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as stream:
+        while block := stream.read(1 << 20):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+class Registry:
+    """Run folders, sweep files and their index under ``root``; safe to use from several processes at once."""
+
+    def __init__(self, root: str | Path = "runs", create: bool = True, index: bool = True) -> None:
+        """Open the registry at ``root``, creating it if ``create`` (else a missing one is an error).
+
+        ``index=False``: no SQLite index, the folders read instead (:class:`~vmap_cli.store.index.FolderIndex`),
+        for a cluster's compute nodes."""
+        if str(root) == "":
+            raise RegistryError("invalid --runs-dir '': give a folder, e.g. runs")
+        self.root = Path(root).absolute()  # run paths stay valid if the cwd changes
+        if self.root.exists() and not self.root.is_dir():
+            raise RegistryError(f"invalid --runs-dir {str(root)!r}: it is a file, not a folder")
+        if not create and not self.root.exists():
+            raise RegistryError(f"no registry at {self.root}: the folder does not exist (see --runs-dir)")
+        try:
+            self.root.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise RegistryError(f"invalid --runs-dir {str(root)!r}: cannot create it ({exc.strerror})") from None
+        if not os.access(self.root, os.W_OK | os.X_OK):
+            raise RegistryError(f"invalid --runs-dir {str(root)!r}: this user may not write there")
+        self.index = RunIndex(self.root / "index.sqlite") if index else FolderIndex(self.root, self._row)
+        self.notices: list[str] = []
+        """What a user should know about this registry (an index rebuilt from the folders)."""
+        if self.index.needs_rebuild is not None:
+            reason = self.index.needs_rebuild
+            count = self.reindex()
+            if count and reason == "missing":
+                reason = f"the index {self.index.path} was missing"
+            if count or reason != "missing":
+                self.notices.append(f"{reason}: rebuilt it from the run folders ({count} runs)")
+
+    # Runs -----------------------------------------------------------------------------------
+    def create_run(
+        self, config: Config, sweep: str | None = None, pid: int | None = None, files: dict[str, str] | None = None
+    ) -> RunRecord:
+        """Register a new ``running`` run of this process (or ``pid``) and create its folder.
+
+        ``files`` (name -> text, e.g. the run's ``config.toml``) are written into the folder
+        before it appears, so a run folder is never seen half made.
+        """
+        now = _now()
+        pid = os.getpid() if pid is None else pid
+        record = RunRecord(
+            id="",
+            config=config,
+            created=_iso(now),
+            started=_iso(now),
+            sweep=sweep,
+            pid=pid,
+            hostname=provenance.hostname(),
+            pid_start=provenance.process_start(pid),
+            code=provenance.code_version(),
+            versions=provenance.library_versions(),
+            machines=[provenance.machine()],
+        )
+        if sweep is not None:
+            self.get_sweep(sweep)  # an unknown sweep is an error before anything is made
+        base = f"{now:%Y%m%d-%H%M%S}-{_slug(record.preset)}-{_slug(record.algo)}-er{record.error_rate:g}-s{record.seed}"
+        tmp = Path(tempfile.mkdtemp(prefix=".new-", dir=self.root))
+        renamed = False
+        try:
+            (tmp / "checkpoints").mkdir()
+            for name, text in (files or {}).items():
+                (tmp / name).write_text(text)
+            with self.index.write() as conn:
+                record.id = base
+                while self.index.has(conn, record.id) or (self.root / record.id).exists():
+                    record.id = f"{base}-{secrets.token_hex(2)}"
+                record.path = self.root / record.id
+                atomic_write_json(tmp / "run.json", record.to_json())
+                self.index.upsert(conn, record.index_row())
+                os.rename(tmp, record.path)  # last: if it fails, the transaction rolls back too
+                renamed = True
+        except BaseException:
+            shutil.rmtree(record.path if renamed else tmp, ignore_errors=True)
+            raise
+        return record
+
+    def _row(self, run_id: str) -> dict[str, Any] | None:
+        """A run folder's index row (None for a corrupt record: reported by whoever reads it)."""
+        try:
+            return self.get(run_id).index_row()
+        except RegistryError:
+            return None
+
+    def _folder(self, run_id: str) -> Path:
+        """The folder of ``run_id``, refusing ids that are not a plain folder name (``..``, ``a/b``)."""
+        if not RUN_ID_RE.match(run_id):
+            raise RegistryError(f"invalid run id {run_id!r}; see `vmap runs list`")
+        return self.root / run_id
+
+    def get(self, run_id: str) -> RunRecord:
+        """The run ``run_id``, read from its run.json (ids are exact: a prefix could name a removed run's twin)."""
+        path = self._folder(run_id)
+        try:
+            data = json.loads((path / "run.json").read_text())
+        except FileNotFoundError:
+            raise UnknownRun(f"unknown run {run_id!r} in {self.root}; see `vmap runs list`") from None
+        except (ValueError, OSError) as exc:
+            raise CorruptRecord(f"corrupt run record {path / 'run.json'}: {exc}") from None
+        record = RunRecord.from_json(data, path)
+        if record.id != run_id:
+            raise CorruptRecord(f"corrupt run record {path / 'run.json'}: it names run {record.id!r}")
+        return record
+
+    def list(
+        self,
+        preset: str | None = None,
+        algo: str | None = None,
+        status: str | None = None,
+        sweep: str | None = None,
+        error_rate: float | None = None,
+        seed: int | None = None,
+    ) -> builtins.list[RunRow]:
+        """Runs of the index matching every filter given, oldest first."""
+        filters = {"preset": preset, "algo": algo, "status": status, "sweep": sweep, "seed": seed}
+        rows = self.index.query(filters, error_rate)
+        return [RunRow(**row, path=self.root / row["id"]) for row in rows]
+
+    def update(
+        self,
+        run_id: str,
+        *,
+        status: str | None = None,
+        steps: int | None = None,
+        best_mean: float | None = None,
+        ended: str | None = None,
+        wall_time: float | None = None,
+        evaluation: dict[str, Any] | None = None,
+        ceiling: dict[str, Any] | None = None,
+    ) -> RunRecord:
+        """Change some fields of a run in run.json and the index together; returns the new record.
+
+        ``evaluation`` (with its ``step``) is added to the run's evaluations, replacing one of that step.
+
+        A final status without ``ended`` sets it to now; without ``wall_time`` as well, the wall
+        time becomes ended - started.
+        """
+        if status is not None and status not in STATUSES:
+            raise RegistryError(f"unknown status {status!r}; one of {', '.join(STATUSES)}")
+        with self.index.write() as conn:
+            record = self.get(run_id)
+            if status is not None:
+                record.status = status
+                if status != "running" and ended is None:
+                    ended = _iso(_now())
+                    if wall_time is None and record.started is not None:
+                        elapsed = datetime.fromisoformat(ended) - datetime.fromisoformat(record.started)
+                        wall_time = elapsed.total_seconds()
+            if steps is not None:
+                record.steps = int(steps)
+            if best_mean is not None:
+                record.best_mean = float(best_mean)
+            if ended is not None:
+                record.ended = ended
+            if wall_time is not None:
+                record.wall_time = float(wall_time)
+            if evaluation is not None:
+                kept = [e for e in record.evaluations if e["step"] != evaluation["step"]]
+                record.evaluations = sorted([*kept, evaluation], key=lambda e: e["step"])
+            if ceiling is not None:
+                record.ceiling = ceiling
+            self._save(conn, record)
+        return record
+
+    def reopen(self, run_id: str, pid: int | None = None) -> RunRecord:
+        """Mark a run ``running`` again in this process (or ``pid``), for a resumption.
+
+        Checked inside the write transaction, so that of two processes resuming one run at
+        once only the first gets it; a running run is refused, and so is a finished one unless
+        a checkpoint of it has no evaluation (which the resumption adds).
+        """
+        with self.index.write() as conn:
+            record = self.get(run_id)
+            if record.status == "running":
+                raise RegistryError(f"run {run_id} is running (pid {record.pid}); stop it before resuming")
+            if record.status == "finished" and not record.unevaluated_checkpoints():
+                raise RegistryError(f"run {run_id} is finished: nothing to resume")
+            record.status, record.ended = "running", None
+            record.pid = os.getpid() if pid is None else pid
+            record.pid_start = provenance.process_start(record.pid)
+            record.hostname = provenance.hostname()
+            here = provenance.machine()
+            if not record.machines or record.machines[-1]["id"] != here["id"]:
+                record.machines.append(here)
+            self._save(conn, record)
+        return record
+
+    def _save(self, conn: Any, record: RunRecord) -> None:
+        atomic_write_json(record.path / "run.json", record.to_json())
+        self.index.upsert(conn, record.index_row())
+
+    def remove(self, run_id: str) -> None:
+        """Delete a run: its index row and its folder (either may already be gone, not both).
+
+        A running run is refused, checked under the lock that its resumption takes too.
+        """
+        folder = self._folder(run_id)
+        trash = self.root / f".removed-{run_id}-{secrets.token_hex(2)}"
+        with self.index.write() as conn:
+            try:
+                record = self.get(run_id)
+            except UnknownRun:
+                if self.index.delete(conn, run_id):
+                    return  # its folder was deleted by hand: the row goes too
+                raise
+            except CorruptRecord:
+                pass  # a corrupt record may go: nothing can be running it
+            else:
+                if record.status == "running":
+                    raise RegistryError(f"run {run_id} is running (pid {record.pid}); stop it first")
+            self.index.delete(conn, run_id)
+            if folder.is_symlink():
+                folder.unlink()  # the link goes; what it points to is not the registry's to delete
+                return
+            os.rename(folder, trash)  # atomic: the run vanishes at once
+        shutil.rmtree(trash, ignore_errors=True)
+
+    def reconcile(self) -> None:
+        """Make the index agree with the folders (the truth), and clear what killed processes left.
+
+        A process killed while creating a run can leave its folder without an index row (killed
+        between the rename and the commit) or a ``.new-*`` folder (killed before the rename);
+        one killed while removing a run leaves a ``.removed-*`` folder. Each command calls this
+        first, so that such a run is listed (and then marked failed by :meth:`mark_stale`).
+        """
+        folders = {c.name for c in self.root.iterdir() if c.is_dir() and RUN_ID_RE.match(c.name)}
+        folders = {name for name in folders if (self.root / name / "run.json").is_file()}
+        indexed = {row["id"] for row in self.index.query({})}
+        with self.index.write() as conn:
+            for name in folders - indexed:
+                try:
+                    self.index.upsert(conn, self.get(name).index_row())
+                except RegistryError:
+                    continue  # a corrupt record: reported by whoever reads it
+            for name in indexed - folders:
+                self.index.delete(conn, name)
+        for child in self.root.iterdir():
+            if child.name.startswith(".removed-"):
+                shutil.rmtree(child, ignore_errors=True)
+            elif child.name.startswith(".new-") and self._abandoned(child):
+                shutil.rmtree(child, ignore_errors=True)
+
+    @staticmethod
+    def _abandoned(tmp: Path) -> bool:
+        """A ``.new-*`` folder whose creator is gone (its record names a dead process, or it is old and empty)."""
+        try:
+            data = json.loads((tmp / "run.json").read_text())
+        except (OSError, ValueError):
+            return time.time() - tmp.stat().st_mtime > ABANDONED_AFTER_S
+        pid = data.get("pid") if isinstance(data, dict) else None
+        return not isinstance(pid, int) or not provenance.pid_alive(pid, data.get("pid_start"))
+
+    def mark_stale(self) -> builtins.list[str]:
+        """Set ``failed`` on the ``running`` runs of this host whose process is gone; returns their ids."""
+        host = provenance.hostname()
+        stale = []
+        for row in self.index.query({"status": "running", "hostname": host}):
+            with self.index.write() as conn:
+                try:
+                    record = self.get(row["id"])
+                except RegistryError:
+                    continue  # reported by whoever reads it; not ours to fix here
+                if record.status != "running" or record.pid is None:
+                    continue
+                if provenance.pid_alive(record.pid, record.pid_start):
+                    continue
+                record.status, record.ended = "failed", _iso(_now())
+                self._save(conn, record)
+                stale.append(record.id)
+            self.tidy(record)
+        return stale
+
+    def tidy(self, record: RunRecord) -> None:
+        """What a killed process left in a run folder: half-written temporary files go, cut logs are completed."""
+        for folder in (record.path, record.path / "checkpoints"):
+            for tmp in folder.glob(".*.tmp"):
+                tmp.unlink(missing_ok=True)
+        recover_log(record.path)
+
+    def reindex(self) -> int:
+        """Rebuild the index from the run folders (the truth); returns how many runs it holds."""
+        records = []
+        for child in sorted(self.root.iterdir()):
+            if child.is_dir() and not child.name.startswith(".") and (child / "run.json").is_file():
+                records.append(self.get(child.name))
+        self.index.replace_all(record.index_row() for record in records)
+        return len(records)
+
+    # Checkpoints ----------------------------------------------------------------------------
+    def add_checkpoint(self, run_id: str, path: str | Path, step: int, kind: str = "full") -> dict[str, Any]:
+        """Register checkpoint file ``path`` of step ``step`` (``kind``: full or model); returns its entry."""
+        with self.index.write() as conn:
+            record = self.get(run_id)
+            entry = self._entry(record, path, step, kind)
+            record.checkpoints = [c for c in record.checkpoints if c["path"] != entry["path"]] + [entry]
+            record.checkpoints.sort(key=lambda c: c["step"])
+            self._save(conn, record)
+        return entry
+
+    def replace_checkpoint(self, run_id: str, step: int, path: str | Path, kind: str) -> dict[str, Any]:
+        """Make file ``path`` the checkpoint of step ``step`` in place of the registered one, then delete that one.
+
+        The new file is registered before the old one goes: a crash in between leaves an
+        unregistered file (:meth:`drop_unregistered_checkpoints` clears it), never a step without one.
+        """
+        with self.index.write() as conn:
+            record = self.get(run_id)
+            old = next((c for c in record.checkpoints if c["step"] == step), None)
+            if old is None:
+                raise RegistryError(f"run {run_id} has no checkpoint at step {step}")
+            entry = self._entry(record, path, step, kind)
+            record.checkpoints = sorted(
+                [c for c in record.checkpoints if c is not old and c["path"] != entry["path"]] + [entry],
+                key=lambda c: c["step"],
+            )
+            self._save(conn, record)
+            if old["path"] != entry["path"]:
+                self._delete_checkpoint_file(record, old["path"])
+        return entry
+
+    def drop_checkpoint(self, run_id: str, step: int) -> None:
+        """Unregister the checkpoint of step ``step`` (run.json first), then delete its file."""
+        with self.index.write() as conn:
+            record = self.get(run_id)
+            dropped = [c for c in record.checkpoints if c["step"] == step]
+            record.checkpoints = [c for c in record.checkpoints if c["step"] != step]
+            self._save(conn, record)
+            for entry in dropped:
+                self._delete_checkpoint_file(record, entry["path"])
+
+    def drop_unregistered_checkpoints(self, run_id: str) -> list[str]:
+        """Delete the files of vmap's naming in the run's ``checkpoints/`` that run.json does not list.
+
+        What a crash between registering a checkpoint's replacement and deleting the replaced
+        file leaves; returns their names.
+        """
+        with self.index.write():
+            record = self.get(run_id)
+            registered = {self._checkpoint_file(record, c["path"]).resolve() for c in record.checkpoints}
+            dropped = []
+            for file in sorted((record.path / "checkpoints").glob("step-*.pt")):
+                if CHECKPOINT_NAME_RE.match(file.name) and file.resolve() not in registered:
+                    file.unlink(missing_ok=True)
+                    dropped.append(file.name)
+        return dropped
+
+    def _entry(self, record: RunRecord, path: str | Path, step: int, kind: str) -> dict[str, Any]:
+        if kind not in CHECKPOINT_KINDS:
+            raise RegistryError(f"unknown checkpoint kind {kind!r}; one of {', '.join(CHECKPOINT_KINDS)}")
+        file = self._checkpoint_file(record, path)
+        if not file.is_file():
+            raise RegistryError(f"no checkpoint file {file}")
+        return {
+            "path": self._checkpoint_name(record, file),
+            "step": int(step),
+            "sha256": sha256_file(file),
+            "size": file.stat().st_size,
+            "kind": kind,
+        }
+
+    def _delete_checkpoint_file(self, record: RunRecord, path: str) -> None:
+        """Delete a checkpoint file the run no longer lists, if it lies in the run's folder (not one elsewhere)."""
+        file = self._checkpoint_file(record, path)
+        if file.resolve().is_relative_to(record.path.resolve()):
+            file.unlink(missing_ok=True)
+
+    def checkpoint(self, run_id: str, step: int | None = None) -> tuple[Path, dict[str, Any]] | None:
+        """The file and entry of run ``run_id``'s checkpoint at ``step`` (None: the latest), its SHA-256 checked.
+
+        None when the run has no checkpoint yet and no step was asked for; a missing step, a
+        missing file or a changed file is a :class:`RegistryError`.
+        """
+        record = self.get(run_id)
+        entries = sorted(record.checkpoints, key=lambda e: e["step"])
+        if step is None:
+            if not entries:
+                return None
+            entry = entries[-1]
+        else:
+            entry = next((e for e in entries if e["step"] == step), None)
+            if entry is None:
+                latest = ", ".join(str(e["step"]) for e in entries[-5:]) or "none yet"
+                raise RegistryError(f"run {run_id} has no checkpoint at step {step} (latest: {latest})")
+        file = self._checkpoint_file(record, entry["path"])
+        if not file.is_file():
+            raise RegistryError(f"missing checkpoint {file}")
+        actual = sha256_file(file)
+        if actual != entry["sha256"]:
+            raise RegistryError(f"corrupt checkpoint {file}: SHA-256 {actual[:12]}... != {entry['sha256'][:12]}...")
+        return file, entry
+
+    @staticmethod
+    def _checkpoint_file(record: RunRecord, path: str | Path) -> Path:
+        """An absolute path: ``path`` as given, or relative to the run folder."""
+        path = Path(path)
+        return path if path.is_absolute() else record.path / path
+
+    @staticmethod
+    def _checkpoint_name(record: RunRecord, file: Path) -> str:
+        """How run.json names a checkpoint: relative to the run folder when inside it (folders can move)."""
+        try:
+            return file.resolve().relative_to(record.path.resolve()).as_posix()
+        except ValueError:
+            return str(file.resolve())
+
+    # Sweeps ---------------------------------------------------------------------------------
+    def create_sweep(self, spec: dict[str, Any], name: str | None = None) -> str:
+        """Write a sweep's file with its spec (plain JSON); returns its id, to pass to :meth:`create_run`.
+
+        A named sweep's id is its name (``vmap sweep --name e3`` continues sweep ``e3``); an
+        unnamed one gets ``sweep-<UTC time>``.
+        """
+        _plain_json(spec)
+        if name is not None and not RUN_ID_RE.match(name):
+            raise RegistryError(
+                f"invalid --name {name!r}: letters, digits, '.', '_' and '-', starting with a letter or digit"
+            )
+        now = _now()
+        folder = self.root / "sweeps"
+        folder.mkdir(exist_ok=True)
+        with self.index.write():  # the lock: two sweeps started in one second get two ids
+            if name is not None:
+                if (folder / f"{name}.json").exists():
+                    raise RegistryError(f"sweep {name!r} exists already in {self.root}")
+                sweep_id = name
+            else:
+                sweep_id = base = f"sweep-{now:%Y%m%d-%H%M%S}"
+                while (folder / f"{sweep_id}.json").exists():
+                    sweep_id = f"{base}-{secrets.token_hex(2)}"
+            atomic_write_json(
+                folder / f"{sweep_id}.json", {"id": sweep_id, "created": _iso(now), "name": name, "spec": spec}
+            )
+        return sweep_id
+
+    def update_sweep(self, sweep_id: str, spec: dict[str, Any]) -> None:
+        """Replace a sweep's spec (its grid grew), keeping its id, name and creation time."""
+        _plain_json(spec)
+        with self.index.write():
+            data = self.get_sweep(sweep_id)
+            atomic_write_json(self.root / "sweeps" / f"{sweep_id}.json", {**data, "spec": spec})
+
+    def get_sweep(self, sweep_id: str) -> dict[str, Any]:
+        """A sweep's ``id``, ``created``, ``name`` and ``spec``, from its file."""
+        if not RUN_ID_RE.match(sweep_id):
+            raise RegistryError(f"invalid sweep id {sweep_id!r}")
+        path = self.root / "sweeps" / f"{sweep_id}.json"
+        try:
+            data = json.loads(path.read_text())
+        except FileNotFoundError:
+            raise RegistryError(f"unknown sweep {sweep_id!r} in {self.root}") from None
+        except (ValueError, OSError) as exc:
+            raise RegistryError(f"corrupt sweep file {path}: {exc}") from None
+        if not isinstance(data, dict) or data.get("id") != sweep_id or not isinstance(data.get("spec"), dict):
+            raise RegistryError(f"corrupt sweep file {path}: not this sweep's record")
+        return data
+
+    def records(self, ids: tuple[str, ...]) -> builtins.list[RunRecord]:
+        """The runs named: run ids as they are, sweep ids as their runs; each once, in the order named."""
+        records: dict[str, RunRecord] = {}
+        for ident in ids:
+            if self.is_sweep(ident):
+                for row in self.list(sweep=ident):
+                    records.setdefault(row.id, self.get(row.id))
+            else:
+                record = self.get(ident)
+                records.setdefault(record.id, record)
+        return builtins.list(records.values())
+
+    def is_sweep(self, ident: str) -> bool:
+        return bool(RUN_ID_RE.match(ident)) and (self.root / "sweeps" / f"{ident}.json").is_file()
