@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from vmap_cli.analysis.report import MethodCell, experiment_markdown
+from vmap_cli.analysis.report import MethodCell, experiment_markdown, improvements
 from vmap_cli.store.config import resolve
 from vmap_cli.store.results import RunResult
 
@@ -25,6 +25,7 @@ def summary(method: str, mean: float) -> dict:
         "fraction_of_ceiling": mean / 500.0,
         "steps_to": {"0.9": {1: None, 2: None, 3: None}},
         "paper": "-",
+        "machines": {"amd-epyc-avx2": 3},
     }
 
 
@@ -47,10 +48,24 @@ def test_the_papers_methods_in_fp32_sit_in_the_first_table_and_variants_in_the_s
     assert f"| {methods[3]} | 0.01 |" in variants and "| VMA3C | 0.01 |" not in variants
 
 
-def run(seed: int, pickup: float) -> RunResult:
+def test_a_cell_of_several_machines_says_so_and_so_does_its_comparison() -> None:
+    vma3c = [run(1, 300.0, "intel-xeon-amx"), run(2, 300.0, "intel-xeon-amx"), run(3, 300.0, "amd-epyc-avx2")]
+    a3c = [run(k, 10.0, "amd-epyc-avx2", algo="a3c") for k in (1, 2, 3)]
+    cells = [MethodCell("A3C", "a3c", 0.01, a3c), MethodCell("VMA3C", "vma3c", 0.01, vma3c)]
+    assert cells[1].summary()["machines"] == {"amd-epyc-avx2": 1, "intel-xeon-amx": 2}
+    (imp,) = improvements(cells)
+    exp = {"preset": "two-agent", "total_steps": 1_000_000, "checkpoints": 40, "eval_steps": 10_000}
+    exp |= {"cells": [c.summary() for c in cells], "improvement": [imp], "verdicts": []}
+    text = "\n".join(experiment_markdown(exp))
+    assert "| mixed: amd-epyc-avx2 x1, intel-xeon-amx x2 |" in text and "| amd-epyc-avx2 |" in text
+    assert "(machines: mixed: amd-epyc-avx2 x1, intel-xeon-amx x2 against amd-epyc-avx2)" in text
+
+
+def run(seed: int, pickup: float, machine: str | None = None, algo: str = "vma3c") -> RunResult:
     """A finished two-agent VMA3C run whose last 5 evaluations give ``pickup`` to its pick-up robot."""
-    config = resolve(cli_values={"run": {"preset": "two-agent", "algo": "vma3c"}})
-    row = {"id": f"run-s{seed}", "seed": seed, "preset": "two-agent", "agents": "pickup_0 mechanic_0"}
+    config = resolve(cli_values={"run": {"preset": "two-agent", "algo": algo}})
+    row = {"id": f"{algo}-s{seed}", "seed": seed, "preset": "two-agent", "agents": "pickup_0 mechanic_0"}
+    row |= {"machine": machine, "algo": algo}
     row |= {"ceiling_mean": 460.0, "random_mean": 25.0, "steps": 1_000_000, "status": "finished"}
     evaluations = [
         {"step": step, "mean": pickup + 20.0, "agent_means": [pickup, 20.0]}

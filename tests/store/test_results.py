@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 from conftest import TINY, run_cli
 
+from vmap_cli.store import provenance
 from vmap_cli.store.registry import Registry
 from vmap_cli.store.results import EVAL_COLUMNS, RUN_COLUMNS, read_results
 
@@ -57,6 +58,7 @@ def test_export_writes_the_documented_files(swept: Path, tmp_path: Path) -> None
     assert tuple(rows[0]) == RUN_COLUMNS and len(rows) == 4
     assert {(r["algo"], r["seed"]) for r in rows} == {("a3c", "1"), ("a3c", "2"), ("vma3c", "1"), ("vma3c", "2")}
     assert {r["threads"] for r in rows} == {"1"} and {r["sweep"] for r in rows} == {"fix"}
+    assert {(r["machine"], r["machine_source"]) for r in rows} == {(provenance.machine()["id"], "recorded")}
     with open(out / "evaluations.csv", newline="") as stream:
         evals = list(csv.DictReader(stream))
     assert tuple(evals[0]) == EVAL_COLUMNS and len(evals) == 8  # 2 checkpoints a run

@@ -99,6 +99,14 @@ class MethodCell:
     error_rate: float
     runs: list[RunResult]
 
+    def machines(self) -> dict[str, int]:
+        """The machines that trained the cell's seeds, with how many seeds each (``unknown``: not recorded)."""
+        counts: dict[str, int] = {}
+        for r in self.runs:
+            name = r.row.get("machine") or "unknown"
+            counts[name] = counts.get(name, 0) + 1
+        return dict(sorted(counts.items()))
+
     def summary(self) -> dict[str, Any]:
         finals = [final_performance(r.means) for r in self.runs if r.means]
         lasts = [r.means[-1] for r in self.runs if r.means]
@@ -138,6 +146,7 @@ class MethodCell:
             "fraction_of_ceiling": final.mean / ceiling if final and ceiling else None,
             "steps_to": reach,
             "total_steps": [r.row["steps"] for r in self.runs],
+            "machines": self.machines(),
             "paper": paper_claim(self.runs[0].row["preset"], self.algo, self.error_rate),
         }
 
@@ -188,6 +197,8 @@ def improvements(cells: list[MethodCell]) -> list[dict[str, Any]]:
         fb = [final_performance(r.means) for r in twin.runs if r.means]
         if fa and fb:
             pair = {"error_rate": cell.error_rate, "a": cell.method, "b": twin.method}
+            if cell.machines() != twin.machines() or len(cell.machines()) > 1:
+                pair["machines"] = {"a": cell.machines(), "b": twin.machines()}
             found.append({**pair, **probability_of_improvement(fa, fb).to_json()})
     return found
 
@@ -225,6 +236,13 @@ def _interval(data: dict[str, Any] | None) -> str:
     return f"{data['mean']:.1f} [{data['low']:.1f}, {data['high']:.1f}]"
 
 
+def _machines(counts: dict[str, int]) -> str:
+    """``intel-xeon-amx``, or ``mixed: intel-xeon-amx x2, amd-epyc-avx2 x1``: a cell never pools machines unsaid."""
+    if len(counts) == 1:
+        return next(iter(counts))
+    return "mixed: " + ", ".join(f"{name} x{n}" for name, n in counts.items())
+
+
 def _reach(per_seed: dict[Any, int | None]) -> str:
     reached = [s for s in per_seed.values() if s is not None]
     if not reached:
@@ -243,14 +261,17 @@ STATISTICS_NOTE = (
     "*reach 90 %* counts the seeds whose evaluation mean reached 90 % of the scripted ceiling, and "
     "the median step at which they did. *stuck* counts the seeds in which a pick-up robot's final mean is "
     "20 or less an episode (one pick, then never a drop), which the robots' means over seeds can hide. "
-    "P(VMA3C > A3C) is the probability that a seed of one beats a "
-    "seed of the other on final performance (rliable's probability of improvement)."
+    "*machine* names the kind of machine that trained the seeds (vendor, family, widest vector "
+    "unit; a sync run is bit-identical only on one kind), *mixed* with the count of each where a "
+    "cell pools machines. P(VMA3C > A3C) is the probability that a seed of one beats a "
+    "seed of the other on final performance (rliable's probability of improvement); its line "
+    "names the machines where the two cells' differ or one is mixed."
 )
 
 
 def _cells_table(cells: list[dict[str, Any]], agents: list[str]) -> list[str]:
     head = ["method", "ER", "seeds", "final [range or CI]", "last [range or CI]", "IQM", *agents, "stuck"]
-    head += ["% of ceiling", "scripted", "random", "reach 90 %", "paper"]
+    head += ["% of ceiling", "scripted", "random", "reach 90 %", "machine", "paper"]
     lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
     for c in cells:
         iqm = c["final"]["iqm"] if c["final"] else None
@@ -258,7 +279,8 @@ def _cells_table(cells: list[dict[str, Any]], agents: list[str]) -> list[str]:
         row = [c["method"], f"{c['error_rate']:g}", str(len(c["seeds"])), _interval(c["final"])]
         row += [_interval(c["last"]), _num(iqm), *(_num(c["robots"].get(a)) for a in agents)]
         row += [f"{c['stuck']['seeds']}/{c['stuck']['of']}"]
-        row += [share, _num(c["ceiling"]), _num(c["random"]), _reach(c["steps_to"].get("0.9", {})), c["paper"]]
+        row += [share, _num(c["ceiling"]), _num(c["random"]), _reach(c["steps_to"].get("0.9", {}))]
+        row += [_machines(c["machines"]), c["paper"]]
         lines.append("| " + " | ".join(row) + " |")
     return [*lines, ""]
 
@@ -282,7 +304,10 @@ def experiment_markdown(exp: dict[str, Any], level: str = "##") -> list[str]:
         lines += _cells_table(variants, agents)
     for imp in exp["improvement"]:
         ci = f" [{imp['low']:.2f}, {imp['high']:.2f}]" if imp["low"] is not None else " (too few seeds for an interval)"
-        lines.append(f"- ER {imp['error_rate']:g}: P({imp['a']} > {imp['b']}) = {imp['mean']:.2f}{ci}")
+        where = ""
+        if "machines" in imp:
+            where = f" (machines: {_machines(imp['machines']['a'])} against {_machines(imp['machines']['b'])})"
+        lines.append(f"- ER {imp['error_rate']:g}: P({imp['a']} > {imp['b']}) = {imp['mean']:.2f}{ci}{where}")
     if exp["improvement"]:
         lines.append("")
     return lines + verdicts_markdown(exp)
