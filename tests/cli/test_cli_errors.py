@@ -271,3 +271,19 @@ def test_a_lost_or_damaged_index_is_rebuilt_from_the_run_folders(cli_trained_cop
 def test_click_usage_errors_are_one_line_naming_the_help(tmp_path: Path, args: tuple[str, ...], needles) -> None:
     assert_user_error(run_cli(*args, "--runs-dir", tmp_path / "runs"), *needles)
     assert not (tmp_path / "runs").exists()
+
+
+@pytest.mark.parametrize("source", ["/dev/zero", "fifo", "huge"])
+def test_a_config_that_is_no_regular_small_file_is_refused_unread(tmp_path: Path, source: str) -> None:
+    if source == "fifo":
+        path = tmp_path / "config.toml"
+        os.mkfifo(path)  # reading it would block for ever
+    elif source == "huge":
+        path = tmp_path / "config.toml"
+        path.write_text("# " + "x" * (2 << 20) + "\n")
+    else:
+        path = Path(source)
+    result = run_cli("train", "--config", path, "--runs-dir", tmp_path / "runs")
+    assert result.exit_code == 2 and len(result.stderr.strip().splitlines()) == 1, result.stderr
+    assert "not a regular file" in result.stderr or "not a config file" in result.stderr
+    assert not (tmp_path / "runs").exists()

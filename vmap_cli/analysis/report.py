@@ -26,6 +26,7 @@ from vmap_cli.analysis.stats import (
 )
 from vmap_cli.analysis.verdicts import STUCK, precision_of
 from vmap_cli.store.config import resolve
+from vmap_cli.store.logformat import plain
 from vmap_cli.store.results import RunResult
 
 THRESHOLDS = (0.9, 0.95)
@@ -114,7 +115,7 @@ class MethodCell:
         robots_per_seed = [
             np.mean([e["agent_means"] for e in r.evaluations[-FINAL_LAST:]], axis=0) for r in self.runs if r.evaluations
         ]
-        robot_finals = np.mean(robots_per_seed, axis=0)
+        robot_finals = np.mean(robots_per_seed, axis=0) if robots_per_seed else np.array([])
         # The robots' means over seeds hide a seed whose robot is stuck beside one whose robot works.
         stuck = sum(
             any(v <= STUCK for agent, v in zip(agents, robots, strict=False) if agent.startswith("pickup"))
@@ -155,13 +156,15 @@ ExperimentKey = tuple[str, int, int, int]
 """preset, training budget, checkpoints, evaluation steps: a protocol on a layout."""
 
 
+def experiment_key(r: RunResult) -> ExperimentKey:
+    return (r.row["preset"], int(r.row["total_steps"]), r.config.learner.checkpoints, r.config.run.eval_steps)
+
+
 def experiments_of(results: list[RunResult]) -> dict[ExperimentKey, list[MethodCell]]:
     """Each experiment's cells, ordered by method then error rate."""
     grouped: dict[ExperimentKey, dict[tuple[str, float], list[RunResult]]] = defaultdict(lambda: defaultdict(list))
     for r in results:
-        run = r.config.run
-        key = (r.row["preset"], int(r.row["total_steps"]), r.config.learner.checkpoints, run.eval_steps)
-        grouped[key][(method_of(r), round(float(r.row["error_rate"]), 9))].append(r)
+        grouped[experiment_key(r)][(method_of(r), round(float(r.row["error_rate"]), 9))].append(r)
     out = {}
     for key in sorted(grouped):
         cells = [
@@ -180,6 +183,29 @@ def one_per_seed(runs: list[RunResult]) -> list[RunResult]:
     for r in sorted(runs, key=lambda r: (r.row["status"] == "finished", r.id)):
         best[int(r.row["seed"])] = r
     return [best[seed] for seed in sorted(best)]
+
+
+def seeds_run_twice(results: list[RunResult]) -> list[dict[str, Any]]:
+    """Each seed of a cell that more than one run claims, with the runs and the one the report uses.
+
+    Not an error (a rerun, or a run in two exported folders), but never silent: a report names each."""
+    found = []
+    for key, cells in experiments_of(results).items():
+        preset, budget = key[0], key[1]
+        for cell in cells:
+            used = {int(r.row["seed"]): r.id for r in cell.runs}
+            claims: dict[int, list[str]] = defaultdict(list)
+            for r in results:
+                if r.id in used.values() or experiment_key(r) != key:
+                    continue
+                if method_of(r) == cell.method and round(float(r.row["error_rate"]), 9) == cell.error_rate:
+                    claims[int(r.row["seed"])].append(r.id)
+            for seed, others in sorted(claims.items()):
+                if seed in used:
+                    entry = {"preset": preset, "total_steps": budget, "method": cell.method}
+                    entry |= {"error_rate": cell.error_rate, "seed": seed, "used": used[seed], "not_used": others}
+                    found.append(entry)
+    return found
 
 
 def improvements(cells: list[MethodCell]) -> list[dict[str, Any]]:
@@ -220,7 +246,8 @@ def build_report(results: list[RunResult]) -> dict[str, Any]:
         }
         experiment["verdicts"] = judge(experiment)
         experiments.append(experiment)
-    return {"runs": len(results), "experiments": experiments}
+    # JSON-ready: a run with no evaluation yet gives NaN somewhere, which JSON has no word for
+    return plain({"runs": len(results), "experiments": experiments, "seeds_run_twice": seeds_run_twice(results)})
 
 
 # Markdown -------------------------------------------------------------------------------------
@@ -329,6 +356,18 @@ def to_markdown(
         for path in figures.get(exp["name"], []):
             if path.endswith(".png"):
                 lines += [f"![{Path(path).stem}]({path})", ""]
+    if report.get("seeds_run_twice"):
+        lines += ["## Seeds run more than once", "", SEEDS_TWICE_NOTE, ""]
+        for c in report["seeds_run_twice"]:
+            cell = f"{c['preset']}, {c['total_steps']:,} steps, {c['method']}, ER {c['error_rate']:g}"
+            lines.append(f"- {cell}, seed {c['seed']}: uses {c['used']}, not {', '.join(c['not_used'])}")
+        lines.append("")
     if appendix:
         lines += [appendix, ""]
     return "\n".join(lines)
+
+
+SEEDS_TWICE_NOTE = (
+    "A seed is one sample however often it was run: where several runs claim one seed of a cell "
+    "(a rerun, or one run in two results folders), the report uses the finished one, then the latest."
+)

@@ -28,5 +28,5 @@ def write_report(
     figures = draw_figures(results, experiments_of(results), report, out / "figures")
     relative = {name: [str(Path(p).relative_to(out)) for p in paths] for name, paths in figures.items()}
     (out / f"{name}.md").write_text(to_markdown(report, relative, sources, title, intro, appendix) + "\n")
-    (out / f"{name}.json").write_text(json.dumps(report, indent=2) + "\n")
+    (out / f"{name}.json").write_text(json.dumps(report, indent=2, allow_nan=False) + "\n")
     return report

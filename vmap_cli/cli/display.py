@@ -11,11 +11,13 @@ import click
 
 from agents.evaluate import EvalResult
 from envs.config import GameConfig
+from vmap_cli.store.logformat import plain
 from vmap_cli.store.record import RunRow
 
 
 def echo_json(data: Any) -> None:
-    click.echo(json.dumps(data, indent=2, default=str))
+    """Strict JSON on stdout: non-finite numbers as null (a bare NaN is not JSON)."""
+    click.echo(json.dumps(plain(data), indent=2, default=str, allow_nan=False))
 
 
 def print_runs(rows: Sequence[RunRow]) -> None:

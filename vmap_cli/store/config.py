@@ -256,9 +256,20 @@ def field_docs(cls: type) -> dict[str, str]:
     return docs
 
 
+CONFIG_MAX_BYTES = 1 << 20
+"""A config file is a few KB; past 1 MiB it is not one (``--config /dev/zero`` must not read forever)."""
+
+
 def read_toml(path: Path) -> dict[str, dict[str, Any]]:
-    """A TOML config file as sections; unknown sections or keys are a ConfigError naming them."""
+    """A TOML config file as sections; unknown sections or keys are a ConfigError naming them.
+
+    Only a regular file of at most :data:`CONFIG_MAX_BYTES` is read: a device, a FIFO or a
+    huge file is refused before a byte of it is read."""
     try:
+        if Path(path).exists() and not Path(path).is_file():
+            fail("config", str(path), "not a regular file")
+        if Path(path).is_file() and Path(path).stat().st_size > CONFIG_MAX_BYTES:
+            fail("config", str(path), f"larger than {CONFIG_MAX_BYTES // 1024} KiB: not a config file")
         data = tomllib.loads(Path(path).read_text())
     except FileNotFoundError:
         fail("config", str(path), "no such file")

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import csv
 import io
+import math
 import os
 import tempfile
 from collections.abc import Iterator
@@ -262,6 +263,34 @@ def read_results(folder: Path) -> list[RunResult]:
         return _read_unlocked(folder)
 
 
+MEAN_TOLERANCE = 1e-6
+"""How far an evaluation's mean may be from its episodes' mean (the CSV holds both, printed to 17 digits)."""
+
+
+def _evaluation_problem(entry: dict[str, Any], run: dict[str, Any] | None, earlier: list[dict[str, Any]]) -> str | None:
+    """What is wrong with one row of evaluations.csv (None: nothing), given its run's row and its earlier rows.
+
+    A damaged file must not move a result silently: a duplicate step, a step the run never
+    reached, a non-finite mean, or a mean or episode count its own episodes contradict.
+    """
+    if run is None:
+        return "not in runs.csv"
+    step, rewards = entry["step"], entry["episode_rewards"]
+    if step < 0 or (run.get("steps") is not None and step > run["steps"]):
+        return f"step {step:,} is outside the run's 0-{run['steps']:,} steps"
+    if any(e["step"] == step for e in earlier):
+        return f"step {step:,} appears twice"
+    values = [v for v in (entry["mean"], entry["stderr"], *rewards, *entry["agent_means"]) if v is not None]
+    if not all(math.isfinite(v) for v in values):
+        return f"step {step:,} holds a number that is not finite"
+    if entry["episodes"] != len(rewards):
+        return f"step {step:,}: episodes {entry['episodes']} but {len(rewards)} episode totals"
+    if rewards and entry["mean"] is not None:
+        if abs(entry["mean"] - sum(rewards) / len(rewards)) > MEAN_TOLERANCE * max(1.0, abs(entry["mean"])):
+            return f"step {step:,}: mean {entry['mean']!r} is not the mean of its episode totals"
+    return None
+
+
 def _read_unlocked(folder: Path) -> list[RunResult]:
     runs_csv, evals_csv = folder / "runs.csv", folder / "evaluations.csv"
     for path in (runs_csv, evals_csv):
@@ -274,22 +303,28 @@ def _read_unlocked(folder: Path) -> list[RunResult]:
             if columns not in (RUN_COLUMNS, tuple(c for c in RUN_COLUMNS if c not in MACHINE_COLUMNS)):
                 raise ResultsError(f"{runs_csv}: unexpected columns {reader.fieldnames}")
             rows = [{**dict.fromkeys(MACHINE_COLUMNS), **{k: _value(k, v) for k, v in row.items()}} for row in reader]
+        runs_by_id = {row["id"]: row for row in rows}
+        if len(runs_by_id) < len(rows):
+            twice = sorted({r["id"] for r in rows if sum(o["id"] == r["id"] for o in rows) > 1})
+            raise ResultsError(f"{runs_csv}: run {twice[0]} has more than one row")
         with open(evals_csv, newline="") as stream:
             reader = csv.DictReader(stream)
             if tuple(reader.fieldnames or ()) != EVAL_COLUMNS:
                 raise ResultsError(f"{evals_csv}: unexpected columns {reader.fieldnames}")
             evaluations: dict[str, list[dict[str, Any]]] = {}
             for e in reader:
-                evaluations.setdefault(e["run_id"], []).append(
-                    {
-                        "step": int(e["step"]),
-                        "mean": float(e["mean"]) if e["mean"] else None,
-                        "stderr": float(e["stderr"]) if e["stderr"] else None,
-                        "episodes": int(e["episodes"]),
-                        "agent_means": _numbers(e["agent_means"]),
-                        "episode_rewards": _numbers(e["episode_rewards"]),
-                    }
-                )
+                entry = {
+                    "step": int(e["step"]),
+                    "mean": float(e["mean"]) if e["mean"] else None,
+                    "stderr": float(e["stderr"]) if e["stderr"] else None,
+                    "episodes": int(e["episodes"]),
+                    "agent_means": _numbers(e["agent_means"]),
+                    "episode_rewards": _numbers(e["episode_rewards"]),
+                }
+                evaluations.setdefault(e["run_id"], []).append(entry)
+                problem = _evaluation_problem(entry, runs_by_id.get(e["run_id"]), evaluations[e["run_id"]][:-1])
+                if problem:
+                    raise ResultsError(f"{evals_csv}, line {reader.line_num}: run {e['run_id']}: {problem}")
     except (ValueError, KeyError, TypeError) as exc:
         raise ResultsError(f"damaged results folder {folder}: {exc}") from None
     results = []

@@ -34,6 +34,13 @@ def report(sources: tuple[str, ...], out: str, runs_dir: str, as_json: bool) -> 
     if not results:
         fail("report", " ".join(sources), "no run to report on")
     found = write_report(results, Path(out), list(sources))
+    if found["seeds_run_twice"]:
+        count = len(found["seeds_run_twice"])
+        click.echo(
+            f"Note: {count} seed(s) claimed by more than one run; the report uses one run each "
+            "(see its section 'Seeds run more than once')",
+            err=True,
+        )
     if as_json:
         echo_json(found)
     else:
