@@ -22,6 +22,7 @@ import torch
 from click.testing import CliRunner, Result
 
 from vmap_cli.cli.main import cli
+from vmap_cli.experiment import training as train_module
 
 VMAP_BIN = Path(sys.executable).with_name("vmap")
 THREADS_ENV = {"VMAP_THREADS": "1", "OMP_NUM_THREADS": "1"}
@@ -110,3 +111,40 @@ def cli_trained_copy(cli_trained: Trained, tmp_path: Path) -> Trained:
     runs_dir = tmp_path / "runs"
     shutil.copytree(cli_trained.runs_dir, runs_dir)
     return Trained(runs_dir, cli_trained.run_id, cli_trained.output)
+
+
+def assert_user_error(result, *needles: str) -> str:
+    """Exit 2, no traceback, exactly one ``Error: ...`` line, which holds every needle; returns that line."""
+    assert result.exit_code == 2, f"exit {result.exit_code}: {result.output}"
+    assert result.exception is None or isinstance(result.exception, SystemExit), repr(result.exception)
+    assert "Traceback" not in result.output
+    errors = [line for line in result.output.splitlines() if line.startswith("Error")]
+    assert len(errors) == 1, result.output
+    others = [line for line in result.stderr.splitlines() if line.strip() and line != errors[0]]
+    assert all(line.startswith("Warning: ") for line in others), f"more than the error line: {result.stderr!r}"
+    for needle in needles:
+        assert needle in errors[0], f"{needle!r} not in {errors[0]!r}"
+    return errors[0]
+
+
+def assert_nothing_registered(runs_dir: Path) -> None:
+    assert run_dirs(runs_dir) == []
+    if runs_dir.exists():
+        assert not [p for p in runs_dir.iterdir() if p.name.startswith(".new-")]
+    listed = run_cli("runs", "list", "--json", "--runs-dir", runs_dir)
+    assert listed.exit_code == 0 and json.loads(listed.stdout) == []
+
+
+def after_every_update(monkeypatch: pytest.MonkeyPatch, hook: Callable[[int], None]) -> None:
+    """Call ``hook(step)`` after every update of a ``vmap train`` run in this process (after its own display)."""
+    real = train_module.run_training
+
+    def run_training(*args, progress=None, **kwargs):
+        def on_update(step: int, metrics: dict) -> None:
+            if progress is not None:
+                progress(step, metrics)
+            hook(step)
+
+        return real(*args, progress=on_update, **kwargs)
+
+    monkeypatch.setattr(train_module, "run_training", run_training)

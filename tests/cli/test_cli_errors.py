@@ -8,31 +8,9 @@ import sqlite3
 from pathlib import Path
 
 import pytest
-from conftest import Trained, run_cli, run_dirs
+from conftest import Trained, assert_nothing_registered, assert_user_error, run_cli, run_dirs
 
 pytestmark = pytest.mark.slow  # trains, or starts processes
-
-
-def assert_user_error(result, *needles: str) -> str:
-    """Exit 2, no traceback, exactly one ``Error: ...`` line, which holds every needle; returns that line."""
-    assert result.exit_code == 2, f"exit {result.exit_code}: {result.output}"
-    assert result.exception is None or isinstance(result.exception, SystemExit), repr(result.exception)
-    assert "Traceback" not in result.output
-    errors = [line for line in result.output.splitlines() if line.startswith("Error")]
-    assert len(errors) == 1, result.output
-    others = [line for line in result.stderr.splitlines() if line.strip() and line != errors[0]]
-    assert all(line.startswith("Warning: ") for line in others), f"more than the error line: {result.stderr!r}"
-    for needle in needles:
-        assert needle in errors[0], f"{needle!r} not in {errors[0]!r}"
-    return errors[0]
-
-
-def assert_nothing_registered(runs_dir: Path) -> None:
-    assert run_dirs(runs_dir) == []
-    if runs_dir.exists():
-        assert not [p for p in runs_dir.iterdir() if p.name.startswith(".new-")]
-    listed = run_cli("runs", "list", "--json", "--runs-dir", runs_dir)
-    assert listed.exit_code == 0 and json.loads(listed.stdout) == []
 
 
 def cases(*rows: tuple[tuple[str, ...], tuple[str, ...]]) -> list:

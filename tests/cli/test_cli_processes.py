@@ -11,10 +11,19 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
-from conftest import VMAP_BIN, read_record, run_cli, run_dirs, spawn_vmap, subprocess_env, vmap_process, wait_for
+from conftest import (
+    VMAP_BIN,
+    after_every_update,
+    read_record,
+    run_cli,
+    run_dirs,
+    spawn_vmap,
+    subprocess_env,
+    vmap_process,
+    wait_for,
+)
 from helpers import resume_steps
 
-from vmap_cli.experiment import training as train_module
 from vmap_cli.store.logread import read_log
 from vmap_cli.store.registry import Registry, sha256_file
 
@@ -57,21 +66,6 @@ def refuse_to_touch_a_running_run(run_dir: Path) -> None:
     refused = run_cli("train", "--resume", run_dir.name, "--runs-dir", runs_dir)
     assert refused.exit_code == 2 and "is running" in refused.stderr
     assert read_record(run_dir)["status"] == "running"  # the next command's stale check leaves a live run alone
-
-
-def after_every_update(monkeypatch: pytest.MonkeyPatch, hook: Callable[[int], None]) -> None:
-    """Call ``hook(step)`` after every update of a ``vmap train`` run in this process (after its own display)."""
-    real = train_module.run_training
-
-    def run_training(*args, progress=None, **kwargs):
-        def on_update(step: int, metrics: dict) -> None:
-            if progress is not None:
-                progress(step, metrics)
-            hook(step)
-
-        return real(*args, progress=on_update, **kwargs)
-
-    monkeypatch.setattr(train_module, "run_training", run_training)
 
 
 def assert_resumes_to_the_end(runs_dir: Path, run_dir: Path) -> dict:

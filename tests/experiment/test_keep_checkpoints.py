@@ -10,9 +10,15 @@ from pathlib import Path
 
 import pytest
 import torch
-from conftest import Trained, read_record, run_cli, run_dirs
-from test_cli_errors import assert_nothing_registered, assert_user_error
-from test_cli_processes import after_every_update
+from conftest import (
+    Trained,
+    after_every_update,
+    assert_nothing_registered,
+    assert_user_error,
+    read_record,
+    run_cli,
+    run_dirs,
+)
 
 from agents.checkpoint import CheckpointError, checkpoint_kind, load_checkpoint
 from agents.config import LearnerConfig

@@ -13,9 +13,17 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import VMAP_BIN, Trained, read_record, run_cli, run_dirs, subprocess_env
+from conftest import (
+    VMAP_BIN,
+    Trained,
+    assert_nothing_registered,
+    assert_user_error,
+    read_record,
+    run_cli,
+    run_dirs,
+    subprocess_env,
+)
 from mcap.reader import make_reader
-from test_cli_errors import assert_nothing_registered, assert_user_error
 
 pytestmark = pytest.mark.slow  # trains, or starts processes
 
@@ -131,7 +139,7 @@ def test_4_a_damaged_log_loses_no_evaluation_and_says_so(cli_trained_copy: Train
 
 
 def test_4_a_resume_after_the_log_was_deleted_keeps_every_evaluation(tmp_path, monkeypatch):
-    from test_cli_processes import after_every_update
+    from conftest import after_every_update
 
     def stop_after_the_first_checkpoint(step: int) -> None:
         if step == 420:

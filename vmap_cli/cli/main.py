@@ -4,11 +4,13 @@ The group is thin: each command lives in its own module of ``vmap_cli.cli.comman
 a user can cause (a bad setting, an unknown run, a missing or corrupt checkpoint or log) are
 vmap's own exception types, shown as one line on stderr with exit status 2 and no traceback;
 what the machine refuses (a full disk, a folder one may not write) is one line and exit status
-1; any other exception is a bug and keeps its traceback.
+1; Ctrl-C is exit status 130; any other exception is a bug and keeps its traceback. With
+``--json`` a failure also prints ``{"error": ..., "exit_code": ...}`` on stdout.
 """
 
 from __future__ import annotations
 
+import json
 import sqlite3
 from typing import Any, NoReturn
 
@@ -49,18 +51,33 @@ class VmapGroup(click.Group):
             exit_with_usage_error(exc)
 
     def invoke(self, ctx: click.Context) -> Any:
+        wants_json = "--json" in [*getattr(ctx, "_protected_args", []), *ctx.args]
         try:
             return super().invoke(ctx)
         except click.UsageError as exc:  # a command's bad flag or value, or an unknown command
+            if wants_json:
+                echo_json_error(exc.format_message(), exc.exit_code)
             exit_with_usage_error(exc)
         except USER_ERRORS as exc:
             click.echo(f"Error: {exc}", err=True)
+            if wants_json:
+                echo_json_error(str(exc), 2)
             ctx.exit(2)
         except ENVIRONMENT_ERRORS as exc:
             where = f" ({exc.filename})" if isinstance(exc, OSError) and exc.filename else ""
             reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
             click.echo(f"Error: {reason}{where}", err=True)
+            if wants_json:
+                echo_json_error(f"{reason}{where}", 1)
             ctx.exit(1)
+        except KeyboardInterrupt:  # click would print "Aborted!" and exit 1; every vmap command exits 130
+            click.echo("Aborted.", err=True)
+            ctx.exit(130)
+
+
+def echo_json_error(message: str, code: int) -> None:
+    """A failed ``--json`` command still prints JSON on stdout: ``{"error": ..., "exit_code": ...}``."""
+    click.echo(json.dumps({"error": message, "exit_code": code}))
 
 
 @click.group(cls=VmapGroup, context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 110})

@@ -68,6 +68,7 @@ from vmap_cli.sweep.ray_backend import RayBackend, import_ray
     help="An exported results folder (vmap export): a cell whose finished run is there with the same settings is "
     "done, not run again (a sweep continued where its run folders are gone). Repeatable.",
 )
+@click.option("--quiet", is_flag=True, help="No live table and no line a finished cell (a failed cell still says so).")
 @runs_dir_option
 @json_option
 @config_options(exclude=GRID_AXES, rename={("learner", "workers"): "async-workers"})
@@ -78,6 +79,7 @@ def sweep(
     list_cells: bool,
     cell_index: int | None,
     exported_dirs: tuple[str, ...],
+    quiet: bool,
     **kwargs: Any,
 ) -> None:
     """The paper's robustness experiment (E3): one run per preset x algo x ER x seed.
@@ -152,21 +154,24 @@ def sweep(
         return
     todo = [job for job in (cell.to_run() for cell in cells) if job is not None]
     kept = len(cells) - len(todo)
-    click.echo(
-        f"sweep {sweep_id}: {len(cells)} cells, {kept} done or running, {len(todo)} to run, {cfg.workers} at a time",
-        err=as_json,
-    )
+    if not quiet:
+        click.echo(
+            f"sweep {sweep_id}: {len(cells)} cells, {kept} done or running, {len(todo)} to run, "
+            f"{cfg.workers} at a time",
+            err=as_json,
+        )
     done = [0]
 
     def on_done(job: Job, code: int) -> None:
         done[0] += 1
         state = "ok" if code == 0 else f"exit {code}"
-        click.echo(f"[{done[0]}/{len(todo)}] {job.label}: {state}", err=as_json)
+        if code != 0 or not quiet:
+            click.echo(f"[{done[0]}/{len(todo)}] {job.label}: {state}", err=as_json or quiet)
 
     # SIGTERM (a scheduler stopping the sweep) is handled like Ctrl-C: the runs checkpoint.
     signal.signal(signal.SIGTERM, signal.default_int_handler)
     total_steps = resolve(cli_values=train_values).learner.total_steps
-    live = sys.stderr.isatty() and not as_json  # a terminal: the live table; a log file: one line a cell
+    live = sys.stderr.isatty() and not as_json and not quiet  # a terminal: the live table; a log: a line a cell
     try:
         backend = make_backend(cfg, registry, runs_dir, sweep_id)
         with SweepProgress(runs_dir, sweep_id, [c.job for c in cells], total_steps, enabled=live):

@@ -1,0 +1,57 @@
+"""The exit-code contract of every command: 0, 1 (the machine), 2 (the input), 130 (Ctrl-C), and JSON on
+stdout for a failed ``--json`` command."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from conftest import TINY, run_cli
+
+COMMITTED = Path(__file__).resolve().parents[2] / "results" / "er-curriculum-3"
+
+
+def interrupted(*args, **kwargs):
+    raise KeyboardInterrupt
+
+
+@pytest.mark.parametrize(
+    ("target", "args"),
+    [
+        ("vmap_cli.cli.commands.report.load_sources", ("report", str(COMMITTED), "--out", "{tmp}/report")),
+        ("vmap_cli.cli.commands.evaluate.evaluate", ("eval", "--policy", "scripted", "--steps", "200")),
+    ],
+    ids=["report", "eval"],
+)
+def test_ctrl_c_exits_130_without_click_aborted(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path, target: str, args: tuple
+) -> None:
+    monkeypatch.setattr(target, interrupted)
+    result = run_cli(*(a.format(tmp=tmp_path) for a in args), "--runs-dir", tmp_path / "runs")
+    assert result.exit_code == 130, result.output + result.stderr
+    assert "Aborted!" not in result.stderr
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ("runs", "show", "no-such-run", "--json"),
+        ("runs", "list", "--json", "--no-such-option"),
+        ("report", "no-such-folder", "--out", "x", "--json"),
+    ],
+)
+def test_a_failed_json_command_prints_json_with_its_exit_code(tmp_path: Path, args: tuple) -> None:
+    (tmp_path / "runs").mkdir()
+    result = run_cli(*args, "--runs-dir", tmp_path / "runs")
+    assert result.exit_code == 2
+    found = json.loads(result.stdout)
+    assert found["exit_code"] == 2 and found["error"]
+
+
+@pytest.mark.slow
+def test_sweep_quiet_prints_the_table_alone(tmp_path: Path) -> None:
+    result = run_cli("sweep", "--seeds", "1", "--er", "0.01", "--algo", "a3c", *TINY, "--quiet", "--runs-dir", tmp_path)
+    assert result.exit_code == 0, result.output + result.stderr
+    assert "to run" not in result.output and "[1/1]" not in result.output + result.stderr
+    assert "a3c" in result.output
