@@ -221,3 +221,17 @@ def test_code_version(tmp_path: Path) -> None:
     git = subprocess.run(["git", "rev-parse", "HEAD"], cwd=project, capture_output=True, text=True, check=True)
     status = subprocess.run(["git", "status", "--porcelain"], cwd=project, capture_output=True, text=True, check=True)
     assert code_version() == {"commit": git.stdout.strip(), "dirty": bool(status.stdout.strip())}
+
+
+def test_a_run_json_changed_without_the_index_refreshes_its_row(tmp_path: Path) -> None:
+    """A run resumed by an index-less worker (`sweep --index`, Ray) changes run.json only: the folder wins."""
+    reg = Registry(tmp_path / "runs")
+    run = make_run(reg, pid=0)
+    reg.update(run.id, status="interrupted", steps=10_000)
+    worker = Registry(tmp_path / "runs", index=False)  # a compute node: no SQLite index written
+    worker.update(run.id, status="finished", steps=60_000)
+    assert reg.list()[0].status == "interrupted"  # the index, not yet reconciled
+    again = Registry(tmp_path / "runs")
+    again.reconcile()
+    (row,) = again.list()
+    assert (row.status, row.steps) == ("finished", 60_000)

@@ -313,17 +313,22 @@ class Registry:
         A process killed while creating a run can leave its folder without an index row (killed
         between the rename and the commit) or a ``.new-*`` folder (killed before the rename);
         one killed while removing a run leaves a ``.removed-*`` folder. Each command calls this
-        first, so that such a run is listed (and then marked failed by :meth:`mark_stale`).
+        first, so that such a run is listed (and then marked failed by :meth:`mark_stale`). A row
+        whose run.json changed without the index (a run resumed by ``vmap sweep --index`` or on
+        a Ray worker, which write no index) is refreshed from the folder, the truth.
         """
         folders = {c.name for c in self.root.iterdir() if c.is_dir() and RUN_ID_RE.match(c.name)}
         folders = {name for name in folders if (self.root / name / "run.json").is_file()}
-        indexed = {row["id"] for row in self.index.query({})}
+        rows = {row["id"]: row for row in self.index.query({})}
+        indexed = set(rows)
         with self.index.write() as conn:
-            for name in folders - indexed:
+            for name in folders:
                 try:
-                    self.index.upsert(conn, self.get(name).index_row())
+                    row = self.get(name).index_row()
                 except RegistryError:
                     continue  # a corrupt record: reported by whoever reads it
+                if name not in rows or any(rows[name].get(k) != v for k, v in row.items()):
+                    self.index.upsert(conn, row)  # new, or run.json changed behind the index's back
             for name in indexed - folders:
                 self.index.delete(conn, name)
         for child in self.root.iterdir():
