@@ -9,6 +9,7 @@ from scipy import stats as sps
 from vmap_cli.analysis.stats import (
     BOOTSTRAP,
     RANGE,
+    difference,
     final_performance,
     probability_of_improvement,
     seed_curve,
@@ -97,3 +98,16 @@ def test_seed_curve_uses_the_checkpoints_every_seed_reached() -> None:
     curve = seed_curve([([1, 2, 3], [1.0, 2.0, 3.0]), ([1, 2], [3.0, 4.0])])
     assert curve.steps == [1, 2] and curve.seeds == 2
     assert [i.mean for i in curve.intervals] == [2.0, 3.0]
+
+
+def test_a_difference_below_five_seeds_is_the_range_over_seed_pairs() -> None:
+    found = difference([10.0, 12.0, 14.0], [1.0, 2.0])
+    assert (found.mean, found.low, found.high, found.kind) == (10.5, 8.0, 13.0, RANGE)
+    assert difference([5.0], [3.0]).low is None
+
+
+def test_a_difference_from_five_seeds_a_side_is_a_bootstrap_interval() -> None:
+    a, b = [10.0, 11.0, 12.0, 13.0, 14.0], [1.0, 2.0, 3.0, 4.0, 5.0]
+    found = difference(a, b)
+    assert found.kind == BOOTSTRAP and found.mean == pytest.approx(9.0)
+    assert 5.0 < found.low < 9.0 < found.high < 13.0  # inside the pair range [5, 13]

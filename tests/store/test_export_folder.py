@@ -75,19 +75,22 @@ def test_a_file_as_out_is_refused(committed: list, tmp_path: Path) -> None:
         write_results(tmp_path / "file", committed[:1])
 
 
-def test_a_refused_export_leaves_no_new_folder(committed: list, tmp_path: Path) -> None:
+def test_a_failed_export_leaves_no_new_folder(committed: list, tmp_path: Path) -> None:
+    class FullDisk:
+        def to_toml(self) -> str:
+            raise OSError(28, "No space left on device")
+
     out = tmp_path / "new" / "results"
-    bad = dataclasses.replace(committed[0], row={**committed[0].row, "id": "bad/id"})
-    with pytest.raises(OSError):
-        write_results(out, [bad])
-    assert not out.exists()
+    with pytest.raises(OSError, match="No space left"):
+        write_results(out, [dataclasses.replace(committed[0], config=FullDisk())])
+    assert not (tmp_path / "new").exists()
 
 
 def test_leftovers_of_a_killed_export_are_cleared(committed: list, tmp_path: Path) -> None:
     out = tmp_path / "results"
     write_results(out, committed[:1])
-    (out / ".vmap-export-abc123").write_text("half")  # what a SIGKILL between write and rename leaves
-    (out / "configs" / ".vmap-export-def456").write_text("half")
+    (out / ".runs.csv.abc123.tmp").write_text("half")  # what a SIGKILL between write and rename leaves
+    (out / "configs" / ".RUN.toml.def456.tmp").write_text("half")
     write_results(out, committed[1:2])
     assert not [p for p in [*out.iterdir(), *(out / "configs").iterdir()] if p.name.startswith(".")]
 

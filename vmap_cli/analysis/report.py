@@ -20,10 +20,12 @@ from agents.curriculum import schedule_text
 from vmap_cli.analysis.stats import (
     FINAL_LAST,
     final_performance,
+    interval_text,
     probability_of_improvement,
     seed_interval,
     steps_to_threshold,
 )
+from vmap_cli.analysis.summary import summary_markdown, summary_rows
 from vmap_cli.analysis.verdicts import STUCK, precision_of
 from vmap_cli.store.config import resolve
 from vmap_cli.store.logformat import plain
@@ -137,6 +139,7 @@ class MethodCell:
             "algo": self.algo,
             "error_rate": self.error_rate,
             "seeds": sorted(r.row["seed"] for r in self.runs),
+            "finals": finals,
             "runs": [r.id for r in self.runs],
             "final": final.to_json() if final else None,
             "last": seed_interval(lasts).to_json() if lasts else None,
@@ -246,21 +249,14 @@ def build_report(results: list[RunResult]) -> dict[str, Any]:
         }
         experiment["verdicts"] = judge(experiment)
         experiments.append(experiment)
-    # JSON-ready: a run with no evaluation yet gives NaN somewhere, which JSON has no word for
-    return plain({"runs": len(results), "experiments": experiments, "seeds_run_twice": seeds_run_twice(results)})
+    report = {"runs": len(results), "summary": summary_rows(experiments), "experiments": experiments}
+    report["seeds_run_twice"] = seeds_run_twice(results)
+    return plain(report)  # JSON-ready: a run with no evaluation yet gives NaN somewhere, which JSON has no word for
 
 
 # Markdown -------------------------------------------------------------------------------------
 def _num(value: float | None, digits: int = 1) -> str:
     return "-" if value is None else f"{value:.{digits}f}"
-
-
-def _interval(data: dict[str, Any] | None) -> str:
-    if data is None:
-        return "-"
-    if data["low"] is None:
-        return f"{data['mean']:.1f} (1 seed)"
-    return f"{data['mean']:.1f} [{data['low']:.1f}, {data['high']:.1f}]"
 
 
 def _machines(counts: dict[str, int]) -> str:
@@ -303,8 +299,8 @@ def _cells_table(cells: list[dict[str, Any]], agents: list[str]) -> list[str]:
     for c in cells:
         iqm = c["final"]["iqm"] if c["final"] else None
         share = f"{100 * c['fraction_of_ceiling']:.0f} %" if c["fraction_of_ceiling"] is not None else "-"
-        row = [c["method"], f"{c['error_rate']:g}", str(len(c["seeds"])), _interval(c["final"])]
-        row += [_interval(c["last"]), _num(iqm), *(_num(c["robots"].get(a)) for a in agents)]
+        row = [c["method"], f"{c['error_rate']:g}", str(len(c["seeds"])), interval_text(c["final"])]
+        row += [interval_text(c["last"]), _num(iqm), *(_num(c["robots"].get(a)) for a in agents)]
         row += [f"{c['stuck']['seeds']}/{c['stuck']['of']}"]
         row += [share, _num(c["ceiling"]), _num(c["random"]), _reach(c["steps_to"].get("0.9", {}))]
         row += [_machines(c["machines"]), c["paper"]]
@@ -350,7 +346,10 @@ def to_markdown(
 ) -> str:
     """The report as markdown: ``intro`` under the title, ``appendix`` (sections not made of runs) at the end."""
     lines = [f"# {title}", "", *([intro, ""] if intro else [])]
-    lines += [f"{report['runs']} runs, from: {', '.join(sources)}.", "", STATISTICS_NOTE, ""]
+    lines += [f"{report['runs']} runs, from: {', '.join(sources)}.", ""]
+    lines += summary_markdown(report.get("summary", []), _machines)
+    lines += [f"![{Path(path).stem}]({path})\n" for path in figures.get("summary", []) if path.endswith(".png")]
+    lines += [STATISTICS_NOTE, ""]
     for exp in report["experiments"]:
         lines += experiment_markdown(exp)
         for path in figures.get(exp["name"], []):

@@ -128,11 +128,48 @@ def draw_distributions(name: str, cell: MethodCell, out: Path) -> list[Path]:
     return save_figure(fig, out, f"{name}-distribution-{slug}-er{cell.error_rate:g}")
 
 
+SUMMARY_STYLES = {"1 M": "o", "4 M": "s"}
+"""Marker by budget; colour by precision (at most a few series a panel)."""
+
+
+def draw_summary(rows: list[dict[str, Any]], out: Path) -> list[Path]:
+    """VMA3C - A3C against ER, one panel per preset, a series per budget and precision: only the ERs run."""
+    presets = sorted({r["preset"] for r in rows})
+    if not presets:
+        return []
+    fig, axes = plt.subplots(1, len(presets), figsize=(5.5 * len(presets), 4), squeeze=False)
+    precisions = sorted({r["precision"] for r in rows})
+    colours = dict(zip(precisions, ("tab:blue", "tab:orange", "tab:green", "tab:purple"), strict=False))
+    for ax, preset in zip(axes[0], presets, strict=True):
+        mine = [r for r in rows if r["preset"] == preset]
+        for budget, precision in sorted({(f"{r['total_steps'] / 1e6:g} M", r["precision"]) for r in mine}):
+            series = sorted(
+                (r for r in mine if f"{r['total_steps'] / 1e6:g} M" == budget and r["precision"] == precision),
+                key=lambda r: r["error_rate"],
+            )
+            ers = [r["error_rate"] for r in series]
+            gaps = [r["difference"] for r in series]
+            means = [g["mean"] for g in gaps]
+            below = [g["mean"] - g["low"] if g["low"] is not None else 0.0 for g in gaps]
+            above = [g["high"] - g["mean"] if g["high"] is not None else 0.0 for g in gaps]
+            ax.errorbar(
+                ers, means, yerr=[below, above], fmt=SUMMARY_STYLES.get(budget, "^"), capsize=3, linestyle="none",
+                color=colours[precision], label=f"{budget}, {precision}",
+            )  # fmt: skip
+        ax.axhline(0.0, color="grey", linewidth=0.8)
+        ax.set_title(preset)
+        ax.set_xlabel("error rate")
+        ax.set_ylabel("VMA3C - A3C, final performance")
+        ax.set_xticks(sorted({r["error_rate"] for r in mine}))
+        ax.legend(fontsize=8)
+    return save_figure(fig, out, "summary-difference-vs-er")
+
+
 def draw_figures(
     results: list[RunResult], experiments: dict[ExperimentKey, list[MethodCell]], report: dict[str, Any], out: Path
 ) -> dict[str, list[str]]:
     """Every figure of every experiment; returns experiment name -> its files."""
-    figures: dict[str, list[str]] = {}
+    figures: dict[str, list[str]] = {"summary": [str(p) for p in draw_summary(report.get("summary", []), out)]}
     for exp, cells in zip(report["experiments"], experiments.values(), strict=True):
         name = exp["name"]
         paths = draw_curves(name, cells, out)

@@ -124,6 +124,12 @@ def probability_of_improvement(a: Sequence[float], b: Sequence[float], seed: int
         ties = (xs[..., :, None] == ys[..., None, :]).mean(axis=(-1, -2))
         return greater + 0.5 * ties
 
+    low, high = _two_sample_bootstrap(x, y, statistic, seed)
+    return Interval(point, low, high, min(x.size, y.size))
+
+
+def _two_sample_bootstrap(x: np.ndarray, y: np.ndarray, statistic: Any, seed: int) -> tuple[float, float]:
+    """The 95 % percentile bootstrap interval of ``statistic(x, y)``, each method's seeds resampled apart."""
     result = sps.bootstrap(
         (x, y),
         statistic,
@@ -133,8 +139,38 @@ def probability_of_improvement(a: Sequence[float], b: Sequence[float], seed: int
         vectorized=True,
         random_state=np.random.default_rng(seed),
     )
-    ci = result.confidence_interval
-    return Interval(point, float(ci.low), float(ci.high), min(x.size, y.size))
+    return float(result.confidence_interval.low), float(result.confidence_interval.high)
+
+
+def difference(a: Sequence[float], b: Sequence[float], seed: int = 0) -> Interval:
+    """``mean(a) - mean(b)`` over seeds, with the seed-pair range below 5 seeds a side, else a bootstrap interval.
+
+    Below 5 seeds a side the brackets are the lowest and highest difference of a seed of A and a
+    seed of B (every pairing): no confidence is claimed. From 5 a side, a 95 % percentile
+    bootstrap interval that resamples each method's seeds independently.
+    """
+    x, y = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if x.size == 0 or y.size == 0:
+        raise ValueError("difference needs seeds of both methods")
+    point = float(x.mean() - y.mean())
+    seeds = int(min(x.size, y.size))
+    if x.size == 1 and y.size == 1:
+        return Interval(point, None, None, 1, note="one seed a side: a point", kind=POINT)
+    if seeds < BOOTSTRAP_MIN_SEEDS:
+        pairs = x[:, None] - y[None, :]
+        note = "fewer than 5 seeds a side: the range over seed pairs, not a confidence interval"
+        return Interval(point, float(pairs.min()), float(pairs.max()), seeds, note=note, kind=RANGE)
+    low, high = _two_sample_bootstrap(x, y, lambda xs, ys, axis=-1: xs.mean(axis=axis) - ys.mean(axis=axis), seed)
+    return Interval(point, low, high, seeds)
+
+
+def interval_text(data: dict[str, Any] | None, digits: int = 1) -> str:
+    """An interval as reports print it (its JSON form): ``431.2 [425.0, 437.9]``, ``431.2 (1 seed)`` or ``-``."""
+    if data is None:
+        return "-"
+    if data["low"] is None:
+        return f"{data['mean']:.{digits}f} (1 seed)"
+    return f"{data['mean']:.{digits}f} [{data['low']:.{digits}f}, {data['high']:.{digits}f}]"
 
 
 @dataclass(frozen=True)

@@ -17,13 +17,13 @@ import csv
 import io
 import math
 import os
-import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from agents.checkpoint import atomic_write
 from vmap_cli.store.config import Config, read_toml, resolve
 from vmap_cli.store.record import RegistryError, with_added_settings
 
@@ -109,25 +109,31 @@ def _cell(value: Any) -> str:
 
 OWN_ENTRIES = ("runs.csv", "evaluations.csv", "configs")
 """What ``vmap export`` writes in a results folder; it never touches anything else there."""
-TEMP_PREFIX = ".vmap-export-"
-"""A file being written (then renamed into place); one a killed export left behind is cleared by the next."""
+TEMP_PREFIX = "."
+"""A file being written is ``.NAME.XXXX.tmp`` beside it (:func:`agents.checkpoint.atomic_write`); one a killed
+export left behind is cleared by the next."""
+TEMP_SUFFIX = ".tmp"
 
 
 class ExportRefused(ResultsError):
     """A results folder export may not write into (it holds other things, or is not a folder)."""
 
 
+def _is_temporary(path: Path) -> bool:
+    return path.name.startswith(TEMP_PREFIX) and path.name.endswith(TEMP_SUFFIX) and path.is_file()
+
+
 def foreign_entries(out: Path) -> list[str]:
     """What ``out`` holds that export did not write (a folder of other results, a README, ...)."""
     if not out.exists():
         return []
-    found = [p.name for p in out.iterdir() if p.name not in OWN_ENTRIES and not p.name.startswith(TEMP_PREFIX)]
+    found = [p.name for p in out.iterdir() if p.name not in OWN_ENTRIES and not _is_temporary(p)]
     configs = out / "configs"
     if configs.is_dir():
         found += [
             f"configs/{p.name}"
             for p in configs.iterdir()
-            if not (p.suffix == ".toml" and p.is_file()) and not p.name.startswith(TEMP_PREFIX)
+            if not (p.suffix == ".toml" and p.is_file()) and not _is_temporary(p)
         ]
     elif configs.exists():
         found.append("configs (not a folder)")
@@ -156,25 +162,17 @@ def folder_lock(folder: Path, exclusive: bool) -> Iterator[None]:
 
 
 def _replace(path: Path, text: str) -> None:
-    """Write ``path`` whole or not at all: a temporary file beside it, flushed, then renamed over it."""
-    fd, tmp = tempfile.mkstemp(prefix=TEMP_PREFIX, dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as stream:
-            stream.write(text)
-            stream.flush()
-            os.fsync(stream.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """Write ``path`` whole or not at all (:func:`agents.checkpoint.atomic_write`: a temporary file, then a rename)."""
+    atomic_write(path, lambda stream: stream.write(text.encode()))
 
 
 def _clear_leftovers(out: Path) -> None:
     """Temporary files a killed export left (only export's own: their prefix is its own)."""
     for folder in (out, out / "configs"):
         if folder.is_dir():
-            for leftover in folder.glob(f"{TEMP_PREFIX}*"):
-                leftover.unlink(missing_ok=True)
+            for leftover in folder.glob(f"{TEMP_PREFIX}*{TEMP_SUFFIX}"):
+                if leftover.is_file():
+                    leftover.unlink(missing_ok=True)
 
 
 def check_export_folder(out: Path, force: bool) -> None:

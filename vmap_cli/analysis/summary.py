@@ -1,0 +1,90 @@
+"""The report's first table: does the map help, by how much, at each preset, ER, budget and precision?
+
+One row where both of the paper's methods (A3C and VMA3C, every setting at its default but
+the precision) have seeds at one ER of one experiment: each method's final performance, the
+difference VMA3C - A3C with its brackets (:func:`vmap_cli.analysis.stats.difference`), the
+seeds, the machines, and what the brackets say: the map helps (the whole bracket above 0),
+hurts (below 0), or no difference is shown.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from vmap_cli.analysis.stats import RANGE, difference, interval_text
+from vmap_cli.analysis.verdicts import precision_of
+
+HELPS, HURTS, UNCLEAR = "map helps", "map hurts", "no difference shown"
+
+
+def _finals(cell: dict[str, Any]) -> list[float]:
+    return [v for v in cell.get("finals", []) if v is not None]
+
+
+def summary_rows(experiments: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The rows of the summary table, in experiment order, then precision, then ER."""
+    rows = []
+    for exp in experiments:
+        paper = {(c["algo"], precision_of(c["method"]), c["error_rate"]): c for c in exp["cells"]}
+        paper = {k: c for k, c in paper.items() if k[1] is not None}
+        for (algo, precision, er), vma3c in sorted(paper.items(), key=lambda kv: (kv[0][1], kv[0][2])):
+            a3c = paper.get(("a3c", precision, er))
+            if algo != "vma3c" or a3c is None or not _finals(vma3c) or not _finals(a3c):
+                continue
+            gap = difference(_finals(vma3c), _finals(a3c))
+            if gap.low is None:
+                says = UNCLEAR
+            else:
+                says = HELPS if gap.low > 0 else HURTS if gap.high < 0 else UNCLEAR
+            rows.append(
+                {
+                    "preset": exp["preset"],
+                    "total_steps": exp["total_steps"],
+                    "error_rate": er,
+                    "precision": precision or "default (bf16 where native)",
+                    "a3c": a3c["final"],
+                    "vma3c": vma3c["final"],
+                    "difference": gap.to_json(),
+                    "seeds": {"a3c": len(_finals(a3c)), "vma3c": len(_finals(vma3c))},
+                    "machines": {"a3c": a3c["machines"], "vma3c": vma3c["machines"]},
+                    "says": says,
+                }
+            )
+    return rows
+
+
+def summary_markdown(rows: list[dict[str, Any]], machines_text) -> list[str]:
+    """The summary table as markdown lines (``machines_text`` renders a cell's machine counts)."""
+    if not rows:
+        return []
+    head = ["preset", "budget", "ER", "precision", "A3C", "VMA3C", "VMA3C - A3C", "seeds", "machines", "says"]
+    lines = ["## Summary: does the map help?", "", SUMMARY_NOTE, ""]
+    lines += ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+    for r in rows:
+        gap = r["difference"]
+        gap_text = f"{gap['mean']:+.1f}" + (
+            f" [{gap['low']:+.1f}, {gap['high']:+.1f}]" if gap["low"] is not None else ""
+        )
+        machines = machines_text(r["machines"]["a3c"])
+        if r["machines"]["vma3c"] != r["machines"]["a3c"]:
+            machines = f"A3C {machines}; VMA3C {machines_text(r['machines']['vma3c'])}"
+        row = [r["preset"], f"{r['total_steps'] / 1e6:g} M", f"{r['error_rate']:g}", r["precision"]]
+        row += [
+            interval_text(r["a3c"]),
+            interval_text(r["vma3c"]),
+            gap_text,
+            f"{r['seeds']['a3c']} / {r['seeds']['vma3c']}",
+        ]
+        row += [machines, r["says"]]
+        lines.append("| " + " | ".join(row) + " |")
+    return [*lines, ""]
+
+
+SUMMARY_NOTE = (
+    "Final performance of the paper's two methods, mean over seeds [seed range below 5 seeds, "
+    "95 % bootstrap interval from 5]. *VMA3C - A3C*: the difference of the means, in brackets "
+    "the lowest and highest difference over every pairing of a VMA3C seed with an A3C seed "
+    f"({RANGE}s, below 5 seeds a side) or a 95 % bootstrap interval (from 5 a side). *says*: the "
+    "map helps where the whole bracket is above 0, hurts where it is below, else no difference is "
+    "shown. *machines*: where the two methods' seeds ran (a sync run is bit-identical on one kind)."
+)
