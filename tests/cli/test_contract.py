@@ -55,3 +55,16 @@ def test_sweep_quiet_prints_the_table_alone(tmp_path: Path) -> None:
     assert result.exit_code == 0, result.output + result.stderr
     assert "to run" not in result.output and "[1/1]" not in result.output + result.stderr
     assert "a3c" in result.output
+
+
+def test_a_second_driver_of_a_sweep_is_refused_in_one_line(tmp_path: Path) -> None:
+    from vmap_cli.store.registry import Registry
+
+    runs = ("--runs-dir", tmp_path / "runs")
+    listed = run_cli("sweep", "--name", "twice", "--er", "0.01", "--seeds", "1", *TINY, "--list", *runs)
+    assert listed.exit_code == 0, listed.output + listed.stderr
+    with Registry(tmp_path / "runs").claim_sweep("twice"):  # the first driver, still running
+        second = run_cli("sweep", "--name", "twice", *runs)
+    assert second.exit_code == 2 and "is being run by another vmap sweep" in second.stderr
+    assert len(second.stderr.strip().splitlines()) == 1
+    assert Registry(tmp_path / "runs").list(sweep="twice") == []  # it trained nothing

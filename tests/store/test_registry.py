@@ -235,3 +235,36 @@ def test_a_run_json_changed_without_the_index_refreshes_its_row(tmp_path: Path) 
     again.reconcile()
     (row,) = again.list()
     assert (row.status, row.steps) == ("finished", 60_000)
+
+
+def test_two_index_less_creations_of_one_name_in_one_second_both_succeed(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Array jobs write no index: another task can take a run's name between the check and the rename."""
+    root = tmp_path / "runs"
+    Registry(root)  # the folder, as the login node made it
+    reg = Registry(root, index=False)
+    real_rename, raced = os.rename, []
+
+    def rename(src, dst):
+        if not raced and Path(dst).parent == root:
+            raced.append(dst)
+            Path(dst).mkdir()  # the other task's run, renamed into place first
+            (Path(dst) / "run.json").write_text("{}")
+        return real_rename(src, dst)
+
+    monkeypatch.setattr(registry_module.os, "rename", rename)
+    run = make_run(reg, pid=0)
+    assert raced and run.path != Path(raced[0]) and (run.path / "run.json").is_file()
+    assert run.id.startswith(Path(raced[0]).name + "-")
+
+
+def test_a_sweep_is_claimed_by_one_driver_at_a_time(tmp_path: Path) -> None:
+    reg = Registry(tmp_path / "runs")
+    sweep_id = reg.create_sweep({"grid": []}, name="e3")
+    with reg.claim_sweep(sweep_id):
+        with pytest.raises(RegistryError, match=rf"sweep e3 is being run by another vmap sweep \(pid {os.getpid()}\)"):
+            with Registry(tmp_path / "runs").claim_sweep(sweep_id):
+                pass
+    with reg.claim_sweep(sweep_id):  # released when the first driver ended
+        pass

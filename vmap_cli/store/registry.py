@@ -27,6 +27,7 @@ whose process is gone into ``failed``.
 from __future__ import annotations
 
 import builtins
+import errno
 import hashlib
 import json
 import os
@@ -35,6 +36,8 @@ import secrets
 import shutil
 import tempfile
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -155,13 +158,23 @@ class Registry:
                 (tmp / name).write_text(text)
             with self.index.write() as conn:
                 record.id = base
-                while self.index.has(conn, record.id) or (self.root / record.id).exists():
-                    record.id = f"{base}-{secrets.token_hex(2)}"
-                record.path = self.root / record.id
-                atomic_write_json(tmp / "run.json", record.to_json())
-                self.index.upsert(conn, record.index_row())
-                os.rename(tmp, record.path)  # last: if it fails, the transaction rolls back too
-                renamed = True
+                while True:
+                    while self.index.has(conn, record.id) or (self.root / record.id).exists():
+                        record.id = f"{base}-{secrets.token_hex(2)}"
+                    record.path = self.root / record.id
+                    atomic_write_json(tmp / "run.json", record.to_json())
+                    self.index.upsert(conn, record.index_row())
+                    try:
+                        os.rename(tmp, record.path)  # last: if it fails, the transaction rolls back too
+                    except OSError as exc:
+                        # without the SQLite lock (an array job's node), another process can take
+                        # the name between the check and the rename: take another
+                        if exc.errno not in (errno.ENOTEMPTY, errno.EEXIST) or not (self.root / record.id).exists():
+                            raise
+                        self.index.delete(conn, record.id)
+                        continue
+                    renamed = True
+                    break
         except BaseException:
             shutil.rmtree(record.path if renamed else tmp, ignore_errors=True)
             raise
@@ -562,6 +575,36 @@ class Registry:
                 record = self.get(ident)
                 records.setdefault(record.id, record)
         return builtins.list(records.values())
+
+    @contextmanager
+    def claim_sweep(self, sweep_id: str) -> Iterator[None]:
+        """Hold the sweep for this process: a second driver of the same sweep is refused, not run twice.
+
+        An advisory lock (``flock``) on ``sweeps/.SWEEP.lock``, released when the driver ends
+        however it ends (a killed driver's lock goes with its process); the file names the pid
+        that holds it, for the refusal's message.
+        """
+        try:
+            import fcntl
+        except ImportError:  # not POSIX: nothing to lock with
+            yield
+            return
+        path = self.root / "sweeps" / f".{sweep_id}.lock"
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
+                raise RegistryError(
+                    f"sweep {sweep_id} is being run by another vmap sweep (pid {holder}): one driver a sweep; "
+                    f"wait for it, or stop it and run this again (vmap sweep --name {sweep_id} --status shows it)"
+                ) from None
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, str(os.getpid()).encode(), 0)
+            yield
+        finally:
+            os.close(fd)
 
     def is_sweep(self, ident: str) -> bool:
         return bool(RUN_ID_RE.match(ident)) and (self.root / "sweeps" / f"{ident}.json").is_file()

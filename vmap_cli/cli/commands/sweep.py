@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import shlex
 import signal
@@ -140,9 +141,36 @@ def sweep(
         sweep_id = create_or_join(registry, cfg.spec(train_values), cfg.name)
     else:
         sweep_id = existing["id"]
-    if existing is not None and existing["spec"] != cfg.spec(train_values) and not show_status and cell_index is None:
-        registry.update_sweep(sweep_id, cfg.spec(train_values))  # grown: --list shows, and --index runs, the new grid
-    cells = with_exported(cells_of(jobs, registry.list(sweep=sweep_id)), exported)
+    driving = not (show_status or list_cells or cell_index is not None)
+    claim = registry.claim_sweep(sweep_id) if driving else contextlib.nullcontext()
+    with claim:  # before the cells are read: two drivers started together must not both run them
+        if (
+            existing is not None
+            and existing["spec"] != cfg.spec(train_values)
+            and not show_status
+            and cell_index is None
+        ):
+            registry.update_sweep(sweep_id, cfg.spec(train_values))  # grown: --list shows, and --index runs, it
+        cells = with_exported(cells_of(jobs, registry.list(sweep=sweep_id)), exported)
+        run_cells(
+            cfg, registry, runs_dir, sweep_id, cells, train_values, show_status, list_cells, cell_index, as_json, quiet
+        )
+
+
+def run_cells(
+    cfg: SweepConfig,
+    registry: Registry,
+    runs_dir: str,
+    sweep_id: str,
+    cells: list[SweepCell],
+    train_values: dict[str, dict[str, Any]],
+    show_status: bool,
+    list_cells: bool,
+    cell_index: int | None,
+    as_json: bool,
+    quiet: bool,
+) -> None:
+    """Show, list, run one cell of, or drive the sweep's cells (the driver holds the sweep's claim)."""
     if show_status:
         show_cells(sweep_id, cells, as_json)
         return
