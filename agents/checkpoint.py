@@ -19,6 +19,7 @@ checkpoint: the RMSProp statistics are as large as the weights) but cannot be re
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import io
 import os
@@ -95,7 +96,13 @@ def save_checkpoint(path: str | Path, payload: dict[str, Any]) -> Path:
         "sha256": hashlib.sha256(content).hexdigest(),
         "content": torch.frombuffer(bytearray(content), dtype=torch.uint8),
     }
-    return atomic_write(path, lambda f: torch.save(sealed, f))
+    try:
+        return atomic_write(path, lambda f: torch.save(sealed, f))
+    except RuntimeError as exc:  # torch's writer reports a failed write (a full disk) as "unexpected pos ..."
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise OSError(
+            errno.EIO, f"could not write the checkpoint: the disk is full or failing ({first})", str(path)
+        ) from None
 
 
 def checkpoint_kind(state: dict[str, Any]) -> str:

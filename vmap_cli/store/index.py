@@ -45,6 +45,18 @@ CREATE INDEX IF NOT EXISTS runs_sweep ON runs (sweep);
 """
 
 
+CORRUPTION_CODES = (sqlite3.SQLITE_CORRUPT, sqlite3.SQLITE_NOTADB) if hasattr(sqlite3, "SQLITE_CORRUPT") else (11, 26)
+"""SQLite's result codes for a damaged file; every other error (full, read-only, locked) leaves the file alone."""
+
+
+def is_corruption(exc: sqlite3.DatabaseError) -> bool:
+    """Whether ``exc`` says the file itself is damaged (only then is it moved aside and rebuilt)."""
+    code = getattr(exc, "sqlite_errorcode", None)
+    if code is not None:
+        return code & 0xFF in CORRUPTION_CODES
+    return any(words in str(exc) for words in ("malformed", "not a database"))
+
+
 class RunIndex:
     """The SQLite file ``path``; opened (and, if it must be, recreated empty) at construction."""
 
@@ -56,6 +68,8 @@ class RunIndex:
         try:
             self._open()
         except sqlite3.DatabaseError as exc:
+            if not is_corruption(exc):
+                raise  # a full disk, a read-only folder, a lock: the machine's, not a damaged file
             aside = path.with_name(f"{path.name}.corrupt-{time.strftime('%Y%m%d-%H%M%S')}")
             for suffix in ("", "-wal", "-shm"):
                 part = Path(f"{path}{suffix}")
