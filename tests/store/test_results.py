@@ -39,9 +39,9 @@ def report_of(*args: object) -> dict:
     return json.loads(result.stdout)
 
 
-def test_the_readme_lists_the_exported_columns() -> None:
-    """The columns of runs.csv and evaluations.csv as README's `vmap export` paragraph names them, in order."""
-    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text()
+def test_the_docs_list_the_exported_columns() -> None:
+    """The columns of runs.csv and evaluations.csv as docs/cli.md's `vmap export` paragraph names them, in order."""
+    readme = (Path(__file__).resolve().parents[2] / "docs" / "cli.md").read_text()
     paragraph = readme.split("**`vmap export", 1)[1].split("\n\n", 1)[0]
     runs_part, rest = paragraph.split("`DIR/runs.csv`", 1)[1].split("`DIR/evaluations.csv`", 1)
     evals_part = rest.split("`DIR/configs/", 1)[0]
