@@ -13,6 +13,8 @@ import pytest
 
 import envs
 
+pytestmark = pytest.mark.slow  # plays every face of every preset step by step
+
 SEED = 11
 STEPS = 450  # more than two 200-step episodes
 N_GAMES = 3

@@ -24,6 +24,7 @@ def test_two_agent_matches_the_specs_count_of_440_and_450_near_the_bottle():
     assert {best_from(cfg, [tile]) for tile in floor} == {440.0, 450.0}
 
 
+@pytest.mark.slow  # backward induction over three-agent states
 def test_the_parked_mechanic_bound_lies_below_and_the_scripted_policy_between():
     cfg = make_config("two-agent", error_rate=0.0)
     upper, lower = optimum(cfg, "removed"), optimum(cfg, "parked")

@@ -53,6 +53,7 @@ def test_scripted_two_agent_at_er_001_never_below_400():
     assert min(scores) >= 400.0, scores
 
 
+@pytest.mark.slow  # plays 8 three-agent episodes
 def test_scripted_three_agent_scores_near_its_documented_ceiling():
     """The README's scripted ceiling at ER 0.01 is 772.2 (10,000 steps); 8 episodes (measured: 782.5) stay near it."""
     env = gymnasium.make("MilkFactory-v0", preset="three-agent", error_rate=0.01, observation="grid")

@@ -69,6 +69,7 @@ def test_the_committed_folder_itself_reads(tmp_path: Path) -> None:
     assert len(read_results(COMMITTED)) == 1
 
 
+@pytest.mark.slow  # a whole report with figures
 def test_two_runs_of_one_seed_are_reported_as_such(tmp_path: Path) -> None:
     """The report uses one run a seed and says which it left out, in report.md, its JSON and a note."""
     folder = tmp_path / "results"
@@ -88,6 +89,7 @@ def test_two_runs_of_one_seed_are_reported_as_such(tmp_path: Path) -> None:
     assert "## Seeds run more than once" in (tmp_path / "report" / "report.md").read_text()
 
 
+@pytest.mark.slow  # a whole report with figures
 def test_a_run_without_evaluations_gives_strict_json(tmp_path: Path) -> None:
     folder = damaged(tmp_path, lambda rows: rows)
     (folder / "evaluations.csv").write_text((folder / "evaluations.csv").read_text().splitlines()[0] + "\n")
