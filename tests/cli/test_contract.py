@@ -68,3 +68,11 @@ def test_a_second_driver_of_a_sweep_is_refused_in_one_line(tmp_path: Path) -> No
     assert second.exit_code == 2 and "is being run by another vmap sweep" in second.stderr
     assert len(second.stderr.strip().splitlines()) == 1
     assert Registry(tmp_path / "runs").list(sweep="twice") == []  # it trained nothing
+
+
+@pytest.mark.parametrize("source", ["results/no-such-experiment", "empty"])
+def test_report_of_a_folder_that_is_no_results_folder_says_so(tmp_path: Path, source: str) -> None:
+    (tmp_path / "empty").mkdir()
+    result = run_cli("report", tmp_path / source, "--out", tmp_path / "report", "--runs-dir", tmp_path / "runs")
+    assert result.exit_code == 2 and "not a results folder" in result.stderr, result.stderr
+    assert "no registry" not in result.stderr and not (tmp_path / "report").exists()

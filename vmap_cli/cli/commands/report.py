@@ -58,6 +58,9 @@ def load_sources(sources: tuple[str, ...], runs_dir: str) -> list:
         if (Path(source) / "runs.csv").is_file():
             for r in read_results(Path(source)):
                 results.setdefault(r.id, r)
+        elif "/" in source or (Path(source).is_dir() and not (Path(source) / "run.json").is_file()):  # a folder
+            what = "holds no runs.csv" if Path(source).is_dir() else "does not exist"
+            fail("report", source, f"not a results folder: it {what} (vmap export writes one), nor a run or sweep id")
         else:
             ids.append(source)
     if ids:
