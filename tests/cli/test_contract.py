@@ -4,6 +4,7 @@ stdout for a failed ``--json`` command."""
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import pytest
@@ -76,3 +77,24 @@ def test_report_of_a_folder_that_is_no_results_folder_says_so(tmp_path: Path, so
     result = run_cli("report", tmp_path / source, "--out", tmp_path / "report", "--runs-dir", tmp_path / "runs")
     assert result.exit_code == 2 and "not a results folder" in result.stderr, result.stderr
     assert "no registry" not in result.stderr and not (tmp_path / "report").exists()
+
+
+@pytest.mark.parametrize(
+    ("make", "words"),
+    [
+        (lambda tmp: Path("/dev/null"), "not a regular file"),
+        (lambda tmp: tmp, "a folder, not a checkpoint file"),
+        (
+            lambda tmp: (
+                (tmp / "a.pt").symlink_to(tmp / "b.pt") or (tmp / "b.pt").symlink_to(tmp / "a.pt") or tmp / "a.pt"
+            ),
+            "Too many levels of symbolic links",
+        ),
+        (lambda tmp: os.mkfifo(tmp / "fifo.pt") or tmp / "fifo.pt", "not a regular file"),
+    ],
+    ids=["dev-null", "folder", "symlink-loop", "fifo"],
+)
+def test_a_checkpoint_that_is_no_file_is_named_for_what_it_is(tmp_path: Path, make, words: str) -> None:
+    result = run_cli("eval", "--checkpoint", make(tmp_path), "--runs-dir", tmp_path / "runs")
+    assert result.exit_code == 2 and words in result.stderr, result.stderr
+    assert "no such file" not in result.stderr and "invalid run id" not in result.stderr

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import stat
 from pathlib import Path
 
 import click
@@ -29,9 +30,20 @@ def open_registry(runs_dir: str, create: bool = False, index: bool = True) -> Re
 def find_checkpoint(spec: str, runs_dir: str) -> tuple[Path, str]:
     """A checkpoint file and a label for it: ``RUN[:STEP]`` through the registry (SHA-256 checked) or a path."""
     path = Path(spec)
-    if path.suffix == ".pt" or path.is_file():
-        if not path.is_file():
-            raise CheckpointError(f"missing checkpoint {path}: no such file")
+    a_run_folder = path.is_dir() and (path / "run.json").is_file()  # RUN given from inside runs/
+    if path.suffix == ".pt" or ((path.exists() or path.is_symlink()) and not a_run_folder):
+        try:
+            mode = path.stat().st_mode
+        except FileNotFoundError:
+            raise CheckpointError(f"missing checkpoint {path}: no such file") from None
+        except OSError as exc:  # a symlink loop, a folder one may not enter
+            raise CheckpointError(f"unreadable checkpoint {path}: {exc.strerror}") from None
+        if stat.S_ISDIR(mode):
+            raise CheckpointError(
+                f"invalid checkpoint {path}: a folder, not a checkpoint file (give RUN, RUN:STEP or a .pt)"
+            )
+        if not stat.S_ISREG(mode):
+            raise CheckpointError(f"invalid checkpoint {path}: not a regular file (a device or a FIFO)")
         return path, path.name
     run_id, _, step_text = spec.partition(":")
     step = None
