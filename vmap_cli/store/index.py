@@ -49,6 +49,10 @@ CORRUPTION_CODES = (sqlite3.SQLITE_CORRUPT, sqlite3.SQLITE_NOTADB) if hasattr(sq
 """SQLite's result codes for a damaged file; every other error (full, read-only, locked) leaves the file alone."""
 
 
+BUSY_CODES = (5, 6)
+"""SQLITE_BUSY and SQLITE_LOCKED: another process holds the file for a moment."""
+
+
 def is_corruption(exc: sqlite3.DatabaseError) -> bool:
     """Whether ``exc`` says the file itself is damaged (only then is it moved aside and rebuilt)."""
     code = getattr(exc, "sqlite_errorcode", None)
@@ -66,10 +70,10 @@ class RunIndex:
         """Why the rows must be rebuilt from the run folders (None: the index is sound)."""
         existed = path.exists()
         try:
-            self._open()
+            self._open_when_free()
         except sqlite3.DatabaseError as exc:
             if not is_corruption(exc):
-                raise  # a full disk, a read-only folder, a lock: the machine's, not a damaged file
+                raise  # a full disk, a read-only folder: the machine's, not a damaged file
             aside = path.with_name(f"{path.name}.corrupt-{time.strftime('%Y%m%d-%H%M%S')}")
             for suffix in ("", "-wal", "-shm"):
                 part = Path(f"{path}{suffix}")
@@ -79,6 +83,19 @@ class RunIndex:
             self._open()
         if not existed and self.needs_rebuild is None:
             self.needs_rebuild = "missing"
+
+    def _open_when_free(self) -> None:
+        """:meth:`_open`, again while another process holds the file (switching to WAL can be refused busy
+        at once, without SQLite's busy handler), for up to the busy timeout."""
+        deadline = time.monotonic() + BUSY_TIMEOUT_MS / 1000
+        while True:
+            try:
+                return self._open()
+            except sqlite3.OperationalError as exc:
+                busy = getattr(exc, "sqlite_errorcode", 0) & 0xFF in BUSY_CODES or "locked" in str(exc)
+                if not busy or time.monotonic() > deadline:
+                    raise
+                time.sleep(0.05)
 
     def _open(self) -> None:
         with self.connect() as conn:
