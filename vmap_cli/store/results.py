@@ -120,7 +120,8 @@ class ExportRefused(ResultsError):
 
 
 def _is_temporary(path: Path) -> bool:
-    return path.name.startswith(TEMP_PREFIX) and path.name.endswith(TEMP_SUFFIX) and path.is_file()
+    """By name alone: another export's file may be renamed into place while the folder is looked at."""
+    return path.name.startswith(TEMP_PREFIX) and path.name.endswith(TEMP_SUFFIX)
 
 
 def foreign_entries(out: Path) -> list[str]:
