@@ -17,6 +17,7 @@ import csv
 import io
 import math
 import os
+import stat
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -125,19 +126,23 @@ def _is_temporary(path: Path) -> bool:
 
 
 def foreign_entries(out: Path) -> list[str]:
-    """What ``out`` holds that export did not write (a folder of other results, a README, ...)."""
-    if not out.exists():
+    """What ``out`` holds that export did not write (a folder of other results, a README, ...).
+
+    Safe to call while another export writes there: its temporary files are told by name, and a
+    folder that appears between two looks is seen once (one ``stat``)."""
+    if not out.is_dir():
         return []
     found = [p.name for p in out.iterdir() if p.name not in OWN_ENTRIES and not _is_temporary(p)]
     configs = out / "configs"
-    if configs.is_dir():
-        found += [
-            f"configs/{p.name}"
-            for p in configs.iterdir()
-            if not (p.suffix == ".toml" and p.is_file()) and not _is_temporary(p)
-        ]
-    elif configs.exists():
-        found.append("configs (not a folder)")
+    try:
+        is_folder = stat.S_ISDIR(configs.stat().st_mode)
+    except FileNotFoundError:
+        return sorted(found)
+    if not is_folder:
+        return sorted([*found, "configs (not a folder)"])
+    for entry in configs.iterdir():
+        if entry.suffix != ".toml" and not _is_temporary(entry):
+            found.append(f"configs/{entry.name}")
     return sorted(found)
 
 
