@@ -7,7 +7,7 @@ from pathlib import Path
 
 import torch
 
-from agents.checkpoint import CheckpointError, load_checkpoint
+from agents.checkpoint import CheckpointError, check_compatible, load_checkpoint
 from agents.network import ActorCritic, make_model
 from envs.config import GameConfig
 from envs.validation import ConfigError
@@ -23,10 +23,18 @@ class TrainedPolicy:
     path: Path
 
 
-def load_policy(path: str | Path, device: torch.device | str = "cpu") -> TrainedPolicy:
-    """Load the model of checkpoint ``path``; a file that is not one, or does not fit its own config, is refused."""
+def load_policy(
+    path: str | Path, device: torch.device | str = "cpu", expected_game: GameConfig | None = None
+) -> TrainedPolicy:
+    """Load the model of checkpoint ``path``; a file that is not one, or does not fit its own config, is refused.
+
+    ``expected_game``: the game it must have been trained on (its error rate and episode
+    length may differ), e.g. its run's, so that a checkpoint copied from another run is refused.
+    """
     path = Path(path)
     state = load_checkpoint(path)
+    if expected_game is not None:
+        check_compatible(state, expected_game.to_dict(), path)
     try:
         game = GameConfig.from_dict(state["config"]["game"])
     except (ConfigError, TypeError) as exc:

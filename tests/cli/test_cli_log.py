@@ -17,7 +17,7 @@ from mcap.reader import make_reader
 from agents.evaluate import evaluate, scripted_policy
 from envs.config import GameConfig
 from envs.engine import N_ACTIONS
-from vmap_cli.experiment.training import TRAIN_LOG_EVERY
+from vmap_cli.experiment.recorder import TRAIN_LOG_EVERY
 from vmap_cli.store.logread import read_log
 
 pytestmark = pytest.mark.slow  # trains, or starts processes

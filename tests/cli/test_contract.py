@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 from pathlib import Path
 
 import pytest
@@ -32,6 +33,20 @@ def test_ctrl_c_exits_130_without_click_aborted(
     result = run_cli(*(a.format(tmp=tmp_path) for a in args), "--runs-dir", tmp_path / "runs")
     assert result.exit_code == 130, result.output + result.stderr
     assert "Aborted!" not in result.stderr
+
+
+def test_sigterm_is_an_interruption_for_every_command(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    """A scheduler's SIGTERM during any command ends it as Ctrl-C does (130), and the handler is put back after."""
+
+    def terminated(*args, **kwargs):
+        os.kill(os.getpid(), signal.SIGTERM)
+        raise AssertionError("SIGTERM did not interrupt the command")
+
+    before = signal.getsignal(signal.SIGTERM)
+    monkeypatch.setattr("vmap_cli.cli.commands.report.load_sources", terminated)
+    result = run_cli("report", str(COMMITTED), "--out", tmp_path / "report", "--runs-dir", tmp_path / "runs")
+    assert result.exit_code == 130, result.output + result.stderr
+    assert signal.getsignal(signal.SIGTERM) == before
 
 
 @pytest.mark.parametrize(

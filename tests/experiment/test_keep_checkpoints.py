@@ -25,7 +25,7 @@ from agents.config import LearnerConfig
 from agents.policy import load_policy
 from agents.sync import SyncTrainer
 from envs.config import GameConfig
-from vmap_cli.experiment import training
+from vmap_cli.experiment import checkpoints
 from vmap_cli.store.registry import Registry, sha256_file
 
 pytestmark = pytest.mark.slow  # trains, or starts processes
@@ -213,25 +213,25 @@ def test_a_crash_while_thinning_loses_no_step(trained: dict[str, Trained], tmp_p
 
     monkeypatch.setattr(Registry, "_delete_checkpoint_file", crash)
     with pytest.raises(KeyboardInterrupt):
-        training.keep_checkpoints(registry, run.run_id, "models")
+        checkpoints.keep_checkpoints(registry, run.run_id, "models")
     assert entries(run.run_dir)[:2] == [(200, "model", model_name(200)), (400, "full", full_name(400))]
     assert full_name(200) in checkpoint_files(run.run_dir)  # unregistered, still there
     monkeypatch.undo()
 
-    real_save = training.save_checkpoint
+    real_save = checkpoints.save_checkpoint
 
     def crash_after_writing(path, payload):
         real_save(path, payload)
         raise KeyboardInterrupt  # written, not yet registered
 
-    monkeypatch.setattr(training, "save_checkpoint", crash_after_writing)
+    monkeypatch.setattr(checkpoints, "save_checkpoint", crash_after_writing)
     with pytest.raises(KeyboardInterrupt):
-        training.keep_checkpoints(registry, run.run_id, "models")
+        checkpoints.keep_checkpoints(registry, run.run_id, "models")
     assert entries(run.run_dir)[1] == (400, "full", full_name(400))
     assert {full_name(400), model_name(400)} <= set(checkpoint_files(run.run_dir))
     monkeypatch.undo()
 
-    training.keep_checkpoints(registry, run.run_id, "models")
+    checkpoints.keep_checkpoints(registry, run.run_id, "models")
     expected = [(s, "model", model_name(s)) for s in SCHEDULE[:-1]] + [(800, "full", full_name(800))]
     assert entries(run.run_dir) == expected
     assert checkpoint_files(run.run_dir) == sorted(name for _, _, name in expected)
@@ -243,7 +243,7 @@ def test_a_damaged_older_checkpoint_is_left_alone(trained: dict[str, Trained], t
     data = bytearray(damaged.read_bytes())
     data[len(data) // 2] ^= 0xFF
     damaged.write_bytes(bytes(data))
-    training.keep_checkpoints(Registry(run.runs_dir), run.run_id, "models")
+    checkpoints.keep_checkpoints(Registry(run.runs_dir), run.run_id, "models")
     kinds = [(e["step"], e["kind"]) for e in read_record(run.run_dir)["checkpoints"]]
     assert kinds == [(200, "model"), (400, "full"), (600, "model"), (800, "full")]
     assert damaged.read_bytes() == bytes(data)  # for eval to report, not for this to hide

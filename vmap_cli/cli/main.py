@@ -26,6 +26,7 @@ from vmap_cli.cli.commands.report import report
 from vmap_cli.cli.commands.runs import runs
 from vmap_cli.cli.commands.sweep import sweep
 from vmap_cli.cli.commands.train import train
+from vmap_cli.experiment.signals import sigterm_interrupts
 from vmap_cli.store.logformat import LogError
 from vmap_cli.store.record import RegistryError
 
@@ -53,7 +54,8 @@ class VmapGroup(click.Group):
     def invoke(self, ctx: click.Context) -> Any:
         wants_json = "--json" in [*getattr(ctx, "_protected_args", []), *ctx.args]
         try:
-            return super().invoke(ctx)
+            with sigterm_interrupts():  # every command: a scheduler's SIGTERM is an interruption, as Ctrl-C is
+                return super().invoke(ctx)
         except click.UsageError as exc:  # a command's bad flag or value, or an unknown command
             if wants_json:
                 echo_json_error(exc.format_message(), exc.exit_code)

@@ -37,7 +37,7 @@ ALGOS = {"a3c": "none", "vma3c": "holder"}
 VIDEO_SUFFIXES = (".mp4", ".gif", ".avi")
 """The video formats ``vmap eval --video`` writes, by suffix."""
 KEEP_CHECKPOINTS = ("all", "last", "models")
-"""Which checkpoints a run keeps (see :func:`vmap_cli.experiment.training.keep_checkpoints`)."""
+"""Which checkpoints a run keeps (see :func:`vmap_cli.experiment.checkpoints.keep_checkpoints`)."""
 
 
 @dataclass(frozen=True)

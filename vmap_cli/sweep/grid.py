@@ -1,10 +1,9 @@
-"""Sweeps: the grid ``--er 0.02..0.05 --algo a3c,vma3c ...`` as runs, and the backends that run them.
+"""A sweep's grid: ``--er 0.02..0.05 --algo a3c,vma3c ...`` as jobs, and each job's cell and state.
 
 A sweep is a list of :class:`Job` (one ``vmap train`` command line each, every other training
-setting passed through). A backend only has to run command lines, at most ``workers`` at a
-time, and report their exit codes; the registry ties the runs to the sweep through ``--sweep
-ID``. The local backend runs them as subprocesses of this machine; a cluster backend (Ray,
-Slurm) is one more class with the same ``run`` method.
+setting passed through); a :class:`SweepCell` is a job with the run that does it (or the
+exported run that did it). The backends that run jobs are :mod:`vmap_cli.sweep.local_backend`
+and :mod:`vmap_cli.sweep.ray_backend`.
 """
 
 from __future__ import annotations
@@ -12,17 +11,11 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import json
-import os
-import signal
-import subprocess
-import sys
-import threading
-from collections.abc import Callable, Sequence
-from concurrent.futures import ThreadPoolExecutor
+from collections.abc import Sequence
 from dataclasses import dataclass
 from decimal import Decimal, InvalidOperation
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 from envs.config import PRESETS, check_error_rate
 from envs.validation import check_number, check_types, fail
@@ -307,61 +300,3 @@ def expand(cfg: SweepConfig, train_values: dict[str, dict[str, Any]]) -> list[Jo
         args = ("--preset", preset, "--algo", algo, "--error-rate", repr(er), "--seed", str(seed), *extra)
         jobs.append(Job(preset, algo, er, seed, args, config))
     return jobs
-
-
-class Backend(Protocol):
-    def run(self, jobs: Sequence[Job], on_done: Callable[[Job, int], None]) -> list[int]:
-        """Run every job; call ``on_done(job, exit_code)`` as each ends; return the exit codes."""
-        ...
-
-
-class LocalBackend:
-    """Subprocesses on this machine, ``workers`` at a time, the cores shared out between them."""
-
-    def __init__(self, workers: int, runs_dir: str, sweep_id: str, extra: tuple[str, ...] = ()) -> None:
-        """``extra``: more ``vmap train`` arguments for every run (``--no-index`` on a compute node)."""
-        self.workers, self.runs_dir, self.sweep_id, self.extra = workers, runs_dir, sweep_id, extra
-
-    def _command(self, job: Job) -> list[str]:
-        train = [sys.executable, "-m", "vmap_cli", "train", *job.args]
-        return [*train, "--runs-dir", self.runs_dir, "--sweep", self.sweep_id, "--quiet", *self.extra]
-
-    def run(self, jobs: Sequence[Job], on_done: Callable[[Job, int], None]) -> list[int]:
-        # the cores shared out, unless the user chose a thread count ($VMAP_THREADS)
-        threads = os.environ.get("VMAP_THREADS") or str(max(1, (os.cpu_count() or 1) // self.workers))
-        env = {**os.environ, "OMP_NUM_THREADS": threads, "VMAP_THREADS": threads}
-        running: set[subprocess.Popen] = set()
-        stopping = threading.Event()
-        lock = threading.Lock()
-
-        def one(job: Job) -> int:
-            with lock:
-                if stopping.is_set():  # interrupted while queued: never started
-                    return 130
-                proc = subprocess.Popen(
-                    self._command(job), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
-                )
-                running.add(proc)
-            _, err = proc.communicate()
-            with lock:
-                running.discard(proc)
-            if proc.returncode != 0 and err:
-                print(f"{job.label}: {err.strip().splitlines()[-1]}", file=sys.stderr)
-            on_done(job, proc.returncode)
-            return proc.returncode
-
-        pool = ThreadPoolExecutor(max_workers=self.workers)
-        futures = [pool.submit(one, job) for job in jobs]
-        try:
-            return [f.result() for f in futures]
-        except KeyboardInterrupt:
-            # Start none of the queued runs; ask the running ones to checkpoint and stop, as
-            # Ctrl-C in their own terminal would (a terminal's Ctrl-C reached them already).
-            with lock:
-                stopping.set()
-                for proc in running:
-                    proc.send_signal(signal.SIGINT)
-            pool.shutdown(wait=True, cancel_futures=True)
-            raise
-        finally:
-            pool.shutdown(wait=True)

@@ -3,9 +3,6 @@
 from __future__ import annotations
 
 import contextlib
-import json
-import shlex
-import signal
 import sys
 from pathlib import Path
 from typing import Any
@@ -15,7 +12,7 @@ from click.core import ParameterSource
 
 from envs.validation import fail
 from vmap_cli.cli.context import open_registry
-from vmap_cli.cli.display import echo_json, print_cells, print_runs
+from vmap_cli.cli.display import echo_json, print_runs
 from vmap_cli.cli.options import (
     config_options,
     dataclass_options,
@@ -24,26 +21,20 @@ from vmap_cli.cli.options import (
     take_config_values,
     take_values,
 )
-from vmap_cli.store.config import resolve
-from vmap_cli.store.config_args import to_args
-from vmap_cli.store.record import RegistryError
+from vmap_cli.cli.sweep_display import print_commands, print_outcomes, show_cells
 from vmap_cli.store.registry import Registry
 from vmap_cli.sweep.grid import (
-    CELL_STATES,
     GRID_AXES,
-    Backend,
     Job,
-    LocalBackend,
     SweepCell,
     SweepConfig,
     cells_of,
     expand,
     read_exported,
     with_exported,
-    with_sweep_defaults,
 )
-from vmap_cli.sweep.progress import SweepProgress
 from vmap_cli.sweep.ray_backend import RayBackend, import_ray
+from vmap_cli.sweep.service import continued, create_or_join, drive, jobs_left, run_cell_alone
 
 
 @click.command("sweep")
@@ -120,15 +111,14 @@ def sweep(
     registry = open_registry(runs_dir, index=cell_index is None) if Path(runs_dir).exists() else None
     existing = registry.get_sweep(cfg.name) if registry and cfg.name and registry.is_sweep(cfg.name) else None
     if existing is not None:
-        train_values = same_settings(cfg.name, existing["spec"], train_values)
         seeds_given = click.get_current_context().get_parameter_source("seeds") == ParameterSource.COMMANDLINE
-        if kept := cfg.kept_beyond(existing["spec"], seeds_given):
+        cfg, train_values, kept = continued(cfg, existing["spec"], train_values, seeds_given)
+        if kept:
             click.echo(
                 f"sweep {cfg.name} keeps {'; '.join(kept)}, which this command leaves out: a continued sweep only "
                 "adds cells (a new --name makes a smaller one)",
                 err=True,
             )
-        cfg = cfg.grown(existing["spec"])
     elif show_status or cfg.er is None:
         where = Path(runs_dir).absolute()
         fail("--name", cfg.name, f"no sweep of that name in {where} (vmap runs list shows the sweeps' runs)")
@@ -137,54 +127,39 @@ def sweep(
         registry = open_registry(runs_dir, create=True, index=cell_index is None)
     if cell_index is not None and not 0 <= cell_index < len(jobs):
         fail("--index", cell_index, f"the grid has {len(jobs)} cells: 0..{len(jobs) - 1} (see --list)")
-    if existing is None:
-        sweep_id = create_or_join(registry, cfg.spec(train_values), cfg.name)
-    else:
-        sweep_id = existing["id"]
+    spec = cfg.spec(train_values)
+    sweep_id = existing["id"] if existing is not None else create_or_join(registry, spec, cfg.name)
     driving = not (show_status or list_cells or cell_index is not None)
-    claim = registry.claim_sweep(sweep_id) if driving else contextlib.nullcontext()
-    with claim:  # before the cells are read: two drivers started together must not both run them
-        if (
-            existing is not None
-            and existing["spec"] != cfg.spec(train_values)
-            and not show_status
-            and cell_index is None
-        ):
-            registry.update_sweep(sweep_id, cfg.spec(train_values))  # grown: --list shows, and --index runs, it
+    with registry.claim_sweep(sweep_id) if driving else contextlib.nullcontext():
+        # claimed before the cells are read: two drivers started together must not both run them
+        if existing is not None and existing["spec"] != spec and not show_status and cell_index is None:
+            registry.update_sweep(sweep_id, spec)  # grown: --list shows, and --index runs, it
         cells = with_exported(cells_of(jobs, registry.list(sweep=sweep_id)), exported)
-        run_cells(
-            cfg, registry, runs_dir, sweep_id, cells, train_values, show_status, list_cells, cell_index, as_json, quiet
-        )
+        if show_status:
+            show_cells(sweep_id, cells, as_json)
+        elif list_cells:
+            print_commands(cells, runs_dir, sweep_id, as_json)
+        elif cell_index is not None:
+            run_one_cell(cells, cell_index, runs_dir, sweep_id)
+        else:
+            drive_cells(cfg, registry, runs_dir, sweep_id, cells, train_values, as_json, quiet)
 
 
-def run_cells(
+def drive_cells(
     cfg: SweepConfig,
     registry: Registry,
     runs_dir: str,
     sweep_id: str,
     cells: list[SweepCell],
     train_values: dict[str, dict[str, Any]],
-    show_status: bool,
-    list_cells: bool,
-    cell_index: int | None,
     as_json: bool,
     quiet: bool,
 ) -> None:
-    """Show, list, run one cell of, or drive the sweep's cells (the driver holds the sweep's claim)."""
-    if show_status:
-        show_cells(sweep_id, cells, as_json)
-        return
-    if list_cells:
-        print_commands(cells, runs_dir, sweep_id, as_json)
-        return
-    if cell_index is not None:
-        run_one_cell(cells, cell_index, runs_dir, sweep_id)
-        return
-    todo = [job for job in (cell.to_run() for cell in cells) if job is not None]
-    kept = len(cells) - len(todo)
+    """Run the cells left, a line a finished cell (or the live table on a terminal), then the sweep's runs."""
+    todo = jobs_left(cells)
     if not quiet:
         click.echo(
-            f"sweep {sweep_id}: {len(cells)} cells, {kept} done or running, {len(todo)} to run, "
+            f"sweep {sweep_id}: {len(cells)} cells, {len(cells) - len(todo)} done or running, {len(todo)} to run, "
             f"{cfg.workers} at a time",
             err=as_json,
         )
@@ -196,19 +171,13 @@ def run_cells(
         if code != 0 or not quiet:
             click.echo(f"[{done[0]}/{len(todo)}] {job.label}: {state}", err=as_json or quiet)
 
-    # SIGTERM (a scheduler stopping the sweep) is handled like Ctrl-C: the runs checkpoint.
-    signal.signal(signal.SIGTERM, signal.default_int_handler)
-    total_steps = resolve(cli_values=train_values).learner.total_steps
     live = sys.stderr.isatty() and not as_json and not quiet  # a terminal: the live table; a log: a line a cell
     try:
-        backend = make_backend(cfg, registry, runs_dir, sweep_id)
-        with SweepProgress(runs_dir, sweep_id, [c.job for c in cells], total_steps, enabled=live):
-            codes = backend.run(todo, on_done)
+        codes, backend = drive(cfg, registry, runs_dir, sweep_id, cells, train_values, on_done, live)
     except KeyboardInterrupt:
         again = f"vmap sweep --name {sweep_id} --runs-dir {runs_dir}"
         click.echo(f"sweep {sweep_id} interrupted: continue it with {again}", err=True)
         raise SystemExit(130) from None
-    registry.reconcile()  # runs made by workers that write no index
     rows = registry.list(sweep=sweep_id)
     if isinstance(backend, RayBackend) and not as_json:
         print_outcomes(backend.outcomes)
@@ -221,52 +190,6 @@ def run_cells(
         raise SystemExit(1)
 
 
-def make_backend(cfg: SweepConfig, registry: Registry, runs_dir: str, sweep_id: str) -> Backend:
-    if cfg.backend == "ray":
-        ship = cfg.storage == "ship"
-        return RayBackend(cfg.address, cfg.cpus_per_run, runs_dir, registry.get_sweep(sweep_id), ship)
-    return LocalBackend(cfg.workers, runs_dir, sweep_id)
-
-
-def print_outcomes(outcomes: dict[str, dict[str, Any]]) -> None:
-    """The Ray sweep's cells: where each ran, after how many attempts, and why one failed."""
-    for label, o in outcomes.items():
-        state = "finished" if o["code"] == 0 else f"failed (exit {o['code']}): {o.get('error') or '-'}"
-        tries = o.get("attempt", 1)
-        again = f", {tries - 1} retr{'y' if tries == 2 else 'ies'} after a lost worker" if tries > 1 else ""
-        resumed = ", resumed from its checkpoint" if o.get("resumed") else ""
-        click.echo(f"{label}: {state} on {o.get('node', '?')}{again}{resumed}")
-
-
-def create_or_join(registry: Registry, spec: dict[str, Any], name: str | None) -> str:
-    """A new sweep, or (array tasks starting together) the one another task made a moment ago."""
-    try:
-        return registry.create_sweep(spec, name=name)
-    except RegistryError:
-        if name is not None and registry.is_sweep(name) and registry.get_sweep(name)["spec"] == spec:
-            return name
-        raise
-
-
-def cell_command(job: Job, runs_dir: str, sweep_id: str) -> str:
-    return shlex.join(["vmap", "train", *job.args, "--runs-dir", runs_dir, "--sweep", sweep_id])
-
-
-def print_commands(cells: list[SweepCell], runs_dir: str, sweep_id: str, as_json: bool) -> None:
-    """Each cell's index, state and the `vmap train` command that completes it (resumes a stopped one)."""
-    rows = []
-    for i, cell in enumerate(cells):
-        job = cell.to_run() or cell.job
-        rows.append(
-            {"index": i, **cell_json(cell.job), "state": cell.state, "command": cell_command(job, runs_dir, sweep_id)}
-        )
-    if as_json:
-        echo_json(rows)
-        return
-    for row in rows:
-        click.echo(f"{row['index']}\t{row['state']}\t{row['command']}")
-
-
 def run_one_cell(cells: list[SweepCell], index: int, runs_dir: str, sweep_id: str) -> None:
     """An array task: cell ``index`` alone (kept if finished, resumed if stopped), no SQLite index written."""
     cell = cells[index]
@@ -275,47 +198,9 @@ def run_one_cell(cells: list[SweepCell], index: int, runs_dir: str, sweep_id: st
         click.echo(f"cell {index} ({cell.job.label}): {cell.state}, run {cell.run.id if cell.run else cell.exported}")
         return
     click.echo(f"cell {index} ({cell.job.label}): {'resuming ' + cell.run.id if cell.run else 'starting'}")
-    signal.signal(signal.SIGTERM, signal.default_int_handler)  # a scheduler's SIGTERM: checkpoint and stop
     try:
-        (code,) = LocalBackend(1, runs_dir, sweep_id, extra=("--no-index",)).run([job], lambda job, code: None)
-    except KeyboardInterrupt:
+        code = run_cell_alone(job, runs_dir, sweep_id)
+    except KeyboardInterrupt:  # Ctrl-C or a scheduler's SIGTERM: the run checkpointed
         raise SystemExit(130) from None
     if code:
         raise SystemExit(code)
-
-
-def same_settings(name: str, recorded: dict[str, Any], given: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
-    """The training settings of a continued sweep: the recorded ones; other ones given are refused.
-
-    Given options that only repeat what the sweep's runs do anyway (``--pipeline off``, a sweep default)
-    are the same settings.
-    """
-    mine = json.loads(json.dumps({s: v for s, v in given.items() if v}))  # as the sweep file holds them: lists
-    if mine and with_sweep_defaults(mine) != with_sweep_defaults(recorded.get("train", {})):
-        was = " ".join(to_args(recorded.get("train", {}))) or "no option"
-        fail("--name", name, f"this sweep was made with {was}: continue it with those, or name a new sweep")
-    return recorded.get("train", {})
-
-
-def show_cells(sweep_id: str, cells: list[SweepCell], as_json: bool) -> None:
-    """The grid with each cell's state, run, steps and best evaluation."""
-    if as_json:
-        echo_json(
-            [
-                {
-                    **cell_json(cell.job),
-                    "state": cell.state,
-                    "run": cell.run.to_json() if cell.run else None,
-                    "exported": cell.exported,
-                }
-                for cell in cells
-            ]
-        )
-        return
-    counts = {state: sum(cell.state == state for cell in cells) for state in CELL_STATES}
-    print_cells(cells)
-    click.echo(f"sweep {sweep_id}: " + ", ".join(f"{n} {state}" for state, n in counts.items() if n))
-
-
-def cell_json(job: Job) -> dict[str, Any]:
-    return {"preset": job.preset, "algo": job.algo, "error_rate": job.error_rate, "seed": job.seed}

@@ -62,7 +62,8 @@ def train(
       vmap train --config runs/RUN/config.toml          # reproduce a run
       vmap train --resume RUN                           # continue an interrupted run
     """
-    from vmap_cli.experiment.training import check_resumable, run_training
+    from vmap_cli.experiment.checkpoints import check_resumable
+    from vmap_cli.experiment.training import run_training
 
     cli_values = take_config_values(kwargs)
     if resume_id is not None:
