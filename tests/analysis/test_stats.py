@@ -111,3 +111,26 @@ def test_a_difference_from_five_seeds_a_side_is_a_bootstrap_interval() -> None:
     found = difference(a, b)
     assert found.kind == BOOTSTRAP and found.mean == pytest.approx(9.0)
     assert 5.0 < found.low < 9.0 < found.high < 13.0  # inside the pair range [5, 13]
+
+
+def test_the_stratified_bootstrap_resamples_each_task_within_itself() -> None:
+    """Tasks whose seeds agree leave nothing to resample: pooled, the same scores would give a wide interval."""
+    from vmap_cli.analysis.stats import STRATIFIED, stratified_iqm_difference
+
+    gap = stratified_iqm_difference([[0.0, 0.0, 0.0], [1.0, 1.0, 1.0]], [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    assert (gap.mean, gap.low, gap.high, gap.kind) == (0.5, 0.5, 0.5, STRATIFIED)
+
+
+def test_the_stratified_iqm_difference_is_the_iqm_over_every_run() -> None:
+    from scipy import stats as sps
+
+    from vmap_cli.analysis.stats import stratified_iqm_difference
+
+    a, b = [[0.9, 0.7, 0.8], [0.5, 0.1, 0.3, 0.2]], [[0.2, 0.1, 0.15], [0.05, 0.3, 0.1, 0.0]]
+    gap = stratified_iqm_difference(a, b)
+    expected = sps.trim_mean(sum(a, []), 0.25) - sps.trim_mean(sum(b, []), 0.25)
+    assert gap.mean == pytest.approx(expected)
+    assert gap.low < gap.mean < gap.high and gap.seeds == 3
+    assert stratified_iqm_difference(a, b) == gap  # seeded: the same interval every time
+    with pytest.raises(ValueError):
+        stratified_iqm_difference(a, b[:1])

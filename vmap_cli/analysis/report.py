@@ -25,7 +25,7 @@ from vmap_cli.analysis.stats import (
     seed_interval,
     steps_to_threshold,
 )
-from vmap_cli.analysis.summary import summary_markdown, summary_rows
+from vmap_cli.analysis.summary import aggregate_markdown, aggregate_rows, summary_markdown, summary_rows
 from vmap_cli.analysis.verdicts import STUCK, precision_of
 from vmap_cli.store.config import resolve
 from vmap_cli.store.logformat import plain
@@ -249,7 +249,8 @@ def build_report(results: list[RunResult]) -> dict[str, Any]:
         }
         experiment["verdicts"] = judge(experiment)
         experiments.append(experiment)
-    report = {"runs": len(results), "summary": summary_rows(experiments), "experiments": experiments}
+    report = {"runs": len(results), "summary": summary_rows(experiments), "aggregate": aggregate_rows(experiments)}
+    report["experiments"] = experiments
     report["seeds_run_twice"] = seeds_run_twice(results)
     return plain(report)  # JSON-ready: a run with no evaluation yet gives NaN somewhere, which JSON has no word for
 
@@ -348,6 +349,7 @@ def to_markdown(
     lines = [f"# {title}", "", *([intro, ""] if intro else [])]
     lines += [f"{report['runs']} runs, from: {', '.join(sources)}.", ""]
     lines += summary_markdown(report.get("summary", []), _machines)
+    lines += aggregate_markdown(report.get("aggregate", []))
     lines += [f"![{Path(path).stem}]({path})\n" for path in figures.get("summary", []) if path.endswith(".png")]
     lines += [STATISTICS_NOTE, ""]
     for exp in report["experiments"]:

@@ -32,6 +32,7 @@ IQM_MIN_SEEDS = 5
 BOOTSTRAP_MIN_SEEDS = 5
 """From this many seeds a 95 % bootstrap interval; below, the seed range (see the module's docstring)."""
 RANGE, BOOTSTRAP, POINT = "seed range", "95 % bootstrap interval", "one seed"
+STRATIFIED = "95 % stratified bootstrap interval"
 """What an :class:`Interval`'s low and high are."""
 
 
@@ -162,6 +163,45 @@ def difference(a: Sequence[float], b: Sequence[float], seed: int = 0) -> Interva
         return Interval(point, float(pairs.min()), float(pairs.max()), seeds, note=note, kind=RANGE)
     low, high = _two_sample_bootstrap(x, y, lambda xs, ys, axis=-1: xs.mean(axis=axis) - ys.mean(axis=axis), seed)
     return Interval(point, low, high, seeds)
+
+
+def iqm(values: np.ndarray, axis: int | None = None) -> np.ndarray | float:
+    """The interquartile mean: the mean of the middle half (rliable's aggregate; robust to an outlier seed)."""
+    return sps.trim_mean(values, 0.25, axis=axis)
+
+
+def _stratified_resamples(tasks: Sequence[Sequence[float]], rng: np.random.Generator) -> np.ndarray:
+    """``RESAMPLES`` resamples of every task's seeds, each task resampled within itself: (RESAMPLES, all runs)."""
+    parts = []
+    for task in tasks:
+        values = np.asarray(task, dtype=float)
+        parts.append(values[rng.integers(0, values.size, size=(RESAMPLES, values.size))])
+    return np.concatenate(parts, axis=1)
+
+
+def stratified_iqm_difference(
+    tasks_a: Sequence[Sequence[float]], tasks_b: Sequence[Sequence[float]], seed: int = 0
+) -> Interval:
+    """IQM(A) - IQM(B) over every run of every task, with rliable's stratified bootstrap interval.
+
+    The aggregate claim of an experiment ("VMA3C over A3C across ER 0.01-0.05"): each task's
+    scores are one stratum, resampled within itself (its seeds with replacement), A's and B's
+    apart; the IQM is taken over all runs of all tasks, as rliable's ``aggregate_iqm`` does.
+    Scores should be normalised (e.g. by the scripted ceiling) so that tasks weigh alike.
+    rliable's own function wants a (runs x tasks) matrix, the same seeds a task, which these
+    cells do not always have. ``Interval.seeds`` is the fewest seeds of any task.
+    """
+    if not tasks_a or len(tasks_a) != len(tasks_b) or any(len(t) == 0 for t in (*tasks_a, *tasks_b)):
+        raise ValueError("stratified_iqm_difference needs the same tasks for both, each with a seed")
+    point = float(iqm(np.concatenate([np.asarray(t, float) for t in tasks_a]))) - float(
+        iqm(np.concatenate([np.asarray(t, float) for t in tasks_b]))
+    )
+    rng = np.random.default_rng(seed)
+    draws = iqm(_stratified_resamples(tasks_a, rng), axis=1) - iqm(_stratified_resamples(tasks_b, rng), axis=1)
+    low, high = np.percentile(draws, [100 * (1 - CONFIDENCE) / 2, 100 * (1 + CONFIDENCE) / 2])
+    seeds = min(len(t) for t in (*tasks_a, *tasks_b))
+    note = f"{len(tasks_a)} tasks, at least {seeds} seeds each: optimistic below 5 seeds a task"
+    return Interval(point, float(low), float(high), seeds, note=note, kind=STRATIFIED)
 
 
 def interval_text(data: dict[str, Any] | None, digits: int = 1) -> str:

@@ -11,7 +11,9 @@ from __future__ import annotations
 
 from typing import Any
 
-from vmap_cli.analysis.stats import RANGE, difference, interval_text
+import numpy as np
+
+from vmap_cli.analysis.stats import RANGE, difference, interval_text, iqm, stratified_iqm_difference
 from vmap_cli.analysis.verdicts import precision_of
 
 HELPS, HURTS, UNCLEAR = "map helps", "map hurts", "no difference shown"
@@ -21,16 +23,23 @@ def _finals(cell: dict[str, Any]) -> list[float]:
     return [v for v in cell.get("finals", []) if v is not None]
 
 
+def _paper_pairs(exp: dict[str, Any]) -> dict[tuple[str | None, float], tuple[dict[str, Any], dict[str, Any]]]:
+    """(precision, ER) -> (A3C cell, VMA3C cell) where both of the paper's methods have final performances."""
+    paper = {(c["algo"], precision_of(c["method"]), c["error_rate"]): c for c in exp["cells"]}
+    paper = {k: c for k, c in paper.items() if k[1] is not None}
+    pairs = {}
+    for (algo, precision, er), vma3c in paper.items():
+        a3c = paper.get(("a3c", precision, er))
+        if algo == "vma3c" and a3c is not None and _finals(vma3c) and _finals(a3c):
+            pairs[(precision, er)] = (a3c, vma3c)
+    return dict(sorted(pairs.items(), key=lambda kv: (str(kv[0][0]), kv[0][1])))
+
+
 def summary_rows(experiments: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """The rows of the summary table, in experiment order, then precision, then ER."""
     rows = []
     for exp in experiments:
-        paper = {(c["algo"], precision_of(c["method"]), c["error_rate"]): c for c in exp["cells"]}
-        paper = {k: c for k, c in paper.items() if k[1] is not None}
-        for (algo, precision, er), vma3c in sorted(paper.items(), key=lambda kv: (kv[0][1], kv[0][2])):
-            a3c = paper.get(("a3c", precision, er))
-            if algo != "vma3c" or a3c is None or not _finals(vma3c) or not _finals(a3c):
-                continue
+        for (precision, er), (a3c, vma3c) in _paper_pairs(exp).items():
             gap = difference(_finals(vma3c), _finals(a3c))
             if gap.low is None:
                 says = UNCLEAR
@@ -51,6 +60,60 @@ def summary_rows(experiments: list[dict[str, Any]]) -> list[dict[str, Any]]:
                 }
             )
     return rows
+
+
+def aggregate_rows(experiments: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per experiment and precision run at two ERs or more: VMA3C over A3C across those ERs, as rliable aggregates.
+
+    Each seed's final performance over its cell's scripted ceiling; the IQM over every seed of
+    every ER, VMA3C's minus A3C's, with a 95 % stratified bootstrap interval (each ER one
+    stratum: :func:`vmap_cli.analysis.stats.stratified_iqm_difference`).
+    """
+    rows = []
+    for exp in experiments:
+        by_precision: dict[str | None, list[tuple[float, dict[str, Any], dict[str, Any]]]] = {}
+        for (precision, er), (a3c, vma3c) in _paper_pairs(exp).items():
+            if a3c["ceiling"] and vma3c["ceiling"]:
+                by_precision.setdefault(precision, []).append((er, a3c, vma3c))
+        for precision, cells in by_precision.items():
+            if len(cells) < 2:
+                continue
+            a3c = [[v / c["ceiling"] for v in _finals(c)] for _, c, _ in cells]
+            vma3c = [[v / c["ceiling"] for v in _finals(c)] for _, _, c in cells]
+            gap = stratified_iqm_difference(vma3c, a3c)
+            says = HELPS if gap.low > 0 else HURTS if gap.high < 0 else UNCLEAR
+            rows.append(
+                {
+                    "preset": exp["preset"],
+                    "total_steps": exp["total_steps"],
+                    "precision": precision or "default (bf16 where native)",
+                    "error_rates": [er for er, _, _ in cells],
+                    "a3c_iqm": float(iqm(np.concatenate(a3c))),
+                    "vma3c_iqm": float(iqm(np.concatenate(vma3c))),
+                    "difference": gap.to_json(),
+                    "seeds": {"a3c": sum(map(len, a3c)), "vma3c": sum(map(len, vma3c))},
+                    "says": says,
+                }
+            )
+    return rows
+
+
+def aggregate_markdown(rows: list[dict[str, Any]]) -> list[str]:
+    """The across-ER aggregate as markdown lines (nothing where no experiment ran two ERs)."""
+    if not rows:
+        return []
+    head = ["preset", "budget", "precision", "ERs", "A3C IQM", "VMA3C IQM", "VMA3C - A3C (points)", "runs", "says"]
+    lines = ["### Across error rates", "", AGGREGATE_NOTE, ""]
+    lines += ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+    for r in rows:
+        gap = r["difference"]
+        row = [r["preset"], f"{r['total_steps'] / 1e6:g} M", r["precision"]]
+        row += [", ".join(f"{er:g}" for er in r["error_rates"]), f"{100 * r['a3c_iqm']:.0f} %"]
+        points = f"{100 * gap['mean']:+.0f} [{100 * gap['low']:+.0f}, {100 * gap['high']:+.0f}]"
+        row += [f"{100 * r['vma3c_iqm']:.0f} %", points]
+        row += [f"{r['seeds']['a3c']} / {r['seeds']['vma3c']}", r["says"]]
+        lines.append("| " + " | ".join(row) + " |")
+    return [*lines, ""]
 
 
 def summary_markdown(rows: list[dict[str, Any]], machines_text) -> list[str]:
@@ -80,6 +143,13 @@ def summary_markdown(rows: list[dict[str, Any]], machines_text) -> list[str]:
     return [*lines, ""]
 
 
+AGGREGATE_NOTE = (
+    "Each run's final performance as a share of its cell's scripted ceiling; the interquartile "
+    "mean (IQM) over every run of the ERs listed, per method, and VMA3C's minus A3C's (in points "
+    "of the ceiling) with a "
+    "95 % stratified bootstrap interval (rliable's: each ER's seeds resampled within it, "
+    "10,000 resamples), optimistic with 3 seeds an ER. Machines as in the table above."
+)
 SUMMARY_NOTE = (
     "Final performance of the paper's two methods, mean over seeds [seed range below 5 seeds, "
     "95 % bootstrap interval from 5]. *VMA3C - A3C*: the difference of the means, in brackets "
