@@ -22,7 +22,7 @@ matplotlib.rcParams["svg.hashsalt"] = "vmap"  # the same ids in every SVG of the
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from vmap_cli.analysis.stats import seed_curve  # noqa: E402
+from vmap_cli.analysis.stats import BOOTSTRAP_MIN_SEEDS, seed_curve  # noqa: E402
 from vmap_cli.store.evaluations import RunEvaluations  # noqa: E402
 
 COLOURS = {"a3c": "tab:red", "vma3c": "tab:blue"}
@@ -157,16 +157,22 @@ def plot_sweep(curves: list[RunCurve], out: Path) -> list[Path]:
 
 
 def draw_seed_curve(
-    ax: plt.Axes, runs: list[tuple[list[int], list[float]]], label: str, colour: str | None, say_seeds: bool = True
+    ax: plt.Axes,
+    runs: list[tuple[list[int], list[float]]],
+    label: str,
+    colour: str | None,
+    say_seeds: bool = True,
+    linestyle: str = "-",
 ) -> None:
-    """Mean over seeds (runs as steps, means) per checkpoint, with the 95 % bootstrap band across seeds
-    (none for one seed)."""
+    """Mean over seeds (runs as steps, means) per checkpoint, with a band across seeds: the seed range
+    below 5 seeds, the 95 % bootstrap interval from 5 (:func:`vmap_cli.analysis.stats.seed_interval`), none for one."""
     curve = seed_curve(runs)
     means = np.asarray([i.mean for i in curve.intervals])
     n = curve.seeds
-    text = f"{label} ({n} seeds, 95 % CI)" if n > 1 else f"{label} (1 seed, no interval)"
+    band = "95 % CI" if n >= BOOTSTRAP_MIN_SEEDS else "seed range"
+    text = f"{label} ({n} seeds, {band})" if n > 1 else f"{label} (1 seed, no interval)"
     text = text if say_seeds else label
-    lines = ax.plot(curve.steps, means, marker="o", markersize=3, label=text, color=colour)
+    lines = ax.plot(curve.steps, means, marker="o", markersize=3, label=text, color=colour, linestyle=linestyle)
     if n > 1:
         low = [i.low for i in curve.intervals]
         high = [i.high for i in curve.intervals]

@@ -6,7 +6,6 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import matplotlib
 import matplotlib.pyplot as plt
 import numpy as np
 
@@ -18,93 +17,149 @@ MAX_PANELS = 5
 """Distribution figures show at most this many seeds, one panel each."""
 
 
-def colours_of(methods: list[str]) -> dict[str, str]:
-    """One colour per method in every figure: the paper's two for the default methods."""
-    others = [m for m in sorted(set(methods)) if m.lower() not in COLOURS]
-    taken = {matplotlib.colors.to_rgb(c) for c in COLOURS.values()}
-    palette = [c for c in plt.get_cmap("tab10").colors if matplotlib.colors.to_rgb(c) not in taken]
-    found = {m: COLOURS[m.lower()] for m in methods if m.lower() in COLOURS}
-    found.update({m: matplotlib.colors.to_hex(palette[(i + 2) % len(palette)]) for i, m in enumerate(others)})
-    return found
-
-
 def draw_curves(name: str, cells: list[MethodCell], out: Path) -> list[Path]:
-    """Figs. 9, 11-13: per ER a panel; per method the mean over seeds with its 95 % band."""
+    """Figs. 9, 11-13: per ER a column; per method the mean over seeds with its band.
+
+    The paper's two methods in the first row, the variants in the rows below, at most
+    :data:`MAX_SERIES` a row; a panel whose methods were not run at its ER is left empty.
+    """
     ers = sorted({c.error_rate for c in cells})
-    colours = colours_of([c.method for c in cells])
-    fig, axes = plt.subplots(1, len(ers), figsize=(4 * len(ers), 3.6), sharey=True, squeeze=False)
-    for ax, er in zip(axes[0], ers, strict=True):
-        mine = [c for c in cells if c.error_rate == er]
-        for cell in mine:
-            runs = [(r.steps, r.means) for r in cell.runs]
-            draw_seed_curve(ax, runs, cell.method, colours[cell.method], say_seeds=False)
-        ceilings = [r.row["ceiling_mean"] for c in mine for r in c.runs if r.row["ceiling_mean"] is not None]
-        if ceilings:
-            ax.axhline(np.mean(ceilings), linestyle="--", color="grey", linewidth=1, label="scripted ceiling")
-        millions_axis(ax)
-        ax.set_title(f"ER = {er:g}")
-    axes[0][0].set_ylabel("mean total reward")
-    _legend_below(fig, axes[0])
-    fig.suptitle("mean over seeds; band: 95 % bootstrap CI over seeds (none: one seed)", fontsize=9, y=1.02)
+    rows = final_vs_er_panels(sorted({c.method for c in cells}))
+    fig, axes = plt.subplots(
+        len(rows), len(ers), figsize=(4 * len(ers), 3.4 * len(rows)), sharey=True, squeeze=False, layout="constrained"
+    )
+    for row, methods in zip(axes, rows, strict=True):
+        for ax, er in zip(row, ers, strict=True):
+            mine = [c for c in cells if c.error_rate == er and c.method in methods]
+            if not mine:
+                ax.axis("off")
+                continue
+            for cell in mine:
+                runs = [(r.steps, r.means) for r in cell.runs]
+                colour, style = method_style(cell.method, methods)
+                draw_seed_curve(ax, runs, cell.method, colour, say_seeds=False, linestyle=style)
+            ceilings = [r.row["ceiling_mean"] for c in mine for r in c.runs if r.row["ceiling_mean"] is not None]
+            if ceilings:
+                ax.axhline(np.mean(ceilings), linestyle="--", color="grey", linewidth=1, label="scripted ceiling")
+            millions_axis(ax)
+            ax.set_title(f"ER = {er:g}")
+            ax.legend(fontsize=7, loc="best")
+        row[0].set_ylabel("mean total reward")
+    band = "the seed range below 5 seeds, a 95 % bootstrap interval from 5 (none: one seed)"
+    fig.suptitle(f"mean over seeds; band: {band}", fontsize=9)
     return save_figure(fig, out, f"{name}-curves")
 
 
-def _legend_below(fig: plt.Figure, axes: Any) -> None:
-    """One legend for every panel: each method once, under the figure."""
-    handles: dict[str, Any] = {}
-    for ax in axes:
-        for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
-            handles.setdefault(label, handle)
-    fig.legend(handles.values(), handles.keys(), loc="upper center", bbox_to_anchor=(0.5, 0.0), ncol=2, fontsize=8)
+MAX_SERIES = 4
+"""Methods a final-vs-ER panel: with the scripted ceiling and the random policy, 6 legend entries."""
+ER_STEP = 0.01
+"""The paper's ER grid (Figs. 12, 13): points further apart are not joined, nothing was run between them."""
+VARIANT_STYLES = ("-", "--", ":", "-.")
+"""Line style by variant within a panel; colour is by algorithm."""
+VARIANT_MARKERS = ("s", "^", "D", "v")
+"""Marker by variant within a panel, where there are no lines."""
+
+
+def _segments(xs: list[float]) -> list[slice]:
+    """Runs of consecutive ERs at most :data:`ER_STEP` apart (a line is drawn within a run only)."""
+    cuts = [i for i in range(1, len(xs)) if xs[i] - xs[i - 1] > ER_STEP * 1.001]
+    bounds = [0, *cuts, len(xs)]
+    return [slice(a, b) for a, b in zip(bounds, bounds[1:], strict=False)]
+
+
+def _joined(ax: Any, xs: list[float], ys: list[float], **style: Any) -> None:
+    """``ys`` against ``xs`` as markers, joined by a line only between neighbouring ERs of the grid."""
+    label = style.pop("label", None)
+    for k, part in enumerate(_segments(xs)):
+        ax.plot(xs[part], ys[part], label=label if k == 0 else None, **style)
+
+
+def _bracket(interval: dict[str, Any]) -> tuple[float, float, float]:
+    """Mean, low, high of an interval's JSON (one seed: low and high are the mean)."""
+    mean = interval["mean"]
+    low, high = interval["low"], interval["high"]
+    return mean, mean if low is None else low, mean if high is None else high
+
+
+def method_style(method: str, panel: list[str]) -> tuple[str, str]:
+    """Colour by algorithm (the paper's two colours), line style by the method's place among its panel's variants."""
+    colour = COLOURS.get(method.split()[0].lower(), "tab:green")
+    if " " not in method:
+        return colour, "-"
+    variants = [m for m in panel if " " in m]
+    return colour, VARIANT_STYLES[variants.index(method) % len(VARIANT_STYLES)]
+
+
+def final_vs_er_panels(methods: list[str]) -> list[list[str]]:
+    """The paper's two methods in the first panel, the variants after them, at most :data:`MAX_SERIES` a panel."""
+    paper = [m for m in methods if " " not in m]
+    variants = [m for m in methods if " " in m]
+    panels = [paper] if paper else []
+    panels += [variants[i : i + MAX_SERIES] for i in range(0, len(variants), MAX_SERIES)]
+    return panels
 
 
 def draw_final_vs_er(name: str, summaries: list[dict[str, Any]], out: Path) -> list[Path]:
-    """Final performance (last 5 checkpoints) per method against ER, with 95 % intervals over seeds."""
-    fig, ax = plt.subplots(figsize=(6, 4))
-    methods = sorted({s["method"] for s in summaries})
-    colours = colours_of(methods)
-    for method in methods:
-        mine = sorted((s for s in summaries if s["method"] == method and s["final"]), key=lambda s: s["error_rate"])
-        x = [s["error_rate"] for s in mine]
-        y = np.array([s["final"]["mean"] for s in mine])
-        low = np.array([s["final"]["low"] if s["final"]["low"] is not None else s["final"]["mean"] for s in mine])
-        high = np.array([s["final"]["high"] if s["final"]["high"] is not None else s["final"]["mean"] for s in mine])
-        ax.errorbar(x, y, yerr=[y - low, high - y], marker="o", capsize=3, label=method, color=colours[method])
+    """Final performance (last 5 checkpoints) per method against ER, over seeds, at the ERs that were run.
+
+    Colour by algorithm, line style by variant, at most :data:`MAX_SERIES` methods a panel;
+    brackets as the report's tables (seed range below 5 seeds, 95 % bootstrap interval from 5).
+    """
+    panels = final_vs_er_panels(sorted({s["method"] for s in summaries}))
     by_er = {s["error_rate"]: s for s in summaries}
     ers = sorted(by_er)
-    ax.plot(ers, [by_er[e]["ceiling"] for e in ers], "k--", linewidth=1, label="scripted ceiling")
-    ax.plot(ers, [by_er[e]["random"] for e in ers], "k:", linewidth=1, label="random policy")
-    ax.set_xlabel("error rate")
-    ax.set_ylabel("final mean total reward (last 5 checkpoints)")
-    _legend_below(fig, [ax])
+    fig, axes = plt.subplots(1, len(panels), figsize=(5.5 * len(panels), 4), sharey=True, squeeze=False)
+    for ax, methods in zip(axes[0], panels, strict=True):
+        for method in methods:
+            mine = sorted((s for s in summaries if s["method"] == method and s["final"]), key=lambda s: s["error_rate"])
+            x = [s["error_rate"] for s in mine]
+            y, low, high = (np.array(v) for v in zip(*(_bracket(s["final"]) for s in mine), strict=True))
+            colour, style = method_style(method, methods)
+            ax.errorbar(x, y, yerr=[y - low, high - y], fmt="o", capsize=3, color=colour, markersize=4)
+            _joined(ax, x, list(y), color=colour, linestyle=style, label=method)
+        _joined(ax, ers, [by_er[e]["ceiling"] for e in ers], color="k", linestyle="--", linewidth=1,
+                marker="_", label="scripted ceiling")  # fmt: skip
+        _joined(ax, ers, [by_er[e]["random"] for e in ers], color="k", linestyle=":", linewidth=1,
+                marker="_", label="random policy")  # fmt: skip
+        ax.set_xticks(ers)
+        ax.set_xlabel("error rate")
+        ax.set_title("the paper's methods" if all(" " not in m for m in methods) else "variants", fontsize=9)
+        ax.legend(fontsize=7, loc="best")
+    axes[0][0].set_ylabel("final mean total reward (last 5 checkpoints)")
     return save_figure(fig, out, f"{name}-final-vs-er")
 
 
 def draw_steps_to_threshold(name: str, summaries: list[dict[str, Any]], out: Path, fraction: str = "0.9") -> list[Path]:
-    """Per method and ER, the step at which each seed first reached the fraction of the ceiling."""
-    fig, ax = plt.subplots(figsize=(6, 4))
-    methods = sorted({s["method"] for s in summaries})
-    colours = colours_of(methods)
+    """Per method and ER, the step at which each seed first reached the fraction of the ceiling.
+
+    Panels as the final-vs-ER figure's; colour by algorithm, marker by variant."""
+    panels = final_vs_er_panels(sorted({s["method"] for s in summaries}))
     top = max((max(s["total_steps"]) for s in summaries), default=1)
-    for i, method in enumerate(methods):
-        offset = (i - (len(methods) - 1) / 2) * 0.002
-        xs, ys, missed = [], [], []
-        for s in (s for s in summaries if s["method"] == method):
-            for step in s["steps_to"].get(fraction, {}).values():
-                (xs if step is not None else missed).append(s["error_rate"] + offset)
-                if step is not None:
-                    ys.append(step)
-        colour = colours[method]
-        ax.scatter(xs, ys, label=method, color=colour, s=18)
-        if missed:
-            ax.scatter(missed, [top * 1.05] * len(missed), marker="x", color=colour, s=18)
-    ax.axhline(top * 1.05, color="grey", linewidth=0.5)
-    ax.set_ylim(0, top * 1.1)
-    ax.text(0.01, 0.97, "x: never reached", transform=ax.transAxes, fontsize=7, va="top")
-    ax.set_xlabel("error rate")
-    ax.set_ylabel(f"steps to {float(fraction):.0%} of the scripted ceiling")
-    ax.yaxis.set_major_formatter(plt.matplotlib.ticker.FuncFormatter(lambda v, _: f"{v / 1e6:g} M"))
-    _legend_below(fig, [ax])
+    fig, axes = plt.subplots(1, len(panels), figsize=(5.5 * len(panels), 4), sharey=True, squeeze=False)
+    for ax, methods in zip(axes[0], panels, strict=True):
+        for i, method in enumerate(methods):
+            offset = (i - (len(methods) - 1) / 2) * 0.002
+            xs, ys, missed = [], [], []
+            for s in (s for s in summaries if s["method"] == method):
+                for step in s["steps_to"].get(fraction, {}).values():
+                    (xs if step is not None else missed).append(s["error_rate"] + offset)
+                    if step is not None:
+                        ys.append(step)
+            colour, _ = method_style(method, methods)
+            marker = (
+                "o" if " " not in method else ("s", "^", "D", "v")[[m for m in methods if " " in m].index(method) % 4]
+            )
+            ax.scatter(xs, ys, label=method, color=colour, s=18, marker=marker)
+            if missed:
+                ax.scatter(missed, [top * 1.05] * len(missed), marker="x", color=colour, s=18)
+        ax.axhline(top * 1.05, color="grey", linewidth=0.5)
+        ax.set_ylim(0, top * 1.1)
+        ax.text(0.01, 0.97, "x: never reached", transform=ax.transAxes, fontsize=7, va="top")
+        ax.set_xlabel("error rate")
+        ax.set_xticks(sorted({s["error_rate"] for s in summaries}))
+        ax.yaxis.set_major_formatter(plt.matplotlib.ticker.FuncFormatter(lambda v, _: f"{v / 1e6:g} M"))
+        ax.legend(fontsize=7, loc="lower right")
+    axes[0][0].set_ylabel(f"steps to {float(fraction):.0%} of the scripted ceiling")
     return save_figure(fig, out, f"{name}-steps-to-{int(float(fraction) * 100)}")
 
 

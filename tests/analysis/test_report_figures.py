@@ -1,0 +1,49 @@
+"""The report's figures: a few series a panel, and no line across error rates that were never run."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from vmap_cli.analysis import report_figures
+
+METHODS = ["A3C", "VMA3C", *(f"VMA3C lr={k}" for k in range(5)), "A3C comm_map=blank"]
+
+
+def summary(method: str, er: float) -> dict[str, Any]:
+    final = {"mean": 100.0 + er * 1000, "low": 90.0, "high": 200.0}
+    return {
+        "method": method, "error_rate": er, "final": final, "ceiling": 500.0, "random": 30.0,
+        "total_steps": [1_000_000], "steps_to": {"0.9": {1: None, 2: 500_000}},
+    }  # fmt: skip
+
+
+@pytest.fixture
+def drawn(monkeypatch: pytest.MonkeyPatch) -> list[Any]:
+    figures: list[Any] = []
+    monkeypatch.setattr(report_figures, "save_figure", lambda fig, out, name: figures.append(fig) or [])
+    return figures
+
+
+def test_final_vs_er_has_at_most_six_legend_entries_a_panel_and_joins_only_neighbouring_ers(drawn) -> None:
+    ers = {m: [0.01, 0.05] if "lr" in m else [0.01, 0.02, 0.03, 0.05] for m in METHODS}
+    report_figures.draw_final_vs_er("x", [summary(m, er) for m in METHODS for er in ers[m]], Path("."))
+    (fig,) = drawn
+    assert len(fig.axes) == 3  # the paper's two, then 6 variants 4 a panel
+    for ax in fig.axes:
+        assert len(ax.get_legend().get_texts()) <= 6
+        for line in ax.get_lines():
+            xs = np.asarray(line.get_xdata(), dtype=float)
+            if line.get_linestyle() not in ("None", "") and xs.size > 1:
+                assert np.diff(xs).max() <= report_figures.ER_STEP * 1.001, line.get_label()
+        assert sorted(ax.get_xticks()) == [0.01, 0.02, 0.03, 0.05]  # only the ERs run
+
+
+def test_steps_to_threshold_panels_as_final_vs_er(drawn) -> None:
+    report_figures.draw_steps_to_threshold("x", [summary(m, 0.01) for m in METHODS], Path("."))
+    (fig,) = drawn
+    assert len(fig.axes) == 3
+    assert all(len(ax.get_legend().get_texts()) <= 4 for ax in fig.axes)
