@@ -161,3 +161,34 @@ def test_the_quoted_optima_are_envs_optimums(preset: str) -> None:
     assert optimum(make_config(preset, error_rate=0.0), "removed").mean == pytest.approx(
         OPTIMUM_AT_ER_0[preset], abs=0.05
     )
+
+
+def test_claims_are_judged_side_by_side_per_budget() -> None:
+    from vmap_cli.analysis.verdicts import by_budget
+
+    one_m = {"preset": "three-agent", "total_steps": 1_000_000}
+    four_m = {"preset": "three-agent", "total_steps": 4_000_000}
+    one_m["verdicts"] = judge({**one_m, "cells": [cell("VMA3C", 0.01, 700.0, 770.0), cell("A3C", 0.01, 70.0, 770.0)]})
+    four_m["verdicts"] = judge(
+        {**four_m, "cells": [cell("VMA3C", 0.01, 680.0, 770.0), cell("A3C", 0.01, 765.0, 770.0)]}
+    )
+    claims = {c["claim"]: c["budgets"] for c in by_budget([one_m, four_m])}
+    ratio = claims["VMA3C ~200 % higher than A3C"]
+    assert (ratio["1000000"]["verdict"], ratio["4000000"]["verdict"]) == ("reproduced", "not reproduced")
+
+
+def test_a_share_just_below_the_bar_never_prints_as_the_bar() -> None:
+    from vmap_cli.analysis.verdicts import percent
+
+    assert percent(0.8999) == "89.9 %" and percent(0.9) == "90.0 %"
+    (found,) = [v for v in judge({"preset": "three-agent", "cells": [cell("VMA3C", 0.01, 692.9, 770.0)]})]
+    assert found["verdict"] == "partly" and "89.9 %" in found["reason"]
+
+
+def test_a_variant_is_named_better_only_on_enough_seeds() -> None:
+    paper, lucky = cell("VMA3C", 0.02, 380.0), cell("VMA3C comm_map=separate", 0.02, 470.0, seeds=1)
+    reasons = " ".join(v["reason"] for v in judge({"preset": "two-agent", "cells": [paper, lucky]}))
+    assert "comm_map=separate" not in reasons
+    steady = cell("VMA3C comm_map=separate", 0.02, 470.0)
+    reasons = " ".join(v["reason"] for v in judge({"preset": "two-agent", "cells": [paper, steady]}))
+    assert "comm_map=separate" in reasons

@@ -26,7 +26,7 @@ from vmap_cli.analysis.stats import (
     steps_to_threshold,
 )
 from vmap_cli.analysis.summary import aggregate_markdown, aggregate_rows, summary_markdown, summary_rows
-from vmap_cli.analysis.verdicts import STUCK, precision_of
+from vmap_cli.analysis.verdicts import STUCK, by_budget, by_budget_markdown, precision_of
 from vmap_cli.store.config import resolve
 from vmap_cli.store.logformat import plain
 from vmap_cli.store.results import RunResult
@@ -251,6 +251,7 @@ def build_report(results: list[RunResult]) -> dict[str, Any]:
         experiments.append(experiment)
     report = {"runs": len(results), "summary": summary_rows(experiments), "aggregate": aggregate_rows(experiments)}
     report["experiments"] = experiments
+    report["claims_by_budget"] = by_budget(experiments)
     report["seeds_run_twice"] = seeds_run_twice(results)
     return plain(report)  # JSON-ready: a run with no evaluation yet gives NaN somewhere, which JSON has no word for
 
@@ -351,6 +352,7 @@ def to_markdown(
     lines += summary_markdown(report.get("summary", []), _machines)
     lines += aggregate_markdown(report.get("aggregate", []))
     lines += [f"![{Path(path).stem}]({path})\n" for path in figures.get("summary", []) if path.endswith(".png")]
+    lines += by_budget_markdown(report.get("claims_by_budget", []))
     lines += [STATISTICS_NOTE, ""]
     for exp in report["experiments"]:
         lines += experiment_markdown(exp)

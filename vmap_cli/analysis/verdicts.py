@@ -20,6 +20,7 @@ figures, 500 and ~900, are not reachable under the SPEC's rules, see ``envs/opti
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 HIGH = 0.9
@@ -46,11 +47,16 @@ def _share(cell: dict[str, Any]) -> float | None:
     return cell["fraction_of_ceiling"]
 
 
+def percent(share: float) -> str:
+    """A share of the ceiling as the verdicts print it: rounded down, so 89.99 % never reads as the 90 % it misses."""
+    return f"{math.floor(1000 * share + 1e-9) / 10:.1f} %"
+
+
 def _final(cell: dict[str, Any]) -> str:
     f = cell["final"]
     interval = f" [{f['low']:.1f}, {f['high']:.1f}]" if f["low"] is not None else ""
     seeds = len(cell["seeds"])
-    share = f"{100 * _share(cell):.0f} % of the scripted {cell['ceiling']:.1f}"
+    share = f"{percent(_share(cell))} of the scripted {cell['ceiling']:.1f}"
     return f"{f['mean']:.1f}{interval} ({seeds} seed{'s' if seeds > 1 else ''}, {share})"
 
 
@@ -78,7 +84,8 @@ def precision_of(method: str) -> str | None:
 
 def _better_variants(cells: list[dict[str, Any]], paper: dict[str, Any]) -> str:
     """Variants of the paper's method in the same cell and precision whose mean is higher: named, with their
-    number (the paper's method in another precision is not a variant: it has verdicts of its own)."""
+    number (the paper's method in another precision is not a variant: it has verdicts of its own). Only a
+    variant with as many seeds as a claim needs is named: one lucky seed is not a better method."""
     better = [
         c
         for c in cells
@@ -90,6 +97,7 @@ def _better_variants(cells: list[dict[str, Any]], paper: dict[str, Any]) -> str:
         and c["final"]["mean"] > paper["final"]["mean"]
         and _share(c) is not None
         and _share(c) >= HIGH
+        and len(c["seeds"]) >= SEEDS_FOR_A_CLAIM
     ]
     return "".join(f"; at ER {c['error_rate']:g} `{c['method']}` reaches {_final(c)}" for c in better)
 
@@ -169,7 +177,7 @@ def _judge_e3(preset: str, cells: list[dict[str, Any]], suffix: str, label: str)
         high = [c for c in vma3c if _share(c) >= HIGH]
         verdict = "reproduced" if len(high) == len(vma3c) else "partly" if high else "not reproduced"
         parts = [
-            f"ER {c['error_rate']:g}: {c['final']['mean']:.1f} ({100 * _share(c):.0f} %, {_level(_share(c))})"
+            f"ER {c['error_rate']:g}: {c['final']['mean']:.1f} ({percent(_share(c))}, {_level(_share(c))})"
             for c in vma3c
         ]
         variants = "".join(_better_variants(cells, c) for c in vma3c if _share(c) < HIGH)
@@ -194,6 +202,44 @@ def _judge_e3(preset: str, cells: list[dict[str, Any]], suffix: str, label: str)
 
 def _verdict(experiment: str, claim: str, verdict: str, reason: str) -> dict[str, str]:
     return {"experiment": experiment, "claim": claim, "verdict": verdict, "reason": reason}
+
+
+def by_budget(experiments: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Every claim's verdicts side by side, one per training budget it was judged at (1 M, 4 M, ...).
+
+    A claim is its experiment label (``E1``, ``E3 (fp32)``) and wording; its verdict at a budget
+    is that experiment's (its preset at that budget). A claim a budget did not judge has none
+    there: nothing was run for it.
+    """
+    claims: dict[tuple[str, str], dict[str, Any]] = {}
+    for exp in experiments:
+        for v in exp.get("verdicts", []):
+            entry = claims.setdefault(
+                (v["experiment"], v["claim"]), {"experiment": v["experiment"], "claim": v["claim"], "budgets": {}}
+            )
+            entry["budgets"][str(exp["total_steps"])] = {"verdict": v["verdict"], "reason": v["reason"]}
+    return [claims[key] for key in sorted(claims)]
+
+
+def by_budget_markdown(claims: list[dict[str, Any]]) -> list[str]:
+    """The claims x budgets table: each cell a verdict, its reason in the experiment's own section."""
+    if not claims:
+        return []
+    budgets = sorted({int(b) for c in claims for b in c["budgets"]})
+    head = ["#", "the paper's claim", *(f"at {b / 1e6:g} M steps" for b in budgets)]
+    lines = [
+        "## The paper's claims at each budget",
+        "",
+        "Each claim judged at every training budget that ran its cells (the reasons, with their numbers, "
+        "are in each experiment's section below); - : not run at that budget.",
+        "",
+        "| " + " | ".join(head) + " |",
+        "|" + " --- |" * len(head),
+    ]
+    for c in claims:
+        cells = [f"**{c['budgets'][str(b)]['verdict']}**" if str(b) in c["budgets"] else "-" for b in budgets]
+        lines.append("| " + " | ".join([c["experiment"], c["claim"], *cells]) + " |")
+    return [*lines, ""]
 
 
 def verdicts_markdown(experiment: dict[str, Any]) -> list[str]:
