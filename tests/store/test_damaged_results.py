@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 from conftest import run_cli
 
-from vmap_cli.store.results import ResultsError, read_results
+from vmap_cli.store.results import RUN_LAYOUTS, ResultsError, read_results
 
 COMMITTED = Path(__file__).resolve().parents[2] / "results" / "er-curriculum-3"
 """One committed run (three-agent VMA3C with the ER curriculum): a small real folder to damage."""
@@ -48,6 +48,7 @@ CASES = {
     "a negative step": (set_field("step", "-40", row=0), "outside the run"),
     "an infinite mean": (set_field("mean", "inf"), "not finite"),
     "episodes against the totals": (set_field("episodes", "7"), "episodes 7"),
+    "no episode count beside the totals": (set_field("episodes", ""), "no episode count beside"),
     "a mean against the totals": (set_field("mean", "123.25"), "not the mean of its episode totals"),
     "a run not in runs.csv": (set_field("run_id", "somebody-else"), "not in runs.csv"),
 }
@@ -67,6 +68,36 @@ def test_a_damaged_evaluations_csv_is_refused_naming_the_line(tmp_path: Path, ca
 
 def test_the_committed_folder_itself_reads(tmp_path: Path) -> None:
     assert len(read_results(COMMITTED)) == 1
+
+
+def without_episodes(rows: list[dict]) -> list[dict]:
+    return [{**row, "episodes": "", "agent_means": "", "episode_rewards": ""} for row in rows]
+
+
+def test_evaluations_of_a_mean_and_stderr_alone_read_with_no_episodes(tmp_path: Path) -> None:
+    """A replay made before the episodes were kept: its numbers read as they are, nothing made up for the rest."""
+    (before,) = read_results(COMMITTED)
+    (run,) = read_results(damaged(tmp_path, without_episodes))
+    assert [(e["step"], e["mean"], e["stderr"]) for e in run.evaluations] == [
+        (e["step"], e["mean"], e["stderr"]) for e in before.evaluations
+    ]
+    assert all(e["episodes"] is None and e["agent_means"] == e["episode_rewards"] == [] for e in run.evaluations)
+
+
+def test_a_runs_csv_of_every_earlier_layout_reads(tmp_path: Path) -> None:
+    """Columns were added at the end (the machine's, then replay_of); a folder exported before reads them empty."""
+    (current,) = read_results(COMMITTED)
+    for layout in RUN_LAYOUTS:
+        folder = tmp_path / str(len(layout))
+        shutil.copytree(COMMITTED, folder)
+        with open(folder / "runs.csv", newline="") as stream:
+            rows = list(csv.DictReader(stream))
+        with open(folder / "runs.csv", "w", newline="") as stream:
+            writer = csv.DictWriter(stream, fieldnames=layout, extrasaction="ignore", lineterminator="\n")
+            writer.writeheader()
+            writer.writerows(rows)
+        (run,) = read_results(folder)
+        assert run.row == {k: v if k in layout else None for k, v in current.row.items()}
 
 
 @pytest.mark.slow  # a whole report with figures

@@ -55,5 +55,6 @@ def result_of(record: RunRecord) -> tuple[RunResult, str | None]:
         "sweep": record.sweep,
         "machine": machine_ids(record),
         "machine_source": "recorded" if record.machines else None,
+        "replay_of": None,
     }
     return RunResult(row, config, evaluations), found.damage

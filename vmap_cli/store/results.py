@@ -54,13 +54,18 @@ RUN_COLUMNS = (
     "sweep",
     "machine",
     "machine_source",
+    "replay_of",
 )
 """``machine``: the short ids of the machines that trained the run (:func:`vmap_cli.store.provenance.machine_id`);
-``machine_source``: ``recorded`` (by the run itself) or ``inferred: WHY`` (a run older than the record of it)."""
-MACHINE_COLUMNS = ("machine", "machine_source")
-"""Added to runs.csv since its first layout; a folder exported before them reads with both empty."""
+``machine_source``: ``recorded`` (by the run itself) or ``inferred: WHY`` (a run older than the record of it);
+``replay_of``: for a replay (``vmap eval --run``: a run's checkpoints evaluated again), the run it replays,
+empty for a trained run."""
+RUN_LAYOUTS = (RUN_COLUMNS[:-3], RUN_COLUMNS[:-1], RUN_COLUMNS)
+"""The layouts runs.csv has had, each adding columns at the end (the machine's two, then ``replay_of``); a
+folder exported before a column reads it empty."""
 EVAL_COLUMNS = ("run_id", "step", "mean", "stderr", "episodes", "agent_means", "episode_rewards")
-"""``agent_means`` and ``episode_rewards`` are space-separated numbers (robots in ``agents`` order)."""
+"""``agent_means`` and ``episode_rewards`` are space-separated numbers (robots in ``agents`` order). A replay
+made before these were kept holds its mean and stderr alone: ``episodes`` and the two lists are empty."""
 
 
 class ResultsError(RegistryError):
@@ -287,7 +292,9 @@ def _evaluation_problem(entry: dict[str, Any], run: dict[str, Any] | None, earli
     values = [v for v in (entry["mean"], entry["stderr"], *rewards, *entry["agent_means"]) if v is not None]
     if not all(math.isfinite(v) for v in values):
         return f"step {step:,} holds a number that is not finite"
-    if entry["episodes"] != len(rewards):
+    if entry["episodes"] is None and rewards:
+        return f"step {step:,}: no episode count beside {len(rewards)} episode totals"
+    if entry["episodes"] is not None and entry["episodes"] != len(rewards):
         return f"step {step:,}: episodes {entry['episodes']} but {len(rewards)} episode totals"
     if rewards and entry["mean"] is not None:
         if abs(entry["mean"] - sum(rewards) / len(rewards)) > MEAN_TOLERANCE * max(1.0, abs(entry["mean"])):
@@ -304,9 +311,9 @@ def _read_unlocked(folder: Path) -> list[RunResult]:
         with open(runs_csv, newline="") as stream:
             reader = csv.DictReader(stream)
             columns = tuple(reader.fieldnames or ())
-            if columns not in (RUN_COLUMNS, tuple(c for c in RUN_COLUMNS if c not in MACHINE_COLUMNS)):
+            if columns not in RUN_LAYOUTS:
                 raise ResultsError(f"{runs_csv}: unexpected columns {reader.fieldnames}")
-            rows = [{**dict.fromkeys(MACHINE_COLUMNS), **{k: _value(k, v) for k, v in row.items()}} for row in reader]
+            rows = [{**dict.fromkeys(RUN_COLUMNS), **{k: _value(k, v) for k, v in row.items()}} for row in reader]
         runs_by_id = {row["id"]: row for row in rows}
         if len(runs_by_id) < len(rows):
             twice = sorted({r["id"] for r in rows if sum(o["id"] == r["id"] for o in rows) > 1})
@@ -321,7 +328,7 @@ def _read_unlocked(folder: Path) -> list[RunResult]:
                     "step": int(e["step"]),
                     "mean": float(e["mean"]) if e["mean"] else None,
                     "stderr": float(e["stderr"]) if e["stderr"] else None,
-                    "episodes": int(e["episodes"]),
+                    "episodes": int(e["episodes"]) if e["episodes"] else None,
                     "agent_means": _numbers(e["agent_means"]),
                     "episode_rewards": _numbers(e["episode_rewards"]),
                 }
