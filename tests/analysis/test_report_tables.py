@@ -2,9 +2,18 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 
-from vmap_cli.analysis.report import MethodCell, experiment_markdown, improvements
+from vmap_cli.analysis.report import (
+    MethodCell,
+    experiment_markdown,
+    experiments_of,
+    improvements,
+    method_of,
+    one_per_seed,
+)
 from vmap_cli.store.config import resolve
 from vmap_cli.store.results import RunResult
 
@@ -84,3 +93,35 @@ def test_stuck_counts_the_seeds_whose_pick_up_robot_ends_at_20_or_less() -> None
     exp |= {"cells": [found], "improvement": [], "verdicts": []}
     assert "| 20.0 | 2/3 |" in "\n".join(experiment_markdown(exp))
     assert MethodCell("VMA3C", "vma3c", 0.01, [run(1, 20.1)]).summary()["stuck"] == {"seeds": 0, "of": 1}
+
+
+def greedy(result: RunResult) -> RunResult:
+    """``result`` as its greedy replay: the config's eval_greedy set, the source named."""
+    config = dataclasses.replace(result.config, run=dataclasses.replace(result.config.run, eval_greedy=True))
+    return RunResult({**result.row, "id": f"{result.id}.replay-greedy", "replay_of": result.id}, config, [])
+
+
+def test_a_greedy_evaluation_is_a_method_of_its_own() -> None:
+    """Greedy numbers measure another policy than sampled ones: never two seeds of one cell."""
+    trained = run(1, 300.0)
+    assert method_of(trained) == "VMA3C" and method_of(greedy(trained)) == "VMA3C (greedy)"
+    separate = resolve(cli_values={"run": {"preset": "two-agent"}, "game": {"comm_map": "separate"}})
+    assert method_of(greedy(RunResult(trained.row, separate))) == "VMA3C comm_map=separate (greedy)"
+    row = {**trained.row, "total_steps": 1_000_000, "error_rate": 0.01}
+    (cells,) = experiments_of([RunResult(row, trained.config), greedy(RunResult(row, trained.config))]).values()
+    assert [(c.method, len(c.runs)) for c in cells] == [("VMA3C", 1), ("VMA3C (greedy)", 1)]
+
+
+def test_a_seed_is_its_trained_run_rather_than_a_sampled_replay_of_it() -> None:
+    """A sampled replay is the same cell and seed as its run, but holds only the last checkpoints."""
+    trained = run(1, 300.0)
+    replay = RunResult({**trained.row, "id": f"{trained.id}.replay-sampled", "replay_of": trained.id}, trained.config)
+    assert one_per_seed([replay, trained]) == one_per_seed([trained, replay]) == [trained]
+
+
+def test_robots_are_the_seeds_that_kept_each_robots_mean() -> None:
+    """A replay made before agent means were kept has none; the cell's robots come from the seeds that have."""
+    bare = run(2, 10.0)
+    bare.evaluations = [{**e, "agent_means": []} for e in bare.evaluations]
+    found = MethodCell("VMA3C", "vma3c", 0.01, [run(1, 400.0), bare]).summary()
+    assert found["robots"] == {"pickup_0": 400.0, "mechanic_0": 20.0} and found["stuck"] == {"seeds": 0, "of": 1}

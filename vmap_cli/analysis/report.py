@@ -64,7 +64,10 @@ def _setting_text(key: str, value: Any, error_rate: float) -> str:
 
 
 def method_of(result: RunResult) -> str:
-    """The algorithm, and each setting that differs from what ``vmap train --algo`` would use."""
+    """The algorithm, and each setting that differs from what ``vmap train --algo`` would use.
+
+    A run evaluated greedily (``--eval-greedy``, or a greedy replay) ends in ``(greedy)``: the
+    training is the same, but its numbers measure another policy, so its seeds are a cell apart."""
     config = result.config
     default = resolve(
         cli_values={
@@ -76,7 +79,7 @@ def method_of(result: RunResult) -> str:
     changes = []
     for section, values in mine.items():
         for key, value in values.items():
-            if (section, key) in IGNORED:
+            if (section, key) in IGNORED or (section, key) == ("run", "eval_greedy"):
                 continue
             if key == "precision" and value == "bf16" and default[section][key] == "auto":
                 continue  # auto resolves to bf16 on these CPUs: the default
@@ -84,7 +87,8 @@ def method_of(result: RunResult) -> str:
                 continue  # play then learn, as the paper's A3C: the plain method; pipeline=on is named
             if value != default[section][key]:
                 changes.append(f"{key}={_setting_text(key, value, config.game.error_rate)}")
-    return " ".join([config.run.algo.upper(), *changes])
+    name = " ".join([config.run.algo.upper(), *changes])
+    return f"{name} (greedy)" if config.run.eval_greedy else name
 
 
 def paper_claim(preset: str, algo: str, error_rate: float) -> str:
@@ -114,8 +118,10 @@ class MethodCell:
         finals = [final_performance(r.means) for r in self.runs if r.means]
         lasts = [r.means[-1] for r in self.runs if r.means]
         agents = self.runs[0].row["agents"].split()
-        robots_per_seed = [
-            np.mean([e["agent_means"] for e in r.evaluations[-FINAL_LAST:]], axis=0) for r in self.runs if r.evaluations
+        robots_per_seed = [  # the seeds whose evaluations kept each robot's mean (an early replay's did not)
+            np.mean([e["agent_means"] for e in r.evaluations[-FINAL_LAST:]], axis=0)
+            for r in self.runs
+            if r.evaluations and all(e["agent_means"] for e in r.evaluations[-FINAL_LAST:])
         ]
         robot_finals = np.mean(robots_per_seed, axis=0) if robots_per_seed else np.array([])
         # The robots' means over seeds hide a seed whose robot is stuck beside one whose robot works.
@@ -179,11 +185,13 @@ def experiments_of(results: list[RunResult]) -> dict[ExperimentKey, list[MethodC
 
 
 def one_per_seed(runs: list[RunResult]) -> list[RunResult]:
-    """A cell's runs, one per seed: a seed run twice (a rerun, two exports) is one sample, not two.
+    """A cell's runs, one per seed: a seed run twice (a rerun, two exports, a run and its sampled replay)
+    is one sample, not two.
 
-    The finished run wins, then the latest (run ids start with their UTC creation time)."""
+    The finished run wins, then a trained run over a replay (which holds only the last
+    checkpoints), then the latest (run ids start with their UTC creation time)."""
     best: dict[int, RunResult] = {}
-    for r in sorted(runs, key=lambda r: (r.row["status"] == "finished", r.id)):
+    for r in sorted(runs, key=lambda r: (r.row["status"] == "finished", r.row.get("replay_of") is None, r.id)):
         best[int(r.row["seed"])] = r
     return [best[seed] for seed in sorted(best)]
 
@@ -368,5 +376,6 @@ def to_markdown(
 
 SEEDS_TWICE_NOTE = (
     "A seed is one sample however often it was run: where several runs claim one seed of a cell "
-    "(a rerun, or one run in two results folders), the report uses the finished one, then the latest."
+    "(a rerun, one run in two results folders, a run and its sampled replay), the report uses the finished "
+    "one, then a trained run over a replay, then the latest."
 )

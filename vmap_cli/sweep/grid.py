@@ -260,11 +260,12 @@ def with_exported(cells: Sequence[SweepCell], exported: Sequence[RunResult]) -> 
     """The cells with, where an exported finished run has exactly a cell's settings, that run as its result.
 
     For a sweep continued where its run folders are gone (a new machine, a cluster's scratch):
-    what was exported counts, and only the rest runs again.
+    what was exported counts, and only the rest runs again. A replay (``vmap eval --run``) never
+    counts: it holds its run's last checkpoints alone.
     """
     finished: dict[str, str] = {}
     for result in exported:
-        if result.row["status"] == "finished":
+        if result.row["status"] == "finished" and result.row.get("replay_of") is None:
             finished.setdefault(_comparable(result.config), result.id)
     out = []
     for cell in cells:
