@@ -3,6 +3,7 @@ against ER, and the steps each seed took to reach 90 % of the scripted ceiling."
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Any
 
@@ -124,7 +125,7 @@ def draw_distributions(name: str, cell: MethodCell, out: Path) -> list[Path]:
     axes[0][0].set_ylabel("total reward per episode")
     shown = f" (the first {len(runs)} of {len(cell.runs)} seeds)" if len(runs) < len(cell.runs) else ""
     fig.suptitle(f"{cell.method}, ER {cell.error_rate:g}: reward distribution per checkpoint{shown}", y=1.03)
-    slug = cell.method.lower().replace(" ", "_").replace("=", "-")
+    slug = re.sub(r"[^a-z0-9._-]", "", cell.method.lower().replace(" ", "_").replace("=", "-"))  # a plain file name
     return save_figure(fig, out, f"{name}-distribution-{slug}-er{cell.error_rate:g}")
 
 

@@ -102,7 +102,7 @@ class EvalConfig:
     video: str | None = None
     """Write the first episode to this file (.mp4: H.264, .gif, or .avi: MJPEG)."""
     device: str = "cpu"
-    """Torch device for the network."""
+    """Torch device for the network (a replay, --run or --sweep: each run's own when not given)."""
 
     def __post_init__(self) -> None:
         check_types(self)
