@@ -3,6 +3,7 @@ README and docs/findings.md quote is one of its numbers."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import re
 import sys
@@ -14,9 +15,9 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "scripts"))
 
 from build_docs import GREEDY, INTRO, TITLE, committed_results, greedy_appendix, source_names  # noqa: E402
-from greedy_vs_sampled import read_rows  # noqa: E402
 
 from vmap_cli.analysis.report import build_report, method_of, to_markdown  # noqa: E402
+from vmap_cli.store.results import read_results  # noqa: E402
 
 INTERVAL = re.compile(r"\d+\.\d \[\d+\.\d, \d+\.\d\]")
 
@@ -37,15 +38,24 @@ def test_docs_reproduction_is_the_report_of_the_committed_results() -> None:
     assert json.loads((docs / "reproduction.json").read_text()) == json.loads(json.dumps(report))
 
 
-def test_the_greedy_replays_name_committed_runs_as_the_report_does() -> None:
-    """results/greedy-vs-sampled carries each run's preset, method and ER: they must be its committed run's."""
+def test_the_greedy_replays_are_of_committed_runs_and_the_sampled_ones_what_they_logged() -> None:
+    """results/greedy-vs-sampled holds each replayed run's config but its eval_greedy, at steps the run logged;
+    a sampled replay's every mean and stderr is the run's, as docs/reproduction.md says."""
     runs = {r.id: r for r in committed_results()}
-    rows = read_rows(GREEDY)
-    assert rows and {r["mode"] for r in rows} == {"sampled", "greedy"}
-    for row in rows:
-        run = runs[row["run_id"]]
-        named = (row["preset"], row["method"], float(row["error_rate"]))
-        assert named == (run.row["preset"], method_of(run), float(run.row["error_rate"])), row["run_id"]
+    replays = read_results(GREEDY)
+    assert {(r.row["replay_of"], r.config.run.eval_greedy) for r in replays} == {
+        (source, greedy) for source in {r.row["replay_of"] for r in replays} for greedy in (False, True)
+    }
+    for replay in replays:
+        run = runs[replay.row["replay_of"]]
+        greedy = replay.config.run.eval_greedy
+        played = dataclasses.replace(run.config.run, eval_greedy=greedy)
+        assert replay.config == dataclasses.replace(run.config, run=played), replay.id
+        assert method_of(replay) == method_of(run) + (" (greedy)" if greedy else ""), replay.id
+        assert replay.steps == run.steps[-5:], replay.id
+        if not greedy:
+            logged = [(e["mean"], e["stderr"]) for e in run.evaluations[-5:]]
+            assert [(e["mean"], e["stderr"]) for e in replay.evaluations] == logged, replay.id
 
 
 @pytest.mark.parametrize("page", ["README.md", "docs/findings.md"])
