@@ -125,3 +125,11 @@ def test_robots_are_the_seeds_that_kept_each_robots_mean() -> None:
     bare.evaluations = [{**e, "agent_means": []} for e in bare.evaluations]
     found = MethodCell("VMA3C", "vma3c", 0.01, [run(1, 400.0), bare]).summary()
     assert found["robots"] == {"pickup_0": 400.0, "mechanic_0": 20.0} and found["stuck"] == {"seeds": 0, "of": 1}
+
+
+def test_a_replay_says_nothing_of_when_its_seed_reached_the_ceiling() -> None:
+    """A replay holds its run's last checkpoints alone: its first step above 90 % is not its run's."""
+    replay = run(1, 440.0)
+    replay.row |= {"id": "vma3c-s1.replay-greedy", "replay_of": "vma3c-s1"}
+    found = MethodCell("VMA3C (greedy)", "vma3c", 0.01, [replay, run(2, 440.0)]).summary()
+    assert found["steps_to"]["0.9"] == {2: 100_000}

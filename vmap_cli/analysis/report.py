@@ -132,12 +132,13 @@ class MethodCell:
         ceilings = [r.row["ceiling_mean"] for r in self.runs if r.row["ceiling_mean"] is not None]
         ceiling = float(np.mean(ceilings)) if ceilings else None
         randoms = [r.row["random_mean"] for r in self.runs if r.row["random_mean"] is not None]
+        trained = [r for r in self.runs if r.row.get("replay_of") is None]  # a replay's curve starts at its window
         reach = {}
         for fraction in THRESHOLDS:
             if ceiling is None:
                 continue
             reach[f"{fraction:g}"] = {
-                r.row["seed"]: steps_to_threshold(r.steps, r.means, fraction * ceiling) for r in self.runs
+                r.row["seed"]: steps_to_threshold(r.steps, r.means, fraction * ceiling) for r in trained
             }
         final = seed_interval(finals) if finals else None
         return {
