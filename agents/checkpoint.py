@@ -32,7 +32,9 @@ import numpy as np
 import torch
 
 FORMAT_VERSION = 2
-"""2: the payload sealed with its SHA-256; 1 (vmap 0.1): the payload alone."""
+"""2: the payload sealed with its SHA-256 (1, vmap 0.1's: the payload alone, read only by the migration)."""
+MIGRATE = "written by vmap 0.1: run `vmap runs migrate`"
+"""What a refusal of vmap 0.1's files says: the one command that rewrites them."""
 REQUIRED_KEYS = ("model", "optimizer", "step", "updates", "config")
 """What every full checkpoint holds; a sync runner's also holds ``env`` and ``rng.actions``."""
 MODEL_KEYS = ("model", "step", "updates", "config")
@@ -42,6 +44,10 @@ KINDS = ("full", "model")
 
 class CheckpointError(ValueError):
     """A checkpoint that is missing, corrupt, or does not match the config it is used with."""
+
+
+class OutdatedCheckpoint(CheckpointError):
+    """A checkpoint of vmap 0.1 (format 1): ``vmap runs migrate`` seals it; nothing else reads it."""
 
 
 def _to_safe(tree: Any) -> Any:
@@ -138,13 +144,8 @@ def _safe_load(source: Any, path: Path, map_location: str | torch.device) -> Any
         raise CheckpointError(f"corrupt checkpoint {path}: {reason}") from None
 
 
-def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:
-    """Read a checkpoint with the safe loader, its SHA-256 checked; a missing or corrupt file is a CheckpointError.
-
-    Format 1 (vmap 0.1) carried no seal of its own: it loads, checked only where the registry
-    holds its SHA-256 (``RUN`` or ``RUN:STEP``).
-    """
-    path = Path(path)
+def _read(path: Path, map_location: str | torch.device) -> dict[str, Any]:
+    """The file's outer dict, unsealed where it is sealed (its SHA-256 checked); format 1 as it is."""
     if not path.is_file():
         raise CheckpointError(f"missing checkpoint {path}: no such file")
     raw = _safe_load(path, path, map_location)
@@ -153,8 +154,15 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
         if hashlib.sha256(content).hexdigest() != raw["sha256"]:
             raise CheckpointError(f"corrupt checkpoint {path}: its content does not match its SHA-256 (damaged)")
         raw = _safe_load(io.BytesIO(content), path, map_location)
-    if not isinstance(raw, dict) or raw.get("format") not in (1, FORMAT_VERSION):
+        if not isinstance(raw, dict) or raw.get("format") != FORMAT_VERSION:
+            raise CheckpointError(f"corrupt checkpoint {path}: not a vmap checkpoint (format {FORMAT_VERSION})")
+    elif not isinstance(raw, dict) or raw.get("format") != 1:  # an unsealed payload is vmap 0.1's or no vmap's
         raise CheckpointError(f"corrupt checkpoint {path}: not a vmap checkpoint (format {FORMAT_VERSION})")
+    return raw
+
+
+def _checked(raw: dict[str, Any], path: Path) -> dict[str, Any]:
+    """A payload with the keys of its kind and a config with game and learner sections, numpy arrays restored."""
     kind = raw.get("kind", "full")
     if kind not in KINDS:
         raise CheckpointError(f"corrupt checkpoint {path}: unknown kind {kind!r} (allowed: {', '.join(KINDS)})")
@@ -165,6 +173,44 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
     if not isinstance(config, dict) or not all(isinstance(config.get(k), dict) for k in ("game", "learner")):
         raise CheckpointError(f"corrupt checkpoint {path}: its config has no game and learner sections")
     return _from_safe(raw)
+
+
+def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:
+    """Read a checkpoint with the safe loader, its SHA-256 checked; a missing or corrupt file is a CheckpointError.
+
+    A checkpoint of vmap 0.1 (format 1) is an :class:`OutdatedCheckpoint`: it carries no seal,
+    and its config lacks the settings added since, so it is rewritten once rather than read
+    here with guesses.
+    """
+    path = Path(path)
+    raw = _read(path, map_location)
+    if raw["format"] == 1:
+        raise OutdatedCheckpoint(f"checkpoint {path} was {MIGRATE} (format 1, without its SHA-256 seal)")
+    return _checked(raw, path)
+
+
+def load_format_1(path: str | Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:
+    """The payload of a vmap 0.1 checkpoint, for ``vmap runs migrate`` alone.
+
+    Format 1 has no seal: only the SHA-256 that the run's record holds vouches for the file,
+    so the caller checks it first. A sealed checkpoint is refused: it needs no migration.
+    """
+    path = Path(path)
+    raw = _read(path, map_location)
+    if raw["format"] != 1:
+        raise CheckpointError(f"checkpoint {path} is of format {raw['format']}, not vmap 0.1's format 1")
+    return _checked(raw, path)
+
+
+def stored_format(path: str | Path) -> int | None:
+    """The format of the checkpoint file ``path`` from its outer dict alone (memory-mapped: its tensors are not
+    read); None where it cannot be read as a checkpoint. Cheap enough to ask of every file of a registry."""
+    try:
+        raw = torch.load(path, map_location="cpu", weights_only=True, mmap=True)
+    except Exception:  # damaged or foreign: reported by whoever loads it
+        return None
+    version = raw.get("format") if isinstance(raw, dict) else None
+    return version if isinstance(version, int) else None
 
 
 def check_compatible(checkpoint: dict[str, Any], game: dict[str, Any], path: str | Path) -> None:

@@ -62,5 +62,10 @@ def trainer_state(
         "step": step,
         "updates": updates,
         "rng": {"torch": torch.get_rng_state()},
-        "config": {"game": game.to_dict(), "learner": dataclasses.asdict(cfg)},
+        "config": checkpoint_config(game, cfg),
     }
+
+
+def checkpoint_config(game: GameConfig, cfg: LearnerConfig) -> dict[str, Any]:
+    """The config a checkpoint holds: the game and learner settings that built the trainer, every field."""
+    return {"game": game.to_dict(), "learner": dataclasses.asdict(cfg)}

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import os
 from pathlib import Path
 
@@ -10,7 +11,16 @@ import pytest
 import torch
 from helpers import assert_same_tree
 
-from agents.checkpoint import FORMAT_VERSION, CheckpointError, check_compatible, load_checkpoint, save_checkpoint
+from agents.checkpoint import (
+    FORMAT_VERSION,
+    CheckpointError,
+    OutdatedCheckpoint,
+    check_compatible,
+    load_checkpoint,
+    load_format_1,
+    save_checkpoint,
+    stored_format,
+)
 from agents.config import LearnerConfig
 from agents.network import make_model
 from agents.sync import SyncTrainer
@@ -143,13 +153,37 @@ def test_a_truncated_checkpoint_is_refused(saved, tmp_path, fraction):
 
 @pytest.mark.parametrize(
     "content",
-    [{"weights": torch.ones(3)}, torch.ones(3), [1, 2, 3], {"format": 2, "model": {}}, {"format": 1, "step": 3}],
-    ids=["plain-dict", "tensor", "list", "future-format", "no-model"],
+    [{"weights": torch.ones(3)}, torch.ones(3), [1, 2, 3], {"format": 2, "model": {}}, {"format": 3, "model": {}}],
+    ids=["plain-dict", "tensor", "list", "unsealed", "future-format"],
 )
 def test_a_torch_file_that_is_not_a_vmap_checkpoint_is_refused(tmp_path, content):
     path = tmp_path / "other.pt"
     torch.save(content, path)
     expect_refusal(path, "not a vmap checkpoint")
+
+
+def test_a_sealed_payload_without_a_model_is_refused(tmp_path):
+    path = save_checkpoint(tmp_path / "no-model.pt", {"step": 3})
+    expect_refusal(path, "not a vmap checkpoint", "no 'model'")
+
+
+def test_a_vmap_0_1_checkpoint_is_refused_naming_the_migration_which_alone_reads_it(saved, tmp_path):
+    """vmap 0.1 wrote the payload unsealed (format 1), the whole config in it and game_config beside."""
+    state = load_checkpoint(saved)
+    sealed = torch.load(saved, weights_only=True)
+    payload = torch.load(io.BytesIO(sealed["content"].numpy().tobytes()), weights_only=True)
+    payload.update(format=1, game_config=state["config"]["game"])
+    old = tmp_path / "step-000000040.pt"
+    torch.save(payload, old)
+    expect_refusal(old, "written by vmap 0.1: run `vmap runs migrate`", "format 1")
+    with pytest.raises(OutdatedCheckpoint):  # a CheckpointError: one line, exit 2, in every command
+        load_checkpoint(old)
+    read = load_format_1(old)
+    assert read["step"] == 40 and read["game_config"] == state["config"]["game"]
+    assert_same_tree(read["env"], state["env"])  # numpy arrays restored as the sealed loader restores them
+    assert (stored_format(old), stored_format(saved), stored_format(tmp_path / "nope.pt")) == (1, 2, None)
+    with pytest.raises(CheckpointError, match="not vmap 0.1's format 1"):
+        load_format_1(saved)
 
 
 class Payload:

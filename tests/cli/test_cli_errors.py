@@ -168,7 +168,7 @@ def test_plot_of_a_run_without_a_log(cli_trained_copy: Trained, tmp_path: Path) 
     result = run_cli("plot", cli_trained_copy.run_id, "--out", tmp_path / "g", "--runs-dir", cli_trained_copy.runs_dir)
     assert result.exit_code == 0 and "corrupt log" in result.stderr and "not an MCAP file" in result.stderr
     record = json.loads((cli_trained_copy.run_dir / "run.json").read_text())
-    record["evaluations"] = []  # as vmap 0.1 kept them: in the log alone, which is garbled here
+    record["evaluations"] = []  # run.json holds none, and the log is garbled: nothing to take them from
     (cli_trained_copy.run_dir / "run.json").write_text(json.dumps(record))
     result = run_cli("plot", cli_trained_copy.run_id, "--out", tmp_path / "h", "--runs-dir", cli_trained_copy.runs_dir)
     assert_user_error(result, "nothing to plot")
@@ -187,25 +187,20 @@ def test_an_internal_error_keeps_its_traceback(monkeypatch: pytest.MonkeyPatch) 
     assert "Error: an internal bug" not in result.output
 
 
-def test_a_version_1_run_folder_still_loads(cli_trained_copy: Trained) -> None:
-    """A run.json of vmap 0.1 (columns stored beside the config, pid start in clock ticks) lists and evaluates."""
+def test_a_record_of_another_layout_is_refused_in_one_line(cli_trained_copy: Trained) -> None:
+    """vmap 0.1's layout names the command that rewrites it (tests/cli/test_cli_migrate.py); others are refused."""
     path = cli_trained_copy.run_dir / "run.json"
     record = json.loads(path.read_text())
-    config = record["config"]
-    record |= {"record_version": 1, "pid_start": 123456, "device": "cpu"}
-    record |= {"preset": config["run"]["preset"], "algo": config["run"]["algo"], "seed": config["learner"]["seed"]}
-    record["error_rate"] = config["game"]["error_rate"]
-    path.write_text(json.dumps(record))
     runs = ("--runs-dir", cli_trained_copy.runs_dir)
-    shown = run_cli("runs", "show", cli_trained_copy.run_id, "--json", *runs)
-    assert shown.exit_code == 0, shown.output
-    assert json.loads(shown.stdout)["seed"] == 1
-    evaluated = run_cli("eval", "--checkpoint", cli_trained_copy.run_id, "--steps", "200", "--json", *runs)
-    assert evaluated.exit_code == 0, evaluated.output
-
+    record["record_version"] = 1
+    path.write_text(json.dumps(record))
+    assert_user_error(run_cli("runs", "show", cli_trained_copy.run_id, *runs), "written by vmap 0.1", "runs migrate")
     record["record_version"] = 7
     path.write_text(json.dumps(record))
-    assert_user_error(run_cli("runs", "show", cli_trained_copy.run_id, *runs), "layout version 7", "reads 1 and 2")
+    assert_user_error(run_cli("runs", "show", cli_trained_copy.run_id, *runs), "layout version 7", "reads 2")
+    del record["record_version"]
+    path.write_text(json.dumps(record))
+    assert_user_error(run_cli("runs", "show", cli_trained_copy.run_id, *runs), "corrupt run record", "missing fields")
     record["record_version"], record["config"] = 2, {}
     path.write_text(json.dumps(record))
     assert_user_error(run_cli("runs", "show", cli_trained_copy.run_id, *runs), "corrupt run record", "config")
@@ -228,7 +223,7 @@ def test_a_lost_or_damaged_index_is_rebuilt_from_the_run_folders(cli_trained_cop
     again = run_cli("runs", "list", "--json", *runs)
     assert again.exit_code == 0 and again.stderr == ""  # rebuilt once, then sound
 
-    with sqlite3.connect(index) as conn:  # as vmap 0.1 left it: layout 0, a sweeps table
+    with sqlite3.connect(index) as conn:  # of another layout (vmap 0.1's: 0, with a sweeps table)
         conn.execute("PRAGMA user_version=0")
         conn.execute("CREATE TABLE sweeps (id TEXT PRIMARY KEY)")
     listed = run_cli("runs", "list", "--json", *runs)

@@ -256,17 +256,12 @@ def test_a_record_written_before_the_setting_loads_as_all(trained: dict[str, Tra
     for entry in record["checkpoints"]:
         del entry["kind"]  # nor did its entries have a kind
     del record["config"]["run"]["keep_checkpoints"]
-    for version in (2, 1):
-        if version == 1:
-            config = record["config"]
-            record |= {"record_version": 1, "pid_start": 123456, "device": "cpu", "preset": "two-agent"}
-            record |= {"algo": "vma3c", "seed": config["learner"]["seed"], "error_rate": config["game"]["error_rate"]}
-        path.write_text(json.dumps(record))
-        shown = run_cli("runs", "show", run.run_id, "--json", "--runs-dir", run.runs_dir)
-        assert shown.exit_code == 0, shown.output
-        assert json.loads(shown.stdout)["config"]["run"]["keep_checkpoints"] == "all", version
-        evaluated = run_cli("eval", "--checkpoint", f"{run.run_id}:400", "--steps", "200", "--runs-dir", run.runs_dir)
-        assert evaluated.exit_code == 0, evaluated.output
+    path.write_text(json.dumps(record))
+    shown = run_cli("runs", "show", run.run_id, "--json", "--runs-dir", run.runs_dir)
+    assert shown.exit_code == 0, shown.output
+    assert json.loads(shown.stdout)["config"]["run"]["keep_checkpoints"] == "all"
+    evaluated = run_cli("eval", "--checkpoint", f"{run.run_id}:400", "--steps", "200", "--runs-dir", run.runs_dir)
+    assert evaluated.exit_code == 0, evaluated.output
     assert Registry(run.runs_dir).get(run.run_id).config.run.keep_checkpoints == "all"
 
 

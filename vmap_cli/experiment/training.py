@@ -271,9 +271,9 @@ def run_training(
                 if resume:
                     restore(registry, record, trainer, config)
                     logged, has_ceiling = logged_so_far(record, trainer.step)
-            # run.json's evaluations are the truth (a vmap 0.1 record has none: its log's count);
-            # a run stopped between saving a checkpoint and evaluating it evaluates it when resumed
-            evaluated = {e["step"] for e in record.evaluations if e["step"] <= trainer.step} or logged
+            # run.json's evaluations are the truth: a run stopped between saving a checkpoint and
+            # storing its evaluation evaluates it when resumed
+            evaluated = {e["step"] for e in record.evaluations if e["step"] <= trainer.step}
             best = record.best_mean
             with open_log(record, trainer.step if resume else None) as log:
                 relog_missing(log, record, logged, has_ceiling)

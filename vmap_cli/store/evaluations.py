@@ -2,8 +2,7 @@
 
 run.json keeps every evaluation (and the scripted ceiling) so that one damaged log cannot
 lose a result; the log keeps them too, for Foxglove and other MCAP tools. Readers take the
-record's list, fall back on the log for a vmap 0.1 record (which kept them in the log alone),
-and say when the log has lost some.
+record's list and say when the log has lost some.
 """
 
 from __future__ import annotations
@@ -37,12 +36,7 @@ def run_evaluations(record: RunRecord) -> RunEvaluations:
     except LogError as exc:
         out.damage = str(exc)
         return out
-    logged = sorted(log.metrics.get("/eval", []), key=lambda m: m["step"])
-    if not record.evaluations:  # a vmap 0.1 record: the log is all there is
-        keys = ("step", "mean", "stderr", "agent_means", "episode_rewards")
-        out.evaluations = [{k: m.get(k) for k in keys} for m in logged]
-        ceiling = log.metrics.get("/ceiling", [])
-        out.ceiling = ceiling[0]["mean"] if ceiling else None
+    logged = log.metrics.get("/eval", [])
     lost = sorted({e["step"] for e in record.evaluations} - {int(m["step"]) for m in logged})
     problems = [f"{name}: {why}" for name, why in log.incomplete.items()]
     if lost:

@@ -61,6 +61,20 @@ def is_corruption(exc: sqlite3.DatabaseError) -> bool:
     return any(words in str(exc) for words in ("malformed", "not a database"))
 
 
+def stored_layout(path: Path) -> int | None:
+    """The layout of the index file ``path``, read without changing it (None: no file, or not a readable one)."""
+    if not path.is_file():
+        return None
+    try:
+        conn = sqlite3.connect(f"{path.absolute().as_uri()}?mode=ro", uri=True, timeout=BUSY_TIMEOUT_MS / 1000)
+        try:
+            return int(conn.execute("PRAGMA user_version").fetchone()[0])
+        finally:
+            conn.close()
+    except sqlite3.DatabaseError:
+        return None
+
+
 class RunIndex:
     """The SQLite file ``path``; opened (and, if it must be, recreated empty) at construction."""
 
@@ -102,9 +116,10 @@ class RunIndex:
             conn.execute("PRAGMA journal_mode=WAL")
             version = conn.execute("PRAGMA user_version").fetchone()[0]
             conn.execute("PRAGMA quick_check").fetchone()
-            tables = conn.execute("SELECT 1 FROM sqlite_master WHERE type='table'").fetchone() is not None
-            if version != LAYOUT_VERSION and tables:  # vmap 0.1 wrote layout 0 (and a sweeps table)
-                conn.executescript("DROP TABLE IF EXISTS runs; DROP TABLE IF EXISTS sweeps;")
+            listed = conn.execute("SELECT name FROM sqlite_master WHERE type='table' AND name NOT LIKE 'sqlite_%'")
+            tables = [row[0] for row in listed]
+            if version != LAYOUT_VERSION and tables:  # a cache of another layout: emptied, then refilled
+                conn.executescript("".join(f'DROP TABLE IF EXISTS "{name}";' for name in tables))
                 self.needs_rebuild = f"the index had layout {version}, this vmap writes {LAYOUT_VERSION}"
             conn.executescript(SCHEMA)
             conn.execute(f"PRAGMA user_version={LAYOUT_VERSION}")

@@ -2,10 +2,10 @@
 
 The record holds the run's :class:`~vmap_cli.store.config.Config` once; what the index lists of a
 run (preset, algo, error rate, seed, device) is read from it, never stored beside it.
-Version 1 records (vmap 0.1), which also stored those fields, still load: the copies are
-dropped and their process start time, measured then in clock ticks, is forgotten. A run
-setting added since (``keep_checkpoints``, ``er_schedule``) gets, in a record without it, the value that says
-what that run did (:data:`ADDED_RUN_SETTINGS`).
+A record of vmap 0.1 (``record_version`` 1) is refused with one line naming ``vmap runs migrate``
+(:mod:`vmap_cli.store.migrate`), which rewrites it in this layout once. A run setting added
+since this layout (``keep_checkpoints``, ``er_schedule``) gets, in a record without it, the value
+that says what that run did (:data:`ADDED_RUN_SETTINGS`).
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from agents.checkpoint import KINDS as CHECKPOINT_KINDS
+from agents.checkpoint import MIGRATE
 from envs.validation import ConfigError
 from vmap_cli.store.config import Config
 from vmap_cli.store.schedule import checkpoint_steps, unevaluated_checkpoints
@@ -23,8 +24,6 @@ STATUSES = ("running", "finished", "failed", "interrupted")
 """Every status a run can have; all but ``running`` are final."""
 RECORD_VERSION = 2
 """Version of the run.json layout, stored in it as ``record_version``."""
-V1_COPIES = ("preset", "algo", "error_rate", "seed", "device")
-"""What version 1 stored beside its config."""
 ADDED_RUN_SETTINGS = {"keep_checkpoints": "all"}
 """Run settings added to version 2 records since it was first written: what a record without them did."""
 ADDED_LEARNER_SETTINGS = {"er_schedule": [], "pipeline": "off"}
@@ -42,6 +41,12 @@ class UnknownRun(RegistryError):
 
 class CorruptRecord(RegistryError):
     """A run.json that cannot be read or does not hold a valid record."""
+
+
+class OutdatedRecord(CorruptRecord):
+    """A run.json of vmap 0.1 (``record_version`` 1): unreadable here until ``vmap runs migrate`` rewrites it.
+
+    A kind of corrupt record to the commands that may act on one all the same (``vmap runs rm``)."""
 
 
 @dataclass
@@ -134,19 +139,18 @@ class RunRecord:
 
     @classmethod
     def from_json(cls, data: Any, path: Path) -> RunRecord:
-        """Check and load a run.json content (either version); a malformed one raises ``RegistryError``."""
+        """Check and load a run.json content: a malformed one is a ``RegistryError``, 0.1's an ``OutdatedRecord``."""
         where = path / "run.json"
-        if not isinstance(data, dict) or not {"id", "config", "created"} <= data.keys():
+        if not isinstance(data, dict) or not {"id", "config", "created", "record_version"} <= data.keys():
             raise CorruptRecord(f"corrupt run record {where}: missing fields")
-        version = data.get("record_version", 1)
-        if version not in (1, RECORD_VERSION):
-            raise RegistryError(f"run record {where} has layout version {version!r}: this vmap reads 1 and 2")
+        version = data["record_version"]
+        if version == 1:
+            raise OutdatedRecord(f"run record {where} was {MIGRATE} (record_version 1)")
+        if version != RECORD_VERSION:
+            raise RegistryError(f"run record {where} has layout version {version!r}: this vmap reads {RECORD_VERSION}")
         if data.get("status") not in STATUSES:
             raise CorruptRecord(f"corrupt run record {where}: bad status {data.get('status')!r}")
         values = {k: v for k, v in data.items() if k in {f.name for f in fields(cls)} - {"path"}}
-        if version == 1:
-            values["pid_start"], values["record_version"] = None, RECORD_VERSION
-            data = {**data, "config": _v1_config(data["config"])}
         data = {**data, "config": with_added_settings(data["config"])}
         try:
             values["config"] = Config.from_dict(data["config"])
@@ -172,14 +176,6 @@ class RunRecord:
         for name, ok in problems:
             if not ok:
                 raise CorruptRecord(f"corrupt run record {where}: bad {name} {getattr(self, name)!r}")
-
-
-def _v1_config(config: Any) -> Any:
-    """vmap 0.1 had none of the learner settings added since: what it did is their value now."""
-    if isinstance(config, dict) and isinstance(config.get("learner"), dict):
-        added = {"precision": "fp32", "threads": 0, "optimizer": "rmsprop", "reward_scale": 1.0}
-        return {**config, "learner": {**added, **config["learner"]}}
-    return config
 
 
 def with_added_settings(config: Any) -> Any:

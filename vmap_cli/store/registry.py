@@ -48,7 +48,7 @@ from vmap_cli.store import provenance
 from vmap_cli.store.config import Config
 from vmap_cli.store.index import FolderIndex, RunIndex
 from vmap_cli.store.logrecover import recover_log
-from vmap_cli.store.record import STATUSES, CorruptRecord, RegistryError, RunRecord, RunRow, UnknownRun
+from vmap_cli.store.record import STATUSES, CorruptRecord, OutdatedRecord, RegistryError, RunRecord, RunRow, UnknownRun
 
 RUN_ID_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 CHECKPOINT_NAME_RE = re.compile(r"^step-\d+(-model)?\.pt$")
@@ -112,6 +112,9 @@ class Registry:
             raise RegistryError(f"invalid --runs-dir {str(root)!r}: cannot create it ({exc.strerror})") from None
         if not os.access(self.root, os.W_OK | os.X_OK):
             raise RegistryError(f"invalid --runs-dir {str(root)!r}: this user may not write there")
+        self.outdated: dict[str, str] = {}
+        """Runs whose run.json vmap 0.1 wrote (found by :meth:`reconcile` or a rebuild), with the refusal of each:
+        :meth:`list` refuses to list the registry without them, until ``vmap runs migrate``."""
         self.index = RunIndex(self.root / "index.sqlite") if index else FolderIndex(self.root, self._row)
         self.notices: list[str] = []
         """What a user should know about this registry (an index rebuilt from the folders)."""
@@ -120,7 +123,8 @@ class Registry:
             count = self.reindex()
             if count and reason == "missing":
                 reason = f"the index {self.index.path} was missing"
-            if count or reason != "missing":
+            # beside runs of vmap 0.1 the news is theirs: whatever reads them says `vmap runs migrate`
+            if (count or reason != "missing") and not self.outdated:
                 self.notices.append(f"{reason}: rebuilt it from the run folders ({count} runs)")
 
     # Runs -----------------------------------------------------------------------------------
@@ -184,6 +188,9 @@ class Registry:
         """A run folder's index row (None for a corrupt record: reported by whoever reads it)."""
         try:
             return self.get(run_id).index_row()
+        except OutdatedRecord as exc:
+            self.outdated[run_id] = str(exc)
+            return None
         except RegistryError:
             return None
 
@@ -216,9 +223,15 @@ class Registry:
         error_rate: float | None = None,
         seed: int | None = None,
     ) -> builtins.list[RunRow]:
-        """Runs of the index matching every filter given, oldest first."""
+        """Runs of the index matching every filter given, oldest first.
+
+        A registry holding runs of vmap 0.1 is refused (:class:`OutdatedRecord`): a list without
+        them would pass for the whole registry, a sweep's cells for runs never made."""
         filters = {"preset": preset, "algo": algo, "status": status, "sweep": sweep, "seed": seed}
         rows = self.index.query(filters, error_rate)
+        if self.outdated:
+            first, more = next(iter(self.outdated.values())), len(self.outdated) - 1
+            raise OutdatedRecord(f"{first}{f'; {more} more run(s) here too' if more else ''}")
         return [RunRow(**row, path=self.root / row["id"]) for row in rows]
 
     def update(
@@ -336,9 +349,8 @@ class Registry:
         indexed = set(rows)
         with self.index.write() as conn:
             for name in folders:
-                try:
-                    row = self.get(name).index_row()
-                except RegistryError:
+                row = self._row(name)
+                if row is None:
                     continue  # a corrupt record: reported by whoever reads it
                 if name not in rows or any(rows[name].get(k) != v for k, v in row.items()):
                     self.index.upsert(conn, row)  # new, or run.json changed behind the index's back
@@ -388,11 +400,14 @@ class Registry:
         recover_log(record.path)
 
     def reindex(self) -> int:
-        """Rebuild the index from the run folders (the truth); returns how many runs it holds."""
+        """Rebuild the index from the run folders (the truth); returns how many runs it holds (not vmap 0.1's)."""
         records = []
         for child in sorted(self.root.iterdir()):
             if child.is_dir() and not child.name.startswith(".") and (child / "run.json").is_file():
-                records.append(self.get(child.name))
+                try:
+                    records.append(self.get(child.name))
+                except OutdatedRecord as exc:  # left out, and refused by list() until migrated
+                    self.outdated[child.name] = str(exc)
         self.index.replace_all(record.index_row() for record in records)
         return len(records)
 

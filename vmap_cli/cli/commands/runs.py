@@ -1,4 +1,4 @@
-"""``vmap runs``: what the registry holds: list, show, remove and reindex runs."""
+"""``vmap runs``: what the registry holds: list, show, remove, reindex and migrate runs."""
 
 from __future__ import annotations
 
@@ -6,6 +6,7 @@ from pathlib import Path
 
 import click
 
+from agents.checkpoint import MIGRATE
 from envs.config import PRESETS, check_error_rate
 from envs.validation import fail
 from vmap_cli.cli.context import find_checkpoint, open_registry
@@ -24,7 +25,7 @@ def _error_rate(value: float | None) -> float | None:
 
 @click.group("runs")
 def runs() -> None:
-    """What the registry holds: list, show, remove and reindex runs.
+    """What the registry holds: list, show, remove, reindex and migrate runs.
 
     \b
     Examples:
@@ -32,6 +33,7 @@ def runs() -> None:
       vmap runs show RUN --json
       vmap runs rm RUN OTHER_RUN --yes
       vmap runs reindex
+      vmap runs migrate --dry-run
     """
 
 
@@ -156,8 +158,33 @@ def runs_reindex(runs_dir: str) -> None:
     Examples:
       vmap runs reindex --runs-dir runs
     """
-    count = open_registry(runs_dir).reindex()
-    click.echo(f"index rebuilt: {count} runs")
+    registry = open_registry(runs_dir)
+    count = registry.reindex()
+    left_out = f"; {len(registry.outdated)} run folder(s) {MIGRATE}" if registry.outdated else ""
+    click.echo(f"index rebuilt: {count} runs{left_out}")
+
+
+@runs.command("migrate")
+@runs_dir_option
+@click.option("--dry-run", is_flag=True, help="Say what would change, and write nothing.")
+def runs_migrate(runs_dir: str, dry_run: bool) -> None:
+    """Rewrite the run folders of vmap 0.1 in today's formats, once: this vmap reads them no other way.
+
+    run.json in layout 2 with the settings 0.1 ran with, its evaluations and ceiling copied from
+    the log, checkpoints sealed with their SHA-256, config.toml complete, the index rebuilt. Each
+    run is named with what changed; a second run finds nothing to do. A folder that cannot be
+    migrated (a damaged or missing checkpoint, a run still running) is refused in one line, and
+    nothing is written.
+
+    \b
+    Examples:
+      vmap runs migrate --dry-run
+      vmap runs migrate --runs-dir runs
+    """
+    from vmap_cli.store.migrate import migrate_registry
+
+    for line in migrate_registry(Path(runs_dir), dry_run=dry_run).lines():
+        click.echo(line)
 
 
 @runs.command("save-model")
