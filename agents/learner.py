@@ -91,12 +91,26 @@ def apply_gradients(
 class ActorLearner:
     """A batch of games with its rollout buffer and action generator: the unit that plays and learns."""
 
-    def __init__(self, game: GameConfig, cfg: LearnerConfig, num_envs: int, seed: int, device: torch.device) -> None:
+    def __init__(
+        self,
+        game: GameConfig,
+        cfg: LearnerConfig,
+        num_envs: int,
+        seed: int,
+        device: torch.device,
+        acting: ActorCritic | None = None,
+    ) -> None:
+        """``acting``: the network that plays, for bench/train_speed.py's variants; None: the run's acting copy.
+
+        Acting runs on a copy of the model in the run's precision, synced each update: at 16
+        observations a step, its layout and dtype are faster than the learning model's autocast.
+        Given the learning model itself, it acts with no copy and no sync.
+        """
         self.game, self.cfg, self.device = game, cfg, device
         self.precision = resolve_precision(cfg.precision, device)
-        # Acting runs on a copy of the model in the run's precision, synced each update: at 16
-        # observations a step, its layout and dtype are faster than the learning model's autocast.
-        self.acting = make_acting_model(game, compute_dtype(self.precision)).to(device)
+        if acting is None:
+            acting = make_acting_model(game, compute_dtype(self.precision))
+        self.acting = acting.to(device)
         self.env = MilkFactoryVectorEnv(num_envs, config=game, autoreset_mode="same_step", copy=False)
         self.rollout = Rollout(cfg.t_max, num_envs, observation_shape(game), game.n_robots, device)
         self.generator = torch.Generator().manual_seed(seed)
@@ -205,7 +219,8 @@ class ActorLearner:
         """One A3C update at training step ``step``: play the rollout, then learn from it; returns its metrics."""
         started = time.perf_counter()
         self.set_error_rate(step)
-        self.acting.load_state_dict(model.state_dict())
+        if self.acting is not model:
+            self.acting.load_state_dict(model.state_dict())
         self.collect(self.acting, self.rollout, model)
         last_value = partial(self.value, model, self.obs_tensor())
         record = self.learn(model, optimizer, step, self.rollout, last_value, shared)

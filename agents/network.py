@@ -36,7 +36,7 @@ def _conv_out(size: int) -> int:
 
 
 CHANNELS_LAST = True
-"""Pixel torsos in channels-last layout; bench/train_speed.py turns it off for its fp32 baseline."""
+"""Pixel torsos in channels-last layout, unless :func:`make_model` is told otherwise."""
 
 
 class ActorCritic(nn.Module):

@@ -17,7 +17,7 @@ from agents.checkpoint import CheckpointError, require_full
 from agents.config import LearnerConfig
 from agents.devices import resolve_device
 from agents.learner import ActorLearner, make_optimizer
-from agents.network import make_model
+from agents.network import ActorCritic, make_model
 from agents.pipeline import Pipeline
 from agents.precision import resolve_pipeline
 from agents.trainer import StopCheck, UpdateHook, trainer_state
@@ -27,14 +27,20 @@ from envs.config import GameConfig
 class SyncTrainer:
     """``train(until_step)`` runs updates until the step count reaches ``until_step``."""
 
-    def __init__(self, game: GameConfig, cfg: LearnerConfig) -> None:
+    def __init__(
+        self, game: GameConfig, cfg: LearnerConfig, model: ActorCritic | None = None, acting: ActorCritic | None = None
+    ) -> None:
+        """``model`` (the learning network) and ``acting`` (the one that plays, see :class:`ActorLearner`) let
+        bench/train_speed.py time other layouts than a run's; None: what a run trains with."""
         self.game, self.cfg = game, cfg
         self.device = resolve_device(cfg.device)
         torch.manual_seed(cfg.seed)
-        self.model = make_model(game).to(self.device)
+        self.model = (model if model is not None else make_model(game)).to(self.device)
         self.optimizer = make_optimizer(self.model.parameters(), cfg)
-        self.actor = ActorLearner(game, cfg, cfg.num_envs, cfg.seed, self.device)
+        self.actor = ActorLearner(game, cfg, cfg.num_envs, cfg.seed, self.device, acting)
         pipelined = resolve_pipeline(cfg.pipeline, self.device, cfg.mode, torch.get_num_threads()) == "on"
+        if pipelined and self.actor.acting is self.model:
+            raise ValueError("pipelining needs an acting copy: the worker would act with the weights being trained")
         self.pipeline = Pipeline(self.actor) if pipelined else None
         self.step = 0
         self.updates = 0

@@ -4,10 +4,14 @@ Each measurement is a fresh child process (threads and the OpenMP wait policy ar
 when torch loads), timing two things for ``--updates`` sync updates:
 
 * the network's **ceiling**: the network alone doing what one sync update needs, on random
-  frames (T_max + 1 batched inferences of ``num_envs`` observations, then forward, backward
-  and RMSProp on the T_max x num_envs batch; pipelined, the inferences on one thread while
-  the training pass runs on the other);
-* **end-to-end sync training**: the same updates with the games, rollout and bookkeeping.
+  frames (T_max + 1 batched inferences of ``num_envs`` observations by the trainer's acting
+  model, then the learner's training pass, ``ActorLearner.learn``: returns, loss, backward and
+  RMSProp on the T_max x num_envs batch; pipelined, the inferences on one thread while the
+  training pass runs on the other);
+* **end-to-end sync training**: the same trainer's updates with the games, rollout and bookkeeping.
+
+Each configuration is a ``SyncTrainer`` built with its learning model's layout and its acting
+model (the trainer's public ``model`` and ``acting`` arguments); nothing in it is patched.
 
 The **baseline** is v0.1's path: fp32, NCHW, one torch thread per core, OpenMP's default
 (active) wait policy, play then learn. The **new defaults** are what ``vmap train`` does now. Rounds alternate
@@ -43,7 +47,7 @@ BASELINE = {
     "pipeline": "off",
 }
 """v0.1: fp32, NCHW, acting with the learning model, a thread per core, OpenMP's default wait policy, play then
-learn. ``acting_copy``: False acts with the learning model, True with the run's acting copy (its precision's,
+learn. ``acting_copy``: False acts with the learning model itself, True with the run's acting copy (its precision's,
 ``network.make_acting_model``), "fp32" with an fp32 NCHW copy whatever the precision (the defaults until 2026-12-16)."""
 
 
@@ -77,61 +81,50 @@ def new_defaults() -> dict:
 
 # The child: one configuration, timing slices on request -----------------------------------------
 def child(settings: dict) -> None:
-    """Build the network and a trainer once, then time what stdin asks for: ``ceiling N``, ``train N``, ``async N``."""
+    """Build the trainer once, then time what stdin asks for: ``ceiling N``, ``train N``, ``async N``."""
     import torch
+    from rollouts import random_rollout
 
     from agents import network
     from agents.config import LearnerConfig
-    from agents.learner import apply_gradients, make_optimizer
-    from agents.loss import a3c_loss
+    from agents.learner import state_value
     from agents.pipeline import THREADS
-    from agents.precision import autocast, compute_dtype, resolve_pipeline, resolve_precision, resolve_threads
-    from agents.rollout import Rollout
+    from agents.precision import resolve_threads
+    from agents.runners import make_trainer
     from agents.sync import SyncTrainer
     from envs.config import make_config
-    from envs.observe import observation_shape
 
-    network.CHANNELS_LAST = settings["channels_last"]
     torch.set_num_threads(resolve_threads(settings["threads"]))
     game = make_config("two-agent")
     cfg = LearnerConfig(total_steps=10**9, precision=settings["precision"], pipeline=settings["pipeline"])
-    device = torch.device("cpu")
-    precision = resolve_precision(cfg.precision, device)
-    pipelined = resolve_pipeline(cfg.pipeline, device, cfg.mode, torch.get_num_threads()) == "on"
-    if pipelined and not settings["acting_copy"]:
-        raise SystemExit("pipelining needs the acting copy: the worker would act with weights being trained")
-    learn = network.make_model(game)
-    acting_dtype = torch.float32 if settings["acting_copy"] == "fp32" else compute_dtype(precision)
-    act = network.make_acting_model(game, acting_dtype) if settings["acting_copy"] else learn
-    optimizer = make_optimizer(learn.parameters(), cfg)
-    shape = observation_shape(game)
-    infer = torch.randint(0, 256, (cfg.num_envs, *shape), dtype=torch.uint8)
-    batch = torch.randint(0, 256, (cfg.steps_per_update, *shape), dtype=torch.uint8)
-    actions = torch.randint(0, 5, (cfg.steps_per_update, game.n_robots))
-    returns = torch.randn(cfg.steps_per_update)
-    trainer = SyncTrainer(game, cfg)
-    if settings["acting_copy"] == "fp32":  # the trainer made its precision's copy; this variant wants fp32's
-        trainer.actor.acting = network.make_acting_model(game, torch.float32)
-    if not settings["acting_copy"]:  # v0.1 acted with the learning model itself
-        trainer.actor.acting = trainer.model
-        trainer.actor.acting.load_state_dict = lambda state: None
+    model = network.make_model(game, channels_last=settings["channels_last"])
+    if settings["acting_copy"] == "fp32":
+        acting = network.make_acting_model(game, torch.float32)  # whatever the run's precision
+    else:
+        acting = None if settings["acting_copy"] else model  # the run's acting copy, or the learning model itself
+    trainer = SyncTrainer(game, cfg, model=model, acting=acting)
+    actor, learn, act = trainer.actor, trainer.model, trainer.actor.acting
+    pipelined = trainer.pipeline is not None
 
-    # Where the acting copy's input is the training pass's too, the real path converts each step's
-    # frames once, while acting (ActorLearner.training_inputs); the ceiling does the same.
-    spare = Rollout(cfg.t_max, cfg.num_envs, shape, game.n_robots, device)  # not the trainer's: it holds a rollout
-    inputs = trainer.actor.training_inputs(act, spare, learn) if act is not learn else None
-    training_batch = batch if inputs is None else learn.prepare(batch, inputs.dtype)
+    # The ceiling's rollout is not the trainer's (that one holds the games' rollout). Where the acting
+    # model's input is the training pass's too, the real path converts each step's frames once, while
+    # acting (ActorLearner.training_inputs): here the acting side converts into that buffer and the
+    # training pass reads a copy converted once, so that the two threads never share one.
+    spare = random_rollout(game, cfg, cfg.num_envs)
+    infer, bootstrap = spare.obs[0], torch.zeros(cfg.num_envs)
+    inputs = actor.training_inputs(act, spare, learn)
+    if inputs is not None:
+        spare.prepared = learn.prepare(spare.obs.flatten(0, 1), inputs.dtype)
 
     @torch.no_grad()
-    def acting() -> None:
-        for t in range(cfg.t_max + 1):
-            act(infer if inputs is None else act.prepare(infer, inputs.dtype, out=inputs[t % cfg.t_max]))
+    def acting_side() -> None:
+        """T_max batched predictions, then the bootstrap V(s_T)'s."""
+        for t in range(cfg.t_max):
+            act(infer if inputs is None else act.prepare(infer, inputs.dtype, out=inputs[t]))
+        state_value(act, infer)
 
-    def learning() -> None:
-        with autocast(precision, device):
-            logits, values = learn(training_batch)
-        loss, _ = a3c_loss(logits.float(), values.float(), actions, returns, cfg.value_alpha, cfg.entropy_beta)
-        apply_gradients(learn, optimizer, loss, cfg)
+    def learning_side() -> None:
+        actor.learn(learn, trainer.optimizer, 0, spare, lambda: bootstrap)
 
     player = ThreadPoolExecutor(1, initializer=torch.set_num_threads, initargs=(THREADS,)) if pipelined else None
 
@@ -145,12 +138,12 @@ def child(settings: dict) -> None:
             if act is not learn:
                 act.load_state_dict(learn.state_dict())
             if player is not None:
-                playing = player.submit(acting)
-                learning()
+                playing = player.submit(acting_side)
+                learning_side()
                 playing.result()
             else:
-                acting()
-                learning()
+                acting_side()
+                learning_side()
         rate = n * cfg.steps_per_update / (time.perf_counter() - started)
         torch.set_num_threads(threads)
         return rate
@@ -161,9 +154,7 @@ def child(settings: dict) -> None:
         return (trainer.step - before) / (time.perf_counter() - started)
 
     def run_async(n: int) -> float:
-        from agents.async_ import AsyncTrainer
-
-        runner = AsyncTrainer(game, cfg.replace(mode="async"))
+        runner = make_trainer(game, cfg.replace(mode="async"))
         try:
             runner.train(cfg.steps_per_update * 4)  # start-up and warm-up, not timed
             started, before = time.perf_counter(), runner.step
@@ -174,7 +165,7 @@ def child(settings: dict) -> None:
 
     ceiling(3), train(3)  # warm-up: oneDNN picks its kernels on the first calls
     jobs = {"ceiling": ceiling, "train": train, "async": run_async}
-    info = {"threads": torch.get_num_threads(), "precision": precision, "pipelined": pipelined}
+    info = {"threads": torch.get_num_threads(), "precision": actor.precision, "pipelined": pipelined}
     print(json.dumps(info), flush=True)
     for line in sys.stdin:
         what, n = line.split()

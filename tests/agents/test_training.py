@@ -257,6 +257,24 @@ def test_sync_runs_are_bit_identical_with_the_same_seed(precision):
     assert_same_tree(a.actor.env.state_dict(), b.actor.env.state_dict())
 
 
+def test_a_sync_trainer_takes_the_networks_it_is_given(monkeypatch):
+    """bench/train_speed.py's variants: a learning model of another layout, and acting with it itself (no copy)."""
+    game = make_config("two-agent", error_rate=0.05)
+    cfg = LearnerConfig(total_steps=1000, num_envs=2, t_max=5, seed=3, precision="fp32", pipeline="off")
+    model = make_model(game, channels_last=False)
+    trainer = SyncTrainer(game, cfg, model=model, acting=model)
+    assert trainer.model is model and trainer.actor.acting is model and not model.channels_last
+    copies = []
+    monkeypatch.setattr(type(model), "load_state_dict", lambda self, *a, **k: copies.append(self))
+    before = params(model)
+    trainer.train(20)
+    assert trainer.updates == 2 and copies == []  # acting with the learning model: nothing to sync
+    assert any(not torch.equal(before[k], v) for k, v in model.state_dict().items())
+    trainer.close()
+    with pytest.raises(ValueError, match="pipelining needs an acting copy"):
+        SyncTrainer(game, cfg.replace(pipeline="on"), model=model, acting=model)
+
+
 # -- the async runner -------------------------------------------------------------------------
 
 ASYNC_SCRIPT = textwrap.dedent(
