@@ -114,6 +114,8 @@ def draw_final_vs_er(name: str, summaries: list[dict[str, Any]], out: Path) -> l
         for method in methods:
             mine = sorted((s for s in summaries if s["method"] == method and s["final"]), key=lambda s: s["error_rate"])
             x = [s["error_rate"] for s in mine]
+            if not mine:  # no evaluation yet at any ER
+                continue
             y, low, high = (np.array(v) for v in zip(*(_bracket(s["final"]) for s in mine), strict=True))
             colour, style = method_style(method, methods)
             ax.errorbar(x, y, yerr=[y - low, high - y], fmt="o", capsize=3, color=colour, markersize=4)
