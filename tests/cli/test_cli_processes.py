@@ -24,8 +24,9 @@ from conftest import (
 )
 from helpers import resume_steps
 
+from vmap_cli.store.files import sha256_file
 from vmap_cli.store.logread import read_log
-from vmap_cli.store.registry import Registry, sha256_file
+from vmap_cli.store.registry import Registry
 
 pytestmark = pytest.mark.slow  # trains, or starts processes
 

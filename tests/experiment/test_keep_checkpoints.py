@@ -26,7 +26,8 @@ from agents.policy import load_policy
 from agents.sync import SyncTrainer
 from envs.config import GameConfig
 from vmap_cli.experiment import checkpoints
-from vmap_cli.store.registry import Registry, sha256_file
+from vmap_cli.store.files import sha256_file
+from vmap_cli.store.registry import Registry
 
 pytestmark = pytest.mark.slow  # trains, or starts processes
 

@@ -39,8 +39,8 @@ def make_run(reg: Registry, seed: int = 1, sweep: str | None = None, pid: int | 
 @pytest.fixture(autouse=True)
 def frozen_clock(monkeypatch: pytest.MonkeyPatch) -> None:
     """Every run of a test is created in the same second, as on a fast machine: twins must get a suffix."""
-    moment = registry_module._now()
-    monkeypatch.setattr(registry_module, "_now", lambda: moment)
+    moment = registry_module.utc_now()
+    monkeypatch.setattr(registry_module, "utc_now", lambda: moment)
 
 
 def visible(root: Path) -> set[str]:
@@ -69,8 +69,8 @@ def test_create_get_list_update_remove(tmp_path: Path, monkeypatch: pytest.Monke
 
     updated = reg.update(run.id, steps=5000, best_mean=321.5)
     assert (updated.steps, updated.best_mean, updated.status) == (5000, 321.5, "running")
-    later = registry_module._now() + timedelta(seconds=90)
-    monkeypatch.setattr(registry_module, "_now", lambda: later)
+    later = registry_module.utc_now() + timedelta(seconds=90)
+    monkeypatch.setattr(registry_module, "utc_now", lambda: later)
     done = reg.update(run.id, status="finished")
     assert done.ended is not None and done.wall_time == 90.0  # ended - started
     row = reg.list(status="finished")[0]

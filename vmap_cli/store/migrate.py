@@ -49,11 +49,12 @@ from agents.trainer import checkpoint_config
 from envs.config import GameConfig
 from envs.validation import ConfigError
 from vmap_cli.store import provenance
+from vmap_cli.store.files import atomic_write_json, sha256_file
 from vmap_cli.store.index import LAYOUT_VERSION, RunIndex, stored_layout
 from vmap_cli.store.logformat import LogError, plain, segment_paths
 from vmap_cli.store.logread import read_log
 from vmap_cli.store.record import RECORD_VERSION, RegistryError, RunRecord, with_added_settings
-from vmap_cli.store.registry import Registry, atomic_write_json, sha256_file
+from vmap_cli.store.registry import Registry
 
 V1_COPIES = ("preset", "algo", "error_rate", "seed", "device")
 """What a vmap 0.1 record stored beside its config, which holds them all."""

@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import builtins
 import errno
-import hashlib
 import json
 import os
 import re
@@ -36,62 +35,28 @@ import secrets
 import shutil
 import tempfile
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
-from datetime import UTC, datetime
+from datetime import datetime
 from pathlib import Path
 from typing import Any
 
-from agents.checkpoint import KINDS as CHECKPOINT_KINDS
-from agents.checkpoint import atomic_write
 from vmap_cli.store import provenance
+from vmap_cli.store.checkpoint_entries import CheckpointEntries
 from vmap_cli.store.config import Config
+from vmap_cli.store.files import atomic_write_json, iso, utc_now
 from vmap_cli.store.index import FolderIndex, RunIndex
 from vmap_cli.store.logrecover import recover_log
 from vmap_cli.store.record import STATUSES, CorruptRecord, OutdatedRecord, RegistryError, RunRecord, RunRow, UnknownRun
+from vmap_cli.store.sweep_files import RUN_ID_RE, SweepFiles
 
-RUN_ID_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
-CHECKPOINT_NAME_RE = re.compile(r"^step-\d+(-model)?\.pt$")
-"""How the training names its checkpoint files: ``step-000400000.pt``, ``step-000400000-model.pt``."""
 ABANDONED_AFTER_S = 600
 """A ``.new-*`` folder with no record yet, this old, belongs to a creator that died."""
-
-
-def _now() -> datetime:
-    return datetime.now(UTC)
-
-
-def _iso(moment: datetime) -> str:
-    return moment.isoformat(timespec="seconds")
 
 
 def _slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]+", "-", text).strip("-") or "x"
 
 
-def atomic_write_json(path: Path, data: Any) -> None:
-    """Write ``data`` as JSON to ``path`` so that readers see the old or the new file, never half of one."""
-    text = json.dumps(data, indent=2, allow_nan=False) + "\n"
-    atomic_write(path, lambda f: f.write(text.encode()))
-
-
-def _plain_json(spec: Any) -> None:
-    try:
-        json.dumps(spec, allow_nan=False)
-    except (TypeError, ValueError) as exc:
-        raise RegistryError(f"sweep spec is not plain JSON: {exc}") from exc
-
-
-def sha256_file(path: Path) -> str:
-    """Hex SHA-256 of a file, read in 1 MiB blocks."""
-    digest = hashlib.sha256()
-    with open(path, "rb") as stream:
-        while block := stream.read(1 << 20):
-            digest.update(block)
-    return digest.hexdigest()
-
-
-class Registry:
+class Registry(CheckpointEntries, SweepFiles):
     """Run folders, sweep files and their index under ``root``; safe to use from several processes at once."""
 
     def __init__(self, root: str | Path = "runs", create: bool = True, index: bool = True) -> None:
@@ -136,13 +101,13 @@ class Registry:
         ``files`` (name -> text, e.g. the run's ``config.toml``) are written into the folder
         before it appears, so a run folder is never seen half made.
         """
-        now = _now()
+        now = utc_now()
         pid = os.getpid() if pid is None else pid
         record = RunRecord(
             id="",
             config=config,
-            created=_iso(now),
-            started=_iso(now),
+            created=iso(now),
+            started=iso(now),
             sweep=sweep,
             pid=pid,
             hostname=provenance.hostname(),
@@ -260,7 +225,7 @@ class Registry:
             if status is not None:
                 record.status = status
                 if status != "running" and ended is None:
-                    ended = _iso(_now())
+                    ended = iso(utc_now())
                     if wall_time is None and record.started is not None:
                         elapsed = datetime.fromisoformat(ended) - datetime.fromisoformat(record.started)
                         wall_time = elapsed.total_seconds()
@@ -386,7 +351,7 @@ class Registry:
                     continue
                 if provenance.pid_alive(record.pid, record.pid_start):
                     continue
-                record.status, record.ended = "failed", _iso(_now())
+                record.status, record.ended = "failed", iso(utc_now())
                 self._save(conn, record)
                 stale.append(record.id)
             self.tidy(record)
@@ -411,174 +376,6 @@ class Registry:
         self.index.replace_all(record.index_row() for record in records)
         return len(records)
 
-    # Checkpoints ----------------------------------------------------------------------------
-    def add_checkpoint(self, run_id: str, path: str | Path, step: int, kind: str = "full") -> dict[str, Any]:
-        """Register checkpoint file ``path`` of step ``step`` (``kind``: full or model); returns its entry."""
-        with self.index.write() as conn:
-            record = self.get(run_id)
-            entry = self._entry(record, path, step, kind)
-            record.checkpoints = [c for c in record.checkpoints if c["path"] != entry["path"]] + [entry]
-            record.checkpoints.sort(key=lambda c: c["step"])
-            self._save(conn, record)
-        return entry
-
-    def replace_checkpoint(self, run_id: str, step: int, path: str | Path, kind: str) -> dict[str, Any]:
-        """Make file ``path`` the checkpoint of step ``step`` in place of the registered one, then delete that one.
-
-        The new file is registered before the old one goes: a crash in between leaves an
-        unregistered file (:meth:`drop_unregistered_checkpoints` clears it), never a step without one.
-        """
-        with self.index.write() as conn:
-            record = self.get(run_id)
-            old = next((c for c in record.checkpoints if c["step"] == step), None)
-            if old is None:
-                raise RegistryError(f"run {run_id} has no checkpoint at step {step}")
-            entry = self._entry(record, path, step, kind)
-            record.checkpoints = sorted(
-                [c for c in record.checkpoints if c is not old and c["path"] != entry["path"]] + [entry],
-                key=lambda c: c["step"],
-            )
-            self._save(conn, record)
-            if old["path"] != entry["path"]:
-                self._delete_checkpoint_file(record, old["path"])
-        return entry
-
-    def drop_checkpoint(self, run_id: str, step: int) -> None:
-        """Unregister the checkpoint of step ``step`` (run.json first), then delete its file."""
-        with self.index.write() as conn:
-            record = self.get(run_id)
-            dropped = [c for c in record.checkpoints if c["step"] == step]
-            record.checkpoints = [c for c in record.checkpoints if c["step"] != step]
-            self._save(conn, record)
-            for entry in dropped:
-                self._delete_checkpoint_file(record, entry["path"])
-
-    def drop_unregistered_checkpoints(self, run_id: str) -> list[str]:
-        """Delete the files of vmap's naming in the run's ``checkpoints/`` that run.json does not list.
-
-        What a crash between registering a checkpoint's replacement and deleting the replaced
-        file leaves; returns their names.
-        """
-        with self.index.write():
-            record = self.get(run_id)
-            registered = {self._checkpoint_file(record, c["path"]).resolve() for c in record.checkpoints}
-            dropped = []
-            for file in sorted((record.path / "checkpoints").glob("step-*.pt")):
-                if CHECKPOINT_NAME_RE.match(file.name) and file.resolve() not in registered:
-                    file.unlink(missing_ok=True)
-                    dropped.append(file.name)
-        return dropped
-
-    def _entry(self, record: RunRecord, path: str | Path, step: int, kind: str) -> dict[str, Any]:
-        if kind not in CHECKPOINT_KINDS:
-            raise RegistryError(f"unknown checkpoint kind {kind!r}; one of {', '.join(CHECKPOINT_KINDS)}")
-        file = self._checkpoint_file(record, path)
-        if not file.is_file():
-            raise RegistryError(f"no checkpoint file {file}")
-        return {
-            "path": self._checkpoint_name(record, file),
-            "step": int(step),
-            "sha256": sha256_file(file),
-            "size": file.stat().st_size,
-            "kind": kind,
-        }
-
-    def _delete_checkpoint_file(self, record: RunRecord, path: str) -> None:
-        """Delete a checkpoint file the run no longer lists, if it lies in the run's folder (not one elsewhere)."""
-        file = self._checkpoint_file(record, path)
-        if file.resolve().is_relative_to(record.path.resolve()):
-            file.unlink(missing_ok=True)
-
-    def checkpoint(self, run_id: str, step: int | None = None) -> tuple[Path, dict[str, Any]] | None:
-        """The file and entry of run ``run_id``'s checkpoint at ``step`` (None: the latest), its SHA-256 checked.
-
-        None when the run has no checkpoint yet and no step was asked for; a missing step, a
-        missing file or a changed file is a :class:`RegistryError`.
-        """
-        record = self.get(run_id)
-        entries = sorted(record.checkpoints, key=lambda e: e["step"])
-        if step is None:
-            if not entries:
-                return None
-            entry = entries[-1]
-        else:
-            entry = next((e for e in entries if e["step"] == step), None)
-            if entry is None:
-                latest = ", ".join(str(e["step"]) for e in entries[-5:]) or "none yet"
-                raise RegistryError(f"run {run_id} has no checkpoint at step {step} (latest: {latest})")
-        file = self._checkpoint_file(record, entry["path"])
-        if not file.is_file():
-            raise RegistryError(f"missing checkpoint {file}")
-        actual = sha256_file(file)
-        if actual != entry["sha256"]:
-            raise RegistryError(f"corrupt checkpoint {file}: SHA-256 {actual[:12]}... != {entry['sha256'][:12]}...")
-        return file, entry
-
-    @staticmethod
-    def _checkpoint_file(record: RunRecord, path: str | Path) -> Path:
-        """An absolute path: ``path`` as given, or relative to the run folder."""
-        path = Path(path)
-        return path if path.is_absolute() else record.path / path
-
-    @staticmethod
-    def _checkpoint_name(record: RunRecord, file: Path) -> str:
-        """How run.json names a checkpoint: relative to the run folder when inside it (folders can move)."""
-        try:
-            return file.resolve().relative_to(record.path.resolve()).as_posix()
-        except ValueError:
-            return str(file.resolve())
-
-    # Sweeps ---------------------------------------------------------------------------------
-    def create_sweep(self, spec: dict[str, Any], name: str | None = None) -> str:
-        """Write a sweep's file with its spec (plain JSON); returns its id, to pass to :meth:`create_run`.
-
-        A named sweep's id is its name (``vmap sweep --name e3`` continues sweep ``e3``); an
-        unnamed one gets ``sweep-<UTC time>``.
-        """
-        _plain_json(spec)
-        if name is not None and not RUN_ID_RE.match(name):
-            raise RegistryError(
-                f"invalid --name {name!r}: letters, digits, '.', '_' and '-', starting with a letter or digit"
-            )
-        now = _now()
-        folder = self.root / "sweeps"
-        folder.mkdir(exist_ok=True)
-        with self.index.write():  # the lock: two sweeps started in one second get two ids
-            if name is not None:
-                if (folder / f"{name}.json").exists():
-                    raise RegistryError(f"sweep {name!r} exists already in {self.root}")
-                sweep_id = name
-            else:
-                sweep_id = base = f"sweep-{now:%Y%m%d-%H%M%S}"
-                while (folder / f"{sweep_id}.json").exists():
-                    sweep_id = f"{base}-{secrets.token_hex(2)}"
-            atomic_write_json(
-                folder / f"{sweep_id}.json", {"id": sweep_id, "created": _iso(now), "name": name, "spec": spec}
-            )
-        return sweep_id
-
-    def update_sweep(self, sweep_id: str, spec: dict[str, Any]) -> None:
-        """Replace a sweep's spec (its grid grew), keeping its id, name and creation time."""
-        _plain_json(spec)
-        with self.index.write():
-            data = self.get_sweep(sweep_id)
-            atomic_write_json(self.root / "sweeps" / f"{sweep_id}.json", {**data, "spec": spec})
-
-    def get_sweep(self, sweep_id: str) -> dict[str, Any]:
-        """A sweep's ``id``, ``created``, ``name`` and ``spec``, from its file."""
-        if not RUN_ID_RE.match(sweep_id):
-            raise RegistryError(f"invalid sweep id {sweep_id!r}")
-        path = self.root / "sweeps" / f"{sweep_id}.json"
-        try:
-            data = json.loads(path.read_text())
-        except FileNotFoundError:
-            raise RegistryError(f"unknown sweep {sweep_id!r} in {self.root}") from None
-        except (ValueError, OSError) as exc:
-            raise RegistryError(f"corrupt sweep file {path}: {exc}") from None
-        if not isinstance(data, dict) or data.get("id") != sweep_id or not isinstance(data.get("spec"), dict):
-            raise RegistryError(f"corrupt sweep file {path}: not this sweep's record")
-        return data
-
     def records(self, ids: tuple[str, ...]) -> builtins.list[RunRecord]:
         """The runs named: run ids as they are, sweep ids as their runs; each once, in the order named."""
         records: dict[str, RunRecord] = {}
@@ -590,36 +387,3 @@ class Registry:
                 record = self.get(ident)
                 records.setdefault(record.id, record)
         return builtins.list(records.values())
-
-    @contextmanager
-    def claim_sweep(self, sweep_id: str) -> Iterator[None]:
-        """Hold the sweep for this process: a second driver of the same sweep is refused, not run twice.
-
-        An advisory lock (``flock``) on ``sweeps/.SWEEP.lock``, released when the driver ends
-        however it ends (a killed driver's lock goes with its process); the file names the pid
-        that holds it, for the refusal's message.
-        """
-        try:
-            import fcntl
-        except ImportError:  # not POSIX: nothing to lock with
-            yield
-            return
-        path = self.root / "sweeps" / f".{sweep_id}.lock"
-        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
-        try:
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
-                raise RegistryError(
-                    f"sweep {sweep_id} is being run by another vmap sweep (pid {holder}): one driver a sweep; "
-                    f"wait for it, or stop it and run this again (vmap sweep --name {sweep_id} --status shows it)"
-                ) from None
-            os.ftruncate(fd, 0)
-            os.pwrite(fd, str(os.getpid()).encode(), 0)
-            yield
-        finally:
-            os.close(fd)
-
-    def is_sweep(self, ident: str) -> bool:
-        return bool(RUN_ID_RE.match(ident)) and (self.root / "sweeps" / f"{ident}.json").is_file()

@@ -34,7 +34,8 @@ from typing import Any
 
 from envs.validation import ConfigError
 from vmap_cli.store import provenance
-from vmap_cli.store.registry import Registry, atomic_write_json
+from vmap_cli.store.files import atomic_write_json
+from vmap_cli.store.registry import Registry
 from vmap_cli.sweep.grid import Job, SweepCell, cells_of
 
 RAY_MISSING = "the ray backend needs Ray: pip install -e '.[ray]' (or pip install 'ray>=2.9')"

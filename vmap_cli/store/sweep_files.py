@@ -1,0 +1,115 @@
+"""Sweep files: ``sweeps/<id>.json`` (id, creation time, name, spec) and the claim one driver holds on a sweep.
+
+A part of :class:`vmap_cli.store.registry.Registry` (a mixin: its root and its lock are the
+registry's), in a file of its own so that the registry's file keeps to the runs.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import secrets
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Any
+
+from vmap_cli.store.files import atomic_write_json, iso, utc_now
+from vmap_cli.store.record import RegistryError
+
+RUN_ID_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
+"""A run or sweep id: a file name on every system, never an option (no leading dash)."""
+
+
+def _plain_json(spec: Any) -> None:
+    try:
+        json.dumps(spec, allow_nan=False)
+    except (TypeError, ValueError) as exc:
+        raise RegistryError(f"sweep spec is not plain JSON: {exc}") from exc
+
+
+class SweepFiles:
+    """Creating, growing, reading and claiming the registry's sweeps."""
+
+    def create_sweep(self, spec: dict[str, Any], name: str | None = None) -> str:
+        """Write a sweep's file with its spec (plain JSON); returns its id, to pass to :meth:`create_run`.
+
+        A named sweep's id is its name (``vmap sweep --name e3`` continues sweep ``e3``); an
+        unnamed one gets ``sweep-<UTC time>``.
+        """
+        _plain_json(spec)
+        if name is not None and not RUN_ID_RE.match(name):
+            raise RegistryError(
+                f"invalid --name {name!r}: letters, digits, '.', '_' and '-', starting with a letter or digit"
+            )
+        now = utc_now()
+        folder = self.root / "sweeps"
+        folder.mkdir(exist_ok=True)
+        with self.index.write():  # the lock: two sweeps started in one second get two ids
+            if name is not None:
+                if (folder / f"{name}.json").exists():
+                    raise RegistryError(f"sweep {name!r} exists already in {self.root}")
+                sweep_id = name
+            else:
+                sweep_id = base = f"sweep-{now:%Y%m%d-%H%M%S}"
+                while (folder / f"{sweep_id}.json").exists():
+                    sweep_id = f"{base}-{secrets.token_hex(2)}"
+            atomic_write_json(
+                folder / f"{sweep_id}.json", {"id": sweep_id, "created": iso(now), "name": name, "spec": spec}
+            )
+        return sweep_id
+
+    def update_sweep(self, sweep_id: str, spec: dict[str, Any]) -> None:
+        """Replace a sweep's spec (its grid grew), keeping its id, name and creation time."""
+        _plain_json(spec)
+        with self.index.write():
+            data = self.get_sweep(sweep_id)
+            atomic_write_json(self.root / "sweeps" / f"{sweep_id}.json", {**data, "spec": spec})
+
+    def get_sweep(self, sweep_id: str) -> dict[str, Any]:
+        """A sweep's ``id``, ``created``, ``name`` and ``spec``, from its file."""
+        if not RUN_ID_RE.match(sweep_id):
+            raise RegistryError(f"invalid sweep id {sweep_id!r}")
+        path = self.root / "sweeps" / f"{sweep_id}.json"
+        try:
+            data = json.loads(path.read_text())
+        except FileNotFoundError:
+            raise RegistryError(f"unknown sweep {sweep_id!r} in {self.root}") from None
+        except (ValueError, OSError) as exc:
+            raise RegistryError(f"corrupt sweep file {path}: {exc}") from None
+        if not isinstance(data, dict) or data.get("id") != sweep_id or not isinstance(data.get("spec"), dict):
+            raise RegistryError(f"corrupt sweep file {path}: not this sweep's record")
+        return data
+
+    @contextmanager
+    def claim_sweep(self, sweep_id: str) -> Iterator[None]:
+        """Hold the sweep for this process: a second driver of the same sweep is refused, not run twice.
+
+        An advisory lock (``flock``) on ``sweeps/.SWEEP.lock``, released when the driver ends
+        however it ends (a killed driver's lock goes with its process); the file names the pid
+        that holds it, for the refusal's message.
+        """
+        try:
+            import fcntl
+        except ImportError:  # not POSIX: nothing to lock with
+            yield
+            return
+        path = self.root / "sweeps" / f".{sweep_id}.lock"
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
+                raise RegistryError(
+                    f"sweep {sweep_id} is being run by another vmap sweep (pid {holder}): one driver a sweep; "
+                    f"wait for it, or stop it and run this again (vmap sweep --name {sweep_id} --status shows it)"
+                ) from None
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, str(os.getpid()).encode(), 0)
+            yield
+        finally:
+            os.close(fd)
+
+    def is_sweep(self, ident: str) -> bool:
+        return bool(RUN_ID_RE.match(ident)) and (self.root / "sweeps" / f"{ident}.json").is_file()
