@@ -115,7 +115,17 @@ def cli_trained_copy(cli_trained: Trained, tmp_path: Path) -> Trained:
 
 def assert_user_error(result, *needles: str) -> str:
     """Exit 2, no traceback, exactly one ``Error: ...`` line, which holds every needle; returns that line."""
-    assert result.exit_code == 2, f"exit {result.exit_code}: {result.output}"
+    return assert_one_error_line(result, 2, *needles)
+
+
+def assert_machine_error(result, *needles: str) -> str:
+    """As :func:`assert_user_error`, with exit 1: what the machine refused (a full disk, a folder one may not write)."""
+    return assert_one_error_line(result, 1, *needles)
+
+
+def assert_one_error_line(result, code: int, *needles: str) -> str:
+    """Exit ``code``, no traceback, exactly one ``Error: ...`` line, which holds every needle; returns that line."""
+    assert result.exit_code == code, f"exit {result.exit_code}: {result.output}"
     assert result.exception is None or isinstance(result.exception, SystemExit), repr(result.exception)
     assert "Traceback" not in result.output
     errors = [line for line in result.output.splitlines() if line.startswith("Error")]

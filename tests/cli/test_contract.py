@@ -8,7 +8,7 @@ import os
 from pathlib import Path
 
 import pytest
-from conftest import TINY, run_cli
+from conftest import TINY, assert_machine_error, run_cli
 
 COMMITTED = Path(__file__).resolve().parents[2] / "results" / "er-curriculum-3"
 
@@ -98,3 +98,30 @@ def test_a_checkpoint_that_is_no_file_is_named_for_what_it_is(tmp_path: Path, ma
     result = run_cli("eval", "--checkpoint", make(tmp_path), "--runs-dir", tmp_path / "runs")
     assert result.exit_code == 2 and words in result.stderr, result.stderr
     assert "no such file" not in result.stderr and "invalid run id" not in result.stderr
+
+
+@pytest.mark.parametrize("command", [("runs", "list"), ("train", *TINY)], ids=["runs-list", "train"])
+def test_a_runs_dir_one_may_not_write_is_the_machines_refusal(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, command: tuple
+) -> None:
+    """Exit 1, as the README's contract has it for a folder one may not write (it was exit 2, as bad input).
+    Root may write anywhere, so the file system's refusal is faked."""
+    runs_dir = tmp_path / "runs"
+    runs_dir.mkdir()
+    real_access = os.access
+    monkeypatch.setattr(os, "access", lambda path, mode, **kw: Path(path) != runs_dir and real_access(path, mode, **kw))
+    result = run_cli(*command, "--runs-dir", runs_dir)
+    assert_machine_error(result, "may not write in --runs-dir", str(runs_dir))
+    assert list(runs_dir.iterdir()) == []
+
+
+def test_a_video_folder_one_may_not_write_is_the_machines_refusal(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    folder = tmp_path / "videos"
+    folder.mkdir()
+    real_access = os.access
+    monkeypatch.setattr(os, "access", lambda path, mode, **kw: Path(path) != folder and real_access(path, mode, **kw))
+    result = run_cli("eval", "--policy", "scripted", "--steps", "200", "--video", folder / "episode.mp4")
+    assert_machine_error(result, "may not write in --video", str(folder))
+    assert list(folder.iterdir()) == []

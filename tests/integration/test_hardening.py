@@ -16,6 +16,7 @@ import pytest
 from conftest import (
     VMAP_BIN,
     Trained,
+    assert_machine_error,
     assert_nothing_registered,
     assert_user_error,
     read_record,
@@ -262,7 +263,7 @@ def test_7_read_only_places_are_one_line(tmp_path, monkeypatch):
 
     monkeypatch.setattr(Path, "mkdir", refused)
     result = run_cli("train", *GRID_BUDGET, "--runs-dir", tmp_path / "ro" / "runs")
-    assert_user_error(result, "cannot create it (Permission denied)")
+    assert_machine_error(result, "cannot create --runs-dir: Permission denied")  # the machine's refusal: exit 1
 
 
 def wait_until_loaded(pid: int, library: str, timeout: float = 30.0) -> None:

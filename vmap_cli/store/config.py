@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import ast
 import dataclasses
+import errno
 import inspect
 import os
 import tomllib
@@ -78,7 +79,23 @@ def check_writable_file(flag: str, path: Path, suffixes: tuple[str, ...]) -> Non
     if not folder.is_dir():
         fail(flag, str(path), f"{folder} is a file, not a folder")
     if not os.access(folder, os.W_OK | os.X_OK):
-        fail(flag, str(path), f"this user may not write in {folder}")
+        raise unwritable(flag, folder)
+
+
+REFUSED_BY_THE_MACHINE = (errno.EACCES, errno.EPERM, errno.EROFS, errno.ENOSPC, errno.EDQUOT)
+"""The errors of making a file or folder that are the machine's refusal (exit 1), not a bad value (exit 2)."""
+
+
+def unwritable(flag: str, folder: Path) -> OSError:
+    """The error for a folder this user may not write in: the machine's refusal, exit 1 as for a full disk.
+
+    The value itself may be fine (the same command works where the user may write), so it is an
+    OSError, not a ConfigError; it says whether the file system is read-only or the folder's
+    permissions refuse this user.
+    """
+    if os.statvfs(folder).f_flag & os.ST_RDONLY:
+        return OSError(errno.EROFS, f"{flag} is on a read-only file system", str(folder))
+    return PermissionError(errno.EACCES, f"this user may not write in {flag}", str(folder))
 
 
 @dataclass(frozen=True)

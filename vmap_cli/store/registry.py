@@ -45,7 +45,7 @@ from typing import Any
 from agents.checkpoint import KINDS as CHECKPOINT_KINDS
 from agents.checkpoint import atomic_write
 from vmap_cli.store import provenance
-from vmap_cli.store.config import Config
+from vmap_cli.store.config import REFUSED_BY_THE_MACHINE, Config, unwritable
 from vmap_cli.store.index import FolderIndex, RunIndex
 from vmap_cli.store.logrecover import recover_log
 from vmap_cli.store.record import STATUSES, CorruptRecord, RegistryError, RunRecord, RunRow, UnknownRun
@@ -109,9 +109,11 @@ class Registry:
         try:
             self.root.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
+            if exc.errno in REFUSED_BY_THE_MACHINE:  # a parent one may not write in, a full disk: exit 1
+                raise OSError(exc.errno, f"cannot create --runs-dir: {exc.strerror}", str(self.root)) from None
             raise RegistryError(f"invalid --runs-dir {str(root)!r}: cannot create it ({exc.strerror})") from None
         if not os.access(self.root, os.W_OK | os.X_OK):
-            raise RegistryError(f"invalid --runs-dir {str(root)!r}: this user may not write there")
+            raise unwritable("--runs-dir", self.root)
         self.index = RunIndex(self.root / "index.sqlite") if index else FolderIndex(self.root, self._row)
         self.notices: list[str] = []
         """What a user should know about this registry (an index rebuilt from the folders)."""
