@@ -8,7 +8,7 @@ import os
 from pathlib import Path
 
 import pytest
-from conftest import TINY, assert_machine_error, run_cli
+from conftest import TINY, assert_machine_error, assert_user_error, run_cli
 
 COMMITTED = Path(__file__).resolve().parents[2] / "results" / "er-curriculum-3"
 
@@ -125,3 +125,23 @@ def test_a_video_folder_one_may_not_write_is_the_machines_refusal(
     result = run_cli("eval", "--policy", "scripted", "--steps", "200", "--video", folder / "episode.mp4")
     assert_machine_error(result, "may not write in --video", str(folder))
     assert list(folder.iterdir()) == []
+
+
+@pytest.mark.parametrize("length", [237, 250, 300])
+def test_a_sweep_name_too_long_for_a_file_is_refused_naming_it(tmp_path: Path, length: int) -> None:
+    """It failed naming a temporary file (File name too long: sweeps/.NAME.json.XXXXXXXX.tmp), exit 1."""
+    from vmap_cli.store.registry import SWEEP_NAME_MAX
+
+    name = "n" * length
+    result = run_cli("sweep", "--name", name, "--er", "0.01", *TINY, "--list", "--runs-dir", tmp_path / "runs")
+    line = assert_user_error(result, f"invalid --name {name!r}", f"at most {SWEEP_NAME_MAX}")
+    assert ".tmp" not in line and not (tmp_path / "runs").exists()
+
+
+def test_the_longest_sweep_name_is_taken(tmp_path: Path) -> None:
+    from vmap_cli.store.registry import SWEEP_NAME_MAX
+
+    name = "n" * SWEEP_NAME_MAX
+    result = run_cli("sweep", "--name", name, "--er", "0.01", *TINY, "--list", "--runs-dir", tmp_path / "runs")
+    assert result.exit_code == 0, result.output + result.stderr
+    assert (tmp_path / "runs" / "sweeps" / f"{name}.json").is_file()

@@ -55,6 +55,28 @@ CHECKPOINT_NAME_RE = re.compile(r"^step-\d+(-model)?\.pt$")
 """How the training names its checkpoint files: ``step-000400000.pt``, ``step-000400000-model.pt``."""
 ABANDONED_AFTER_S = 600
 """A ``.new-*`` folder with no record yet, this old, belongs to a creator that died."""
+NAME_MAX = 255
+"""The longest file name, in bytes, that Linux's file systems take (ext4, XFS, btrfs, tmpfs)."""
+SWEEP_NAME_MAX = NAME_MAX - len(".") - len(".json") - len(".12345678.tmp")
+"""The longest sweep name: the longest file a sweep makes is the temporary ``sweeps/.NAME.json.XXXXXXXX.tmp``
+that its file ``sweeps/NAME.json`` is written through (:func:`agents.checkpoint.atomic_write`)."""
+
+
+def check_sweep_name(name: str) -> None:
+    """Refuse a sweep name that is no id, or that no file name could carry, before anything is made.
+
+    A name too long otherwise failed when the sweep's file was written, naming a temporary file
+    the user never chose, after the runs dir was made.
+    """
+    if not RUN_ID_RE.match(name):
+        raise RegistryError(
+            f"invalid --name {name!r}: letters, digits, '.', '_' and '-', starting with a letter or digit"
+        )
+    if len(name) > SWEEP_NAME_MAX:
+        raise RegistryError(
+            f"invalid --name {name!r}: {len(name)} characters, at most {SWEEP_NAME_MAX} "
+            f"(a file name's {NAME_MAX}, less what the sweep's files add)"
+        )
 
 
 def _now() -> datetime:
@@ -523,10 +545,8 @@ class Registry:
         unnamed one gets ``sweep-<UTC time>``.
         """
         _plain_json(spec)
-        if name is not None and not RUN_ID_RE.match(name):
-            raise RegistryError(
-                f"invalid --name {name!r}: letters, digits, '.', '_' and '-', starting with a letter or digit"
-            )
+        if name is not None:
+            check_sweep_name(name)
         now = _now()
         folder = self.root / "sweeps"
         folder.mkdir(exist_ok=True)

@@ -30,6 +30,7 @@ from vmap_cli.experiment.budget import check_run
 from vmap_cli.store.config import ALGOS, Config, resolve
 from vmap_cli.store.config_args import to_args
 from vmap_cli.store.record import RunRow
+from vmap_cli.store.registry import check_sweep_name
 from vmap_cli.store.results import RunResult, read_results
 
 BACKENDS = ("local", "ray")
@@ -110,6 +111,8 @@ class SweepConfig:
             ):
                 if value != default:
                     fail(flag, value, "goes with --backend ray")
+        if self.name is not None:
+            check_sweep_name(self.name)  # before the runs dir is made
         if self.er is None and self.name is None:
             fail("--er", None, "give the error rates (e.g. --er 0.01..0.05), or --name of a sweep to continue")
         for name in ("seeds", "workers", "cpus_per_run"):
