@@ -38,6 +38,8 @@ REQUIRED_KEYS = ("model", "optimizer", "step", "updates", "config")
 MODEL_KEYS = ("model", "step", "updates", "config")
 """What a model-only checkpoint holds: enough to evaluate it, not to resume from it."""
 KINDS = ("full", "model")
+ZIP_MAGIC = b"PK\x03\x04"
+"""How every file ``torch.save`` writes begins (a zip archive), so every vmap checkpoint."""
 
 
 class CheckpointError(ValueError):
@@ -138,6 +140,21 @@ def _safe_load(source: Any, path: Path, map_location: str | torch.device) -> Any
         raise CheckpointError(f"corrupt checkpoint {path}: {reason}") from None
 
 
+def check_zip(path: Path) -> None:
+    """Refuse a file that is no zip archive, from its first bytes, before torch reads it.
+
+    torch takes any other file for its legacy pickle format and unpickles it, so that a file of
+    zeros (a disk that lost its blocks, a sparse file) was called one that "holds pickled code".
+    """
+    with open(path, "rb") as stream:
+        head = stream.read(len(ZIP_MAGIC))
+    if head != ZIP_MAGIC:
+        found = "the file is empty" if not head else f"it begins with the bytes {head.hex(' ')}"
+        raise CheckpointError(
+            f"corrupt checkpoint {path}: not a vmap checkpoint (one is a zip archive, as torch.save writes; {found})"
+        )
+
+
 def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:
     """Read a checkpoint with the safe loader, its SHA-256 checked; a missing or corrupt file is a CheckpointError.
 
@@ -147,6 +164,7 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"missing checkpoint {path}: no such file")
+    check_zip(path)
     raw = _safe_load(path, path, map_location)
     if isinstance(raw, dict) and raw.get("format") == FORMAT_VERSION and set(raw) == {"format", "sha256", "content"}:
         content = raw["content"].numpy().tobytes() if isinstance(raw["content"], torch.Tensor) else b""

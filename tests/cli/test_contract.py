@@ -145,3 +145,14 @@ def test_the_longest_sweep_name_is_taken(tmp_path: Path) -> None:
     result = run_cli("sweep", "--name", name, "--er", "0.01", *TINY, "--list", "--runs-dir", tmp_path / "runs")
     assert result.exit_code == 0, result.output + result.stderr
     assert (tmp_path / "runs" / "sweeps" / f"{name}.json").is_file()
+
+
+@pytest.mark.parametrize("size", [2 << 30, 4096, 0], ids=["2-GiB", "4-KiB", "empty"])
+def test_a_file_of_zeros_as_a_checkpoint_is_not_a_vmap_checkpoint(tmp_path: Path, size: int) -> None:
+    """It was said to hold pickled code (torch unpickles any file that is no zip archive). Sparse: no 2 GiB written."""
+    zeros = tmp_path / "zeros.pt"
+    with open(zeros, "wb") as stream:
+        stream.truncate(size)
+    result = run_cli("eval", "--checkpoint", zeros, "--runs-dir", tmp_path / "runs")
+    line = assert_user_error(result, f"corrupt checkpoint {zeros}: not a vmap checkpoint")
+    assert "pickled" not in line
