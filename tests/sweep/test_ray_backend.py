@@ -6,11 +6,13 @@ from __future__ import annotations
 
 import builtins
 import json
+import signal
 import time
 from pathlib import Path
 
+import psutil
 import pytest
-from conftest import TINY, run_cli, spawn_vmap
+from conftest import TINY, run_cli, spawn_vmap, wait_for
 from helpers import resume_steps
 
 from vmap_cli.store.registry import Registry
@@ -107,6 +109,69 @@ def test_a_lost_node_costs_one_checkpoint_interval(tmp_path: Path) -> None:
         if sweep.poll() is None:
             sweep.kill()
         cluster.shutdown()
+
+
+def cell_processes(sweep: str) -> list[psutil.Process]:
+    """The live ``vmap train`` processes of sweep ``sweep`` (on any storage: their --runs-dir may be a node's)."""
+    found = []
+    for process in psutil.process_iter(["cmdline", "status"]):
+        cmdline = process.info["cmdline"] or []
+        if process.info["status"] != psutil.STATUS_ZOMBIE and "train" in cmdline and sweep in cmdline:
+            found.append(process)
+    return found
+
+
+def checkpointed(process: psutil.Process) -> bool:
+    """Whether the run of ``vmap train`` process ``process`` has registered a checkpoint (in its own --runs-dir)."""
+    try:
+        cmdline = process.cmdline()
+    except psutil.NoSuchProcess:
+        return False
+    root = Path(cmdline[cmdline.index("--runs-dir") + 1])
+    records = [json.loads(p.read_text()) for p in root.glob("2*/run.json")]
+    return any(r["pid"] == process.pid and r["checkpoints"] for r in records)
+
+
+@pytest.mark.parametrize("storage", ["shared", "ship"])
+def test_sigterm_on_the_driver_stops_every_run_with_a_checkpoint(tmp_path: Path, storage: str) -> None:
+    """The runs of a stopped Ray sweep checkpoint and end within seconds, marked interrupted, and resume.
+
+    They used to train on (a Ray worker blocks SIGINT, and its children inherited the mask) until
+    Ray's shutdown SIGKILLed them, leaving their records running, then failed."""
+    name = f"stopped-{storage}-{tmp_path.name}"
+    runs_dir = tmp_path / "runs"
+    budget = ("--steps", "8000", "--checkpoints", "8", "--eval-steps", "200", "--num-envs", "4")
+    grid = ("--name", name, "--er", "0.01,0.02", "--algo", "vma3c", *budget, "--runs-dir", runs_dir)
+    log = tmp_path / "sweep.log"
+    driver = spawn_vmap("sweep", *grid, "--backend", "ray", "--address", "local", "--storage", storage, log=log)
+    try:
+        wait_for(lambda: len(cell_processes(name)) == 2, 240, "both cells' runs", driver)
+        runs = cell_processes(name)
+        wait_for(lambda: all(checkpointed(p) for p in runs), 240, "a checkpoint of each run", driver)
+        driver.send_signal(signal.SIGTERM)
+        stopped_at = time.monotonic()
+        assert driver.wait(timeout=90) == 130, log.read_text()
+        assert time.monotonic() - stopped_at < 90
+    finally:
+        if driver.poll() is None:
+            driver.kill()
+    assert cell_processes(name) == [], "a run outlived its sweep"
+    assert "interrupted: continue it with" in log.read_text()
+    registry = Registry(runs_dir)
+    registry.reconcile()  # the Ray tasks write no index
+    stopped = {}
+    for row in registry.list(sweep=name):
+        record = registry.get(row.id)
+        assert record.status == "interrupted", (record.status, log.read_text())
+        assert record.checkpoints[-1]["step"] == record.steps < 8000  # a checkpoint of the moment it stopped
+        stopped[record.id] = record.steps
+    assert len(stopped) == 2
+    continued = run_cli("sweep", "--name", name, "--workers", "2", "--runs-dir", runs_dir)  # the local backend
+    assert continued.exit_code == 0, continued.output + continued.stderr
+    for run_id, steps in stopped.items():
+        record = registry.get(run_id)
+        assert record.status == "finished" and record.steps == 8000
+        assert int(resume_steps(record.path)["log-1.mcap"]) == steps  # resumed where it stopped, not restarted
 
 
 def _runs_on(node, pid: int) -> bool:

@@ -15,11 +15,14 @@ first looks for the cell's run (in the shared dir, or the driver's copy fetched 
 collector) and resumes it from its last checkpoint instead of starting over. A cell whose
 ``vmap train`` exits non-zero (its own fault: a bad config, a diverged run) returns that code:
 Ray does not retry it, and the sweep reports it.
+
+Stopping (Ctrl-C or SIGTERM on the driver): no cell starts any more, every run is stopped with a
+checkpoint of that moment and marked ``interrupted`` (shipped back when shipping), and the driver
+waits for them before Ray shuts down; ``vmap sweep --name`` resumes them.
 """
 
 from __future__ import annotations
 
-import contextlib
 import os
 import shutil
 import signal
@@ -33,7 +36,6 @@ from pathlib import Path
 from typing import Any
 
 from envs.validation import ConfigError
-from vmap_cli.store import provenance
 from vmap_cli.store.registry import Registry, atomic_write_json
 from vmap_cli.sweep.grid import Job, SweepCell, cells_of
 
@@ -41,6 +43,10 @@ RAY_MISSING = "the ray backend needs Ray: pip install -e '.[ray]' (or pip instal
 MAX_RETRIES = 3
 """Attempts Ray makes after a worker or node dies; a cell's own failure is never retried."""
 SHIP_EVERY_S = 2.0
+STOP_POLL_S = 0.5
+"""How often a task asks whether the sweep is stopping: the most a stop waits before a run is told."""
+STOP_TIMEOUT_S = 180.0
+"""How long a stopped sweep waits for its runs' checkpoints before Ray's shutdown kills what is left."""
 
 
 def import_ray() -> Any:
@@ -57,11 +63,18 @@ def cell_in(root: str | Path, sweep_id: str, job: Job) -> SweepCell:
     return cell
 
 
-def die_with_parent() -> None:
-    """In the run's process: SIGKILL when the Ray worker that started it dies (Linux's PR_SET_PDEATHSIG),
-    so that a retried cell never meets its previous attempt still writing."""
+def prepare_run_process() -> None:
+    """In the run's process, between fork and exec: what the Ray worker's state must not pass on.
+
+    A fork keeps the worker's signal mask, and a Ray worker blocks SIGINT: the run would never
+    see the SIGINT or SIGTERM that asks it to checkpoint and stop, train on, and be SIGKILLed by
+    Ray's shutdown with nothing saved. So the run starts with no signal blocked, as from a shell.
+    It is also SIGKILLed when the worker that started it dies (Linux's PR_SET_PDEATHSIG), so that a
+    retried cell never meets its previous attempt still writing.
+    """
     import ctypes
 
+    signal.pthread_sigmask(signal.SIG_SETMASK, set())
     pr_set_pdeathsig = 1
     ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGKILL)
 
@@ -96,11 +109,28 @@ class RunCollector:
     def __init__(self, runs_dir: str, sweep_file: dict[str, Any]) -> None:
         self.root, self.sweep_file = Path(runs_dir), sweep_file
         self.starts: dict[str, int] = {}
+        self.stopping = False
 
-    def start(self, label: str) -> int:
-        """Count an attempt at a cell; returns its number (1 for the first)."""
+    def start(self, label: str) -> int | None:
+        """Count an attempt at a cell; returns its number (1 for the first), or None once the sweep is stopping."""
+        if self.stopping:
+            return None
         self.starts[label] = self.starts.get(label, 0) + 1
         return self.starts[label]
+
+    def stop(self) -> list[str]:
+        """The sweep is stopping: no cell starts from now on; returns the labels of the cells that did start.
+
+        Every task asks :meth:`is_stopping` while its run trains, and stops the run with a checkpoint
+        when told. A flag the tasks ask for, not ``ray.cancel``: a cancel is a KeyboardInterrupt
+        raised through the worker's SIGINT handler, which is not there when the driver was started
+        with SIGINT ignored (``nohup``, or ``&`` in a script), so it would never reach the task.
+        """
+        self.stopping = True
+        return list(self.starts)
+
+    def is_stopping(self) -> bool:
+        return self.stopping
 
     def store(self, run_id: str, files: dict[str, bytes]) -> None:
         write_files(self.root / run_id, files)
@@ -119,6 +149,8 @@ def cell_task(job: Job, runs_dir: str, sweep_id: str, threads: int, collector: A
 
     node = socket.gethostname()
     attempt = ray.get(collector.start.remote(job.label))
+    if attempt is None:  # the sweep was stopped before this cell started
+        return {"node": node, "attempt": 0, "resumed": False, "code": 130, "run": None, "error": None}
     local = Path(tempfile.mkdtemp(prefix="vmap-cell-")) if ship else None
     try:
         root = local if local is not None else Path(runs_dir)
@@ -142,17 +174,15 @@ def cell_task(job: Job, runs_dir: str, sweep_id: str, threads: int, collector: A
         env = {**os.environ, "VMAP_THREADS": str(threads), "OMP_NUM_THREADS": str(threads)}
         err_file = tempfile.TemporaryFile(mode="w+")  # a file, not a pipe: a chatty run never blocks on it
         proc = subprocess.Popen(
-            command, env=env, stdout=subprocess.DEVNULL, stderr=err_file, preexec_fn=die_with_parent
+            command, env=env, stdout=subprocess.DEVNULL, stderr=err_file, preexec_fn=prepare_run_process
         )
         shipper = Shipper(root, sweep_id, job, collector) if ship else None
         try:
-            while proc.poll() is None:
-                time.sleep(SHIP_EVERY_S if shipper else 0.5)
-                if shipper:
-                    shipper.ship_if_checkpointed()
-        except KeyboardInterrupt:  # ray.cancel: checkpoint and stop, as Ctrl-C would
-            proc.send_signal(signal.SIGINT)
-            proc.wait()
+            watch(proc, collector, shipper)
+        finally:
+            if proc.poll() is None:  # the watch failed (the driver is gone): the run still stops with a checkpoint
+                proc.send_signal(signal.SIGINT)
+                proc.wait()
         err_file.seek(0)
         err = err_file.read()
         err_file.close()
@@ -165,6 +195,26 @@ def cell_task(job: Job, runs_dir: str, sweep_id: str, threads: int, collector: A
     finally:
         if local is not None:
             shutil.rmtree(local, ignore_errors=True)
+
+
+def watch(proc: subprocess.Popen, collector: Any, shipper: Shipper | None) -> None:
+    """Until the cell's run ends: ship it whenever it saved a checkpoint, and stop it when the sweep stops.
+
+    Stopped, the run gets SIGINT (a checkpoint of this moment, the record ``interrupted``, as
+    Ctrl-C in its own terminal would) and is waited for, so the task ends only once the run has.
+    """
+    import ray
+
+    shipped_at = time.monotonic()
+    while proc.poll() is None:
+        time.sleep(STOP_POLL_S)
+        if ray.get(collector.is_stopping.remote()):
+            proc.send_signal(signal.SIGINT)
+            proc.wait()
+            return
+        if shipper is not None and time.monotonic() - shipped_at >= SHIP_EVERY_S:
+            shipper.ship_if_checkpointed()
+            shipped_at = time.monotonic()
 
 
 class Shipper:
@@ -207,23 +257,23 @@ class RayBackend:
         self.outcomes: dict[str, dict[str, Any]] = {}
         """Each cell's last result: node, attempt, resumed, code, run, error."""
 
-    def _stop_local_runs(self, jobs: list[Job], timeout: float = 180) -> None:
-        """After a cancel, the runs of ``jobs`` on this host get SIGINT (checkpoint and stop), and are
-        waited for, so that shutting Ray down does not kill one mid-checkpoint. (ray.cancel's
-        KeyboardInterrupt does not reach a task blocked in a child process's wait reliably; runs on
-        other hosts are stopped by Ray's shutdown and resume from their last checkpoint.)"""
-        registry = Registry(self.runs_dir, create=True, index=False)
-        host = provenance.hostname()
-        mine = []
-        for cell in cells_of(jobs, registry.list(sweep=self.sweep_file["id"])):
-            if cell.state == "running" and cell.run is not None and cell.run.hostname == host and cell.run.pid:
-                with contextlib.suppress(ProcessLookupError):
-                    os.kill(cell.run.pid, signal.SIGINT)
-                    mine.append(cell.run.id)
+    def _stop(self, ray: Any, collector: Any, pending: dict[Any, Job], timeout: float = STOP_TIMEOUT_S) -> None:
+        """Stop the cells still pending, each run with a checkpoint of this moment, before Ray shuts down.
+
+        Ray's shutdown SIGKILLs whatever still runs, so every run must have stopped first. The
+        collector is told (:meth:`RunCollector.stop`): each task, on any node, stops its run and,
+        shipping, sends the stopped run back; a cell queued in Ray is cancelled and never starts.
+        Then the tasks are waited for, until all have ended or ``timeout`` s have passed (a run
+        stops at its next update).
+        """
+        started = set(ray.get(collector.stop.remote()))
+        for ref, job in pending.items():
+            if job.label not in started:
+                ray.cancel(ref)
+        left = list(pending)
         deadline = time.monotonic() + timeout
-        while mine and time.monotonic() < deadline:
-            mine = [run_id for run_id in mine if registry.get(run_id).status == "running"]
-            time.sleep(0.5)
+        while left and time.monotonic() < deadline:
+            _, left = ray.wait(left, num_returns=len(left), timeout=STOP_POLL_S)
 
     def run(self, jobs: Sequence[Job], on_done: Callable[[Job, int], None]) -> list[int]:
         ray = import_ray()
@@ -260,10 +310,8 @@ class RayBackend:
                     self.outcomes[job.label] = outcome
                     codes[job.label] = outcome["code"]
                     on_done(job, outcome["code"])
-            except KeyboardInterrupt:
-                for ref in pending:
-                    ray.cancel(ref, force=False)  # KeyboardInterrupt in the task: it SIGINTs its run
-                self._stop_local_runs([refs[ref] for ref in pending])
+            except KeyboardInterrupt:  # Ctrl-C, or SIGTERM (vmap sweep makes it one)
+                self._stop(ray, collector, {ref: refs[ref] for ref in pending})
                 raise
             return [codes[job.label] for job in jobs]
         finally:
