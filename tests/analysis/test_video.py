@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import errno
+import os
 import re
 import subprocess
 from pathlib import Path
@@ -10,10 +12,11 @@ import cv2
 import imageio_ffmpeg
 import numpy as np
 import pytest
-from conftest import run_cli
+from conftest import assert_machine_error, run_cli
 from PIL import Image, ImageSequence
 
 from envs.validation import ConfigError
+from vmap_cli.analysis import video as video_module
 from vmap_cli.analysis.video import FPS, GIF_MIN_SIDE, VIDEO_SUFFIXES, gif_durations, gif_scale, write_video
 from vmap_cli.store import config as cli_config
 
@@ -189,3 +192,31 @@ def test_the_cli_accepts_every_suffix_the_writer_writes(tmp_path: Path, suffix: 
     assert set(VIDEO_SUFFIXES) >= {".mp4", ".gif", ".avi"}
     video = str(tmp_path / f"episode{suffix}")
     assert cli_config.EvalConfig(policy="scripted", video=video).video == video  # accepted, not refused
+
+
+FULL = Path("/dev/full")
+"""Linux's device whose every write fails with ENOSPC, as on a full disk."""
+
+
+@pytest.mark.skipif(not FULL.exists(), reason="needs /dev/full")
+@pytest.mark.parametrize("suffix", VIDEO_SUFFIXES)
+def test_a_video_on_a_full_disk_says_so(tmp_path: Path, suffix: str) -> None:
+    """The video is a link to /dev/full: the real encoders meet ENOSPC. An .mp4 said "invalid --video"
+    (ffmpeg's exit, exit 2); an .avi was reported written (OpenCV says nothing of a failed write)."""
+    video = tmp_path / f"episode{suffix}"
+    video.symlink_to(FULL)
+    result = run_cli("eval", "--policy", "scripted", "--steps", "200", "--video", video, "--runs-dir", tmp_path)
+    line = assert_machine_error(result, str(video), "No space left on device" if suffix != ".avi" else "disk full")
+    assert "invalid --video" not in line and not video.is_symlink()  # nothing half-written left
+
+
+def test_a_writer_that_meets_a_full_disk_leaves_no_file_and_names_it(tmp_path: Path, monkeypatch) -> None:
+    def half_written(path: Path, frames: list) -> None:
+        path.write_bytes(b"GIF89a")
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))  # as Pillow raises it: no file name
+
+    monkeypatch.setattr(video_module, "_write_gif", half_written)
+    video = tmp_path / "episode.gif"
+    result = run_cli("eval", "--policy", "scripted", "--steps", "200", "--video", video, "--runs-dir", tmp_path)
+    assert_machine_error(result, "No space left on device", str(video))
+    assert not video.exists()

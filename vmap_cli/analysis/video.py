@@ -12,7 +12,9 @@
 
 from __future__ import annotations
 
+import errno
 import math
+import os
 import subprocess
 import tempfile
 from pathlib import Path
@@ -30,6 +32,8 @@ GIF_MIN_SIDE = 240
 """A GIF frame's shorter side is scaled up (by a whole factor) to at least this many pixels."""
 GIF_PALETTE_SAMPLES = 16
 """Frames, evenly spread over the episode, that the GIF's one palette is computed from."""
+MACHINE_ERRORS = (errno.ENOSPC, errno.EDQUOT, errno.EIO, errno.EROFS, errno.EACCES)
+"""What ffmpeg may report that is the machine's refusal (a full disk, a quota, a read-only disk), not --video's."""
 
 
 def write_video(path: Path, frames: list[np.ndarray]) -> None:
@@ -44,7 +48,13 @@ def write_video(path: Path, frames: list[np.ndarray]) -> None:
         raise ValueError(f"video frames must be RGB pictures of one size, not {sorted(shapes)}")
     path.parent.mkdir(parents=True, exist_ok=True)
     writer = {".mp4": _write_mp4, ".gif": _write_gif, ".avi": _write_avi}[suffix]
-    writer(path, [np.ascontiguousarray(frame, dtype=np.uint8) for frame in frames])
+    try:
+        writer(path, [np.ascontiguousarray(frame, dtype=np.uint8) for frame in frames])
+    except OSError as exc:  # a full disk: no half-written video is left, and the error names the file
+        path.unlink(missing_ok=True)
+        if exc.errno is not None and exc.filename is None:
+            raise OSError(exc.errno, exc.strerror, str(path)) from None
+        raise
 
 
 def even_frame(frame: np.ndarray) -> np.ndarray:
@@ -88,6 +98,9 @@ def _write_mp4(path: Path, frames: list[np.ndarray]) -> None:
         lines = log.read().decode(errors="replace").strip().splitlines()
     if code != 0:
         path.unlink(missing_ok=True)
+        for number in MACHINE_ERRORS:  # ffmpeg's last line is its summary; the cause is said before it
+            if any(os.strerror(number) in line for line in lines):
+                raise OSError(number, f"{os.strerror(number)}: ffmpeg could not write the video", str(path))
         fail("--video", str(path), f"ffmpeg exited with {code}: {lines[-1] if lines else 'no message'}")
 
 
@@ -134,3 +147,8 @@ def _write_avi(path: Path, frames: list[np.ndarray]) -> None:
     for frame in frames:
         writer.write(np.ascontiguousarray(even_frame(frame)[:, :, ::-1]))
     writer.release()
+    written = cv2.VideoCapture(str(path))  # OpenCV says nothing of a failed write (a full disk): count the frames
+    count = int(written.get(cv2.CAP_PROP_FRAME_COUNT)) if written.isOpened() else 0
+    written.release()
+    if count != len(frames):
+        raise OSError(errno.EIO, f"OpenCV wrote {count} of {len(frames)} frames (is the disk full?)", str(path))
