@@ -156,3 +156,24 @@ def test_a_file_of_zeros_as_a_checkpoint_is_not_a_vmap_checkpoint(tmp_path: Path
     result = run_cli("eval", "--checkpoint", zeros, "--runs-dir", tmp_path / "runs")
     line = assert_user_error(result, f"corrupt checkpoint {zeros}: not a vmap checkpoint")
     assert "pickled" not in line
+
+
+@pytest.mark.parametrize(
+    ("make", "words"),
+    [
+        (lambda tmp: (tmp / "loop").symlink_to("loop") or tmp / "loop", "a symbolic link to nothing"),
+        (lambda tmp: (tmp / "file").touch() or tmp / "file" / "out", "is a file, not a folder"),
+        (lambda tmp: os.mkfifo(tmp / "fifo") or tmp / "fifo", "it is a FIFO, not a folder"),
+        (lambda tmp: tmp / ("o" * 300), "longer than a file name may be (255 bytes)"),
+    ],
+    ids=["link-loop", "under-a-file", "fifo", "name-too-long"],
+)
+@pytest.mark.parametrize("command", ["export", "report"])
+def test_an_out_folder_that_cannot_be_is_bad_input_naming_it(tmp_path: Path, make, words: str, command: str) -> None:
+    """Exit 2 naming --out; a link loop said "File exists", a path under a file "Not a directory", exit 1."""
+    out = make(tmp_path)
+    before = sorted(tmp_path.iterdir())
+    source = ("no-such-run",) if command == "export" else (str(COMMITTED),)
+    result = run_cli(command, *source, "--out", out, "--runs-dir", tmp_path / "runs")
+    assert_user_error(result, f"invalid --out {str(out)!r}", words)
+    assert sorted(tmp_path.iterdir()) == before

@@ -19,6 +19,7 @@ import dataclasses
 import errno
 import inspect
 import os
+import stat
 import tomllib
 from dataclasses import dataclass
 from functools import cache
@@ -78,6 +79,47 @@ def check_writable_file(flag: str, path: Path, suffixes: tuple[str, ...]) -> Non
     folder = next((p for p in (path.parent, *path.parent.parents) if p.exists()), Path("."))
     if not folder.is_dir():
         fail(flag, str(path), f"{folder} is a file, not a folder")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise unwritable(flag, folder)
+
+
+NAME_MAX = 255
+"""The longest file name, in bytes, that Linux's file systems take (ext4, XFS, btrfs, tmpfs)."""
+
+
+def entry_kind(path: Path) -> str | None:
+    """What ``path`` itself is (a symbolic link is not followed): None where nothing is, else "a file", ..."""
+    try:
+        mode = path.lstat().st_mode
+    except (FileNotFoundError, NotADirectoryError):
+        return None
+    if stat.S_ISREG(mode):
+        return "a file"
+    if stat.S_ISDIR(mode):
+        return "a folder"
+    if stat.S_ISLNK(mode):
+        return "a symbolic link"
+    return "a FIFO" if stat.S_ISFIFO(mode) else "a device or socket"
+
+
+def check_out_folder(flag: str, path: Path) -> None:
+    """A folder to write into, made if missing: refused now, naming it, where no folder can be.
+
+    What the user gave (a FIFO, a symbolic link to nothing, a path under a file, a name longer
+    than a file name may be) is bad input, exit 2; where the file system refuses this user, the
+    machine's refusal, exit 1. Without it, each failed when the folder was made, in the file
+    system's words ("File exists" for a symbolic link loop), as the machine's error.
+    """
+    if too_long := [part for part in path.parts if len(os.fsencode(part)) > NAME_MAX]:
+        fail(flag, str(path), f"the name {too_long[0][:40]}... is longer than a file name may be ({NAME_MAX} bytes)")
+    kind = entry_kind(path)
+    if kind == "a symbolic link" and not path.exists():
+        fail(flag, str(path), "it is a symbolic link to nothing (a loop, or its target is gone)")
+    if kind is not None and not path.is_dir():
+        fail(flag, str(path), f"it is {kind}, not a folder")
+    folder = next((p for p in (path, *path.parents) if p.exists()), Path("."))
+    if not folder.is_dir():
+        fail(flag, str(path), f"{folder} is {entry_kind(folder) or 'no folder'}, not a folder")
     if not os.access(folder, os.W_OK | os.X_OK):
         raise unwritable(flag, folder)
 

@@ -45,7 +45,7 @@ from typing import Any
 from agents.checkpoint import KINDS as CHECKPOINT_KINDS
 from agents.checkpoint import atomic_write
 from vmap_cli.store import provenance
-from vmap_cli.store.config import REFUSED_BY_THE_MACHINE, Config, unwritable
+from vmap_cli.store.config import NAME_MAX, REFUSED_BY_THE_MACHINE, Config, unwritable
 from vmap_cli.store.index import FolderIndex, RunIndex
 from vmap_cli.store.logrecover import recover_log
 from vmap_cli.store.record import STATUSES, CorruptRecord, RegistryError, RunRecord, RunRow, UnknownRun
@@ -55,8 +55,6 @@ CHECKPOINT_NAME_RE = re.compile(r"^step-\d+(-model)?\.pt$")
 """How the training names its checkpoint files: ``step-000400000.pt``, ``step-000400000-model.pt``."""
 ABANDONED_AFTER_S = 600
 """A ``.new-*`` folder with no record yet, this old, belongs to a creator that died."""
-NAME_MAX = 255
-"""The longest file name, in bytes, that Linux's file systems take (ext4, XFS, btrfs, tmpfs)."""
 SWEEP_NAME_MAX = NAME_MAX - len(".") - len(".json") - len(".12345678.tmp")
 """The longest sweep name: the longest file a sweep makes is the temporary ``sweeps/.NAME.json.XXXXXXXX.tmp``
 that its file ``sweeps/NAME.json`` is written through (:func:`agents.checkpoint.atomic_write`)."""

@@ -17,7 +17,6 @@ import csv
 import io
 import math
 import os
-import stat
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -25,7 +24,8 @@ from pathlib import Path
 from typing import Any
 
 from agents.checkpoint import atomic_write
-from vmap_cli.store.config import Config, read_toml, resolve
+from envs.validation import ConfigError
+from vmap_cli.store.config import Config, check_out_folder, entry_kind, read_toml, resolve
 from vmap_cli.store.record import RegistryError, with_added_settings
 
 RUN_COLUMNS = (
@@ -110,6 +110,8 @@ def _cell(value: Any) -> str:
 
 OWN_ENTRIES = ("runs.csv", "evaluations.csv", "configs")
 """What ``vmap export`` writes in a results folder; it never touches anything else there."""
+OWN_KINDS = {"runs.csv": "a file", "evaluations.csv": "a file", "configs": "a folder"}
+"""What each of export's own entries is where export wrote it (anything else there, export did not write)."""
 TEMP_PREFIX = "."
 """A file being written is ``.NAME.XXXX.tmp`` beside it (:func:`agents.checkpoint.atomic_write`); one a killed
 export left behind is cleared by the next."""
@@ -125,6 +127,20 @@ def _is_temporary(path: Path) -> bool:
     return path.name.startswith(TEMP_PREFIX) and path.name.endswith(TEMP_SUFFIX)
 
 
+def misplaced_entries(out: Path) -> list[str]:
+    """Export's own names in ``out`` that hold something export does not write there (runs.csv a folder,
+    configs a symbolic link, configs/RUN.toml a FIFO): export would replace, or fail on, what it did not write."""
+    found = []
+    for name, kind in OWN_KINDS.items():
+        if (there := entry_kind(out / name)) not in (None, kind):
+            found.append(f"{name} is {there}, not {kind}")
+    if entry_kind(out / "configs") == "a folder":
+        for entry in (out / "configs").iterdir():
+            if entry.suffix == ".toml" and not _is_temporary(entry) and (there := entry_kind(entry)) != "a file":
+                found.append(f"configs/{entry.name} is {there}, not a file")
+    return sorted(found)
+
+
 def foreign_entries(out: Path) -> list[str]:
     """What ``out`` holds that export did not write (a folder of other results, a README, ...).
 
@@ -134,12 +150,8 @@ def foreign_entries(out: Path) -> list[str]:
         return []
     found = [p.name for p in out.iterdir() if p.name not in OWN_ENTRIES and not _is_temporary(p)]
     configs = out / "configs"
-    try:
-        is_folder = stat.S_ISDIR(configs.stat().st_mode)
-    except FileNotFoundError:
+    if entry_kind(configs) != "a folder":  # none yet, or misplaced (see misplaced_entries)
         return sorted(found)
-    if not is_folder:
-        return sorted([*found, "configs (not a folder)"])
     for entry in configs.iterdir():
         if entry.suffix != ".toml" and not _is_temporary(entry):
             found.append(f"configs/{entry.name}")
@@ -182,9 +194,18 @@ def _clear_leftovers(out: Path) -> None:
 
 
 def check_export_folder(out: Path, force: bool) -> None:
-    """Refuse ``out`` where export may not write: a file, or a folder holding what export did not write."""
-    if out.exists() and not out.is_dir():
-        raise ExportRefused(f"invalid --out {str(out)!r}: it is a file, not a folder")
+    """Refuse ``out`` where export may not write: no folder can be there (a file, a link to nothing, a path
+    under a file), export's own names hold something else (runs.csv a folder), or, unless ``force``, the
+    folder holds what export did not write."""
+    try:
+        check_out_folder("--out", out)
+    except ConfigError as exc:  # a file, a link to nothing, a path under a file: a folder export may not write
+        raise ExportRefused(str(exc)) from None
+    if misplaced := misplaced_entries(out) if out.is_dir() else []:
+        raise ExportRefused(
+            f"invalid --out {str(out)!r}: its {'; '.join(misplaced[:3])}, which export did not write "
+            "(move it away, or give another folder)"
+        )
     foreign = foreign_entries(out)
     if foreign and not force:
         shown = ", ".join(foreign[:3]) + (f" and {len(foreign) - 3} more" if len(foreign) > 3 else "")
@@ -267,6 +288,8 @@ def read_results(folder: Path) -> list[RunResult]:
         return _read_unlocked(folder)
 
 
+MAX_SHOWN = 200
+"""Characters of a damaged file's content that an error line quotes at most."""
 MEAN_TOLERANCE = 1e-6
 """How far an evaluation's mean may be from its episodes' mean (the CSV holds both, printed to 17 digits)."""
 
@@ -295,17 +318,27 @@ def _evaluation_problem(entry: dict[str, Any], run: dict[str, Any] | None, earli
     return None
 
 
+def shown_columns(names: list[str] | None) -> str:
+    """A CSV header as an error shows it: the header of a file of zeros or of one huge line is cut short."""
+    text = repr(names)
+    return text if len(text) <= MAX_SHOWN else f"{text[:MAX_SHOWN]}... ({len(names or ())} columns)"
+
+
 def _read_unlocked(folder: Path) -> list[RunResult]:
     runs_csv, evals_csv = folder / "runs.csv", folder / "evaluations.csv"
     for path in (runs_csv, evals_csv):
         if not path.is_file():
-            raise ResultsError(f"not a results folder: {path} is missing (vmap export writes it)")
+            kind = entry_kind(path)
+            if kind is None:
+                raise ResultsError(f"not a results folder: {path} is missing (vmap export writes it)")
+            what = "a symbolic link to no file" if kind == "a symbolic link" else f"{kind}, not a file"
+            raise ResultsError(f"damaged results folder {folder}: {path.name} is {what}")
     try:
         with open(runs_csv, newline="") as stream:
             reader = csv.DictReader(stream)
             columns = tuple(reader.fieldnames or ())
             if columns not in (RUN_COLUMNS, tuple(c for c in RUN_COLUMNS if c not in MACHINE_COLUMNS)):
-                raise ResultsError(f"{runs_csv}: unexpected columns {reader.fieldnames}")
+                raise ResultsError(f"{runs_csv}: unexpected columns {shown_columns(reader.fieldnames)}")
             rows = [{**dict.fromkeys(MACHINE_COLUMNS), **{k: _value(k, v) for k, v in row.items()}} for row in reader]
         runs_by_id = {row["id"]: row for row in rows}
         if len(runs_by_id) < len(rows):
@@ -314,7 +347,7 @@ def _read_unlocked(folder: Path) -> list[RunResult]:
         with open(evals_csv, newline="") as stream:
             reader = csv.DictReader(stream)
             if tuple(reader.fieldnames or ()) != EVAL_COLUMNS:
-                raise ResultsError(f"{evals_csv}: unexpected columns {reader.fieldnames}")
+                raise ResultsError(f"{evals_csv}: unexpected columns {shown_columns(reader.fieldnames)}")
             evaluations: dict[str, list[dict[str, Any]]] = {}
             for e in reader:
                 entry = {
@@ -329,8 +362,8 @@ def _read_unlocked(folder: Path) -> list[RunResult]:
                 problem = _evaluation_problem(entry, runs_by_id.get(e["run_id"]), evaluations[e["run_id"]][:-1])
                 if problem:
                     raise ResultsError(f"{evals_csv}, line {reader.line_num}: run {e['run_id']}: {problem}")
-    except (ValueError, KeyError, TypeError) as exc:
-        raise ResultsError(f"damaged results folder {folder}: {exc}") from None
+    except (ValueError, KeyError, TypeError, csv.Error) as exc:  # csv.Error: a field over the csv module's limit
+        raise ResultsError(f"damaged results folder {folder}: {str(exc)[:MAX_SHOWN]}") from None
     results = []
     for row in rows:
         config_path = folder / "configs" / f"{row['id']}.toml"
