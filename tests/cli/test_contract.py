@@ -9,7 +9,7 @@ import signal
 from pathlib import Path
 
 import pytest
-from conftest import TINY, run_cli
+from conftest import TINY, assert_machine_error, assert_user_error, run_cli
 
 COMMITTED = Path(__file__).resolve().parents[2] / "results" / "er-curriculum-3"
 
@@ -113,3 +113,82 @@ def test_a_checkpoint_that_is_no_file_is_named_for_what_it_is(tmp_path: Path, ma
     result = run_cli("eval", "--checkpoint", make(tmp_path), "--runs-dir", tmp_path / "runs")
     assert result.exit_code == 2 and words in result.stderr, result.stderr
     assert "no such file" not in result.stderr and "invalid run id" not in result.stderr
+
+
+@pytest.mark.parametrize("command", [("runs", "list"), ("train", *TINY)], ids=["runs-list", "train"])
+def test_a_runs_dir_one_may_not_write_is_the_machines_refusal(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, command: tuple
+) -> None:
+    """Exit 1, as the README's contract has it for a folder one may not write (it was exit 2, as bad input).
+    Root may write anywhere, so the file system's refusal is faked."""
+    runs_dir = tmp_path / "runs"
+    runs_dir.mkdir()
+    real_access = os.access
+    monkeypatch.setattr(os, "access", lambda path, mode, **kw: Path(path) != runs_dir and real_access(path, mode, **kw))
+    result = run_cli(*command, "--runs-dir", runs_dir)
+    assert_machine_error(result, "may not write in --runs-dir", str(runs_dir))
+    assert list(runs_dir.iterdir()) == []
+
+
+def test_a_video_folder_one_may_not_write_is_the_machines_refusal(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    folder = tmp_path / "videos"
+    folder.mkdir()
+    real_access = os.access
+    monkeypatch.setattr(os, "access", lambda path, mode, **kw: Path(path) != folder and real_access(path, mode, **kw))
+    result = run_cli("eval", "--policy", "scripted", "--steps", "200", "--video", folder / "episode.mp4")
+    assert_machine_error(result, "may not write in --video", str(folder))
+    assert list(folder.iterdir()) == []
+
+
+@pytest.mark.parametrize("length", [237, 250, 300])
+def test_a_sweep_name_too_long_for_a_file_is_refused_naming_it(tmp_path: Path, length: int) -> None:
+    """It failed naming a temporary file (File name too long: sweeps/.NAME.json.XXXXXXXX.tmp), exit 1."""
+    from vmap_cli.store.sweep_files import SWEEP_NAME_MAX
+
+    name = "n" * length
+    result = run_cli("sweep", "--name", name, "--er", "0.01", *TINY, "--list", "--runs-dir", tmp_path / "runs")
+    line = assert_user_error(result, f"invalid --name {name!r}", f"at most {SWEEP_NAME_MAX}")
+    assert ".tmp" not in line and not (tmp_path / "runs").exists()
+
+
+def test_the_longest_sweep_name_is_taken(tmp_path: Path) -> None:
+    from vmap_cli.store.sweep_files import SWEEP_NAME_MAX
+
+    name = "n" * SWEEP_NAME_MAX
+    result = run_cli("sweep", "--name", name, "--er", "0.01", *TINY, "--list", "--runs-dir", tmp_path / "runs")
+    assert result.exit_code == 0, result.output + result.stderr
+    assert (tmp_path / "runs" / "sweeps" / f"{name}.json").is_file()
+
+
+@pytest.mark.parametrize("size", [2 << 30, 4096, 0], ids=["2-GiB", "4-KiB", "empty"])
+def test_a_file_of_zeros_as_a_checkpoint_is_not_a_vmap_checkpoint(tmp_path: Path, size: int) -> None:
+    """It was said to hold pickled code (torch unpickles any file that is no zip archive). Sparse: no 2 GiB written."""
+    zeros = tmp_path / "zeros.pt"
+    with open(zeros, "wb") as stream:
+        stream.truncate(size)
+    result = run_cli("eval", "--checkpoint", zeros, "--runs-dir", tmp_path / "runs")
+    line = assert_user_error(result, f"corrupt checkpoint {zeros}: not a vmap checkpoint")
+    assert "pickled" not in line
+
+
+@pytest.mark.parametrize(
+    ("make", "words"),
+    [
+        (lambda tmp: (tmp / "loop").symlink_to("loop") or tmp / "loop", "a symbolic link to nothing"),
+        (lambda tmp: (tmp / "file").touch() or tmp / "file" / "out", "is a file, not a folder"),
+        (lambda tmp: os.mkfifo(tmp / "fifo") or tmp / "fifo", "it is a FIFO, not a folder"),
+        (lambda tmp: tmp / ("o" * 300), "longer than a file name may be (255 bytes)"),
+    ],
+    ids=["link-loop", "under-a-file", "fifo", "name-too-long"],
+)
+@pytest.mark.parametrize("command", ["export", "report"])
+def test_an_out_folder_that_cannot_be_is_bad_input_naming_it(tmp_path: Path, make, words: str, command: str) -> None:
+    """Exit 2 naming --out; a link loop said "File exists", a path under a file "Not a directory", exit 1."""
+    out = make(tmp_path)
+    before = sorted(tmp_path.iterdir())
+    source = ("no-such-run",) if command == "export" else (str(COMMITTED),)
+    result = run_cli(command, *source, "--out", out, "--runs-dir", tmp_path / "runs")
+    assert_user_error(result, f"invalid --out {str(out)!r}", words)
+    assert sorted(tmp_path.iterdir()) == before

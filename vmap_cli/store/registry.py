@@ -41,7 +41,7 @@ from typing import Any
 
 from vmap_cli.store import provenance
 from vmap_cli.store.checkpoint_entries import CheckpointEntries
-from vmap_cli.store.config import Config
+from vmap_cli.store.config import REFUSED_BY_THE_MACHINE, Config, unwritable
 from vmap_cli.store.files import atomic_write_json, iso, utc_now
 from vmap_cli.store.index import FolderIndex, RunIndex
 from vmap_cli.store.logrecover import recover_log
@@ -74,9 +74,11 @@ class Registry(CheckpointEntries, SweepFiles):
         try:
             self.root.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
+            if exc.errno in REFUSED_BY_THE_MACHINE:  # a parent one may not write in, a full disk: exit 1
+                raise OSError(exc.errno, f"cannot create --runs-dir: {exc.strerror}", str(self.root)) from None
             raise RegistryError(f"invalid --runs-dir {str(root)!r}: cannot create it ({exc.strerror})") from None
         if not os.access(self.root, os.W_OK | os.X_OK):
-            raise RegistryError(f"invalid --runs-dir {str(root)!r}: this user may not write there")
+            raise unwritable("--runs-dir", self.root)
         self.outdated: dict[str, str] = {}
         """Runs whose run.json vmap 0.1 wrote (found by :meth:`reconcile` or a rebuild), with the refusal of each:
         :meth:`list` refuses to list the registry without them, until ``vmap runs migrate``."""

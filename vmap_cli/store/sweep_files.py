@@ -14,11 +14,32 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
 
+from vmap_cli.store.config import NAME_MAX
 from vmap_cli.store.files import atomic_write_json, iso, utc_now
 from vmap_cli.store.record import RegistryError
 
 RUN_ID_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 """A run or sweep id: a file name on every system, never an option (no leading dash)."""
+SWEEP_NAME_MAX = NAME_MAX - len(".") - len(".json") - len(".12345678.tmp")
+"""The longest sweep name: the longest file a sweep makes is the temporary ``sweeps/.NAME.json.XXXXXXXX.tmp``
+that its file ``sweeps/NAME.json`` is written through (:func:`agents.checkpoint.atomic_write`)."""
+
+
+def check_sweep_name(name: str) -> None:
+    """Refuse a sweep name that is no id, or that no file name could carry, before anything is made.
+
+    A name too long otherwise failed when the sweep's file was written, naming a temporary file
+    the user never chose, after the runs dir was made.
+    """
+    if not RUN_ID_RE.match(name):
+        raise RegistryError(
+            f"invalid --name {name!r}: letters, digits, '.', '_' and '-', starting with a letter or digit"
+        )
+    if len(name) > SWEEP_NAME_MAX:
+        raise RegistryError(
+            f"invalid --name {name!r}: {len(name)} characters, at most {SWEEP_NAME_MAX} "
+            f"(a file name's {NAME_MAX}, less what the sweep's files add)"
+        )
 
 
 def _plain_json(spec: Any) -> None:
@@ -38,10 +59,8 @@ class SweepFiles:
         unnamed one gets ``sweep-<UTC time>``.
         """
         _plain_json(spec)
-        if name is not None and not RUN_ID_RE.match(name):
-            raise RegistryError(
-                f"invalid --name {name!r}: letters, digits, '.', '_' and '-', starting with a letter or digit"
-            )
+        if name is not None:
+            check_sweep_name(name)
         now = utc_now()
         folder = self.root / "sweeps"
         folder.mkdir(exist_ok=True)
