@@ -13,7 +13,8 @@ from envs.validation import check_number, check_types, fail
 MODES = ("sync", "async")
 PRECISIONS = ("auto", "fp32", "bf16")
 PIPELINES = ("auto", "on", "off")
-OPTIMIZERS = ("rmsprop", "rmsprop-tf")
+OPTIMIZERS = ("rmsprop", "rmsprop-tf", "adam")
+LEARNERS = ("a2c", "ppo")
 SEED_LIMIT = 2**32
 """Seeds are below this: numpy's and torch's generators both take them."""
 REDUCTIONS = ("sum", "mean")
@@ -21,8 +22,11 @@ REDUCTIONS = ("sum", "mean")
 
 @dataclass(frozen=True)
 class LearnerConfig:
-    """How VMA3C / A3C learns. A3C and VMA3C differ only in the game's ``comm_map``."""
+    """How VMA3C / A3C (or PPO / VMPPO) learns. A3C and VMA3C differ only in the game's ``comm_map``."""
 
+    learner: str = dataclasses.field(default="a2c", metadata={"choices": LEARNERS})
+    """The update rule: a2c (the paper's n-step actor-critic, one step a rollout) or ppo (GAE, the clipped
+    surrogate, minibatch epochs over a rollout); --algo ppo / vmappo choose it with PPO's defaults (PPO_DEFAULTS)."""
     lr: float = 1e-3
     """RMSProp learning rate at the start of training, in (0, 1]."""
     lr_anneal: bool = True
@@ -42,7 +46,10 @@ class LearnerConfig:
     rms_eps: float = 0.1
     """RMSProp epsilon (large, as in the paper and GA3C)."""
     optimizer: str = dataclasses.field(default="rmsprop", metadata={"choices": OPTIMIZERS})
-    """rmsprop (PyTorch's: eps outside the square root) or rmsprop-tf (TF1's, as GA3C ran: eps inside, ms from 1)."""
+    """rmsprop (PyTorch's: eps outside the square root), rmsprop-tf (TF1's, as GA3C ran: eps inside, ms from 1) or
+    adam (PPO's, with --adam-eps)."""
+    adam_eps: float = 1e-5
+    """Adam's epsilon (CleanRL's PPO: 1e-5), with --optimizer adam."""
     reward_scale: float = 1.0
     """Multiply the team reward of a step by this before clipping (e.g. 0.1 with --reward-clip none)."""
     reward_clip: float | None = 1.0
@@ -78,6 +85,19 @@ class LearnerConfig:
     """Sync mode: 'on' plays the next rollout (one thread) while learning from the last (one thread), so the acting
     policy is one update old (GA3C's lag); 'off' plays, then learns; auto: on where a CPU run has 2+ threads."""
 
+    gae_lambda: float = 0.95
+    """PPO: the lambda of generalised advantage estimation (1: Monte-Carlo returns to the rollout's end)."""
+    ppo_epochs: int = 4
+    """PPO: passes over each rollout."""
+    ppo_minibatches: int = 4
+    """PPO: minibatches each pass is cut into (the rollout's t_max x num_envs samples, shuffled)."""
+    ppo_clip: float = 0.1
+    """PPO: the clip range of the probability ratio (and of the value's change, with --ppo-clip-value)."""
+    ppo_clip_value: bool = True
+    """PPO: clip the value's change as the ratio's (CleanRL's clip_vloss)."""
+    normalize_advantages: bool = True
+    """PPO: advantages normalised to mean 0 and std 1 in each minibatch."""
+
     def __post_init__(self) -> None:
         _validate(self)
 
@@ -87,6 +107,22 @@ class LearnerConfig:
     @property
     def steps_per_update(self) -> int:
         return self.t_max * self.num_envs
+
+
+PPO_DEFAULTS: dict[str, Any] = {
+    "learner": "ppo",
+    "lr": 2.5e-4,
+    "t_max": 128,
+    "num_envs": 8,
+    "optimizer": "adam",
+    "max_grad_norm": 0.5,
+    "value_alpha": 0.5,
+    "entropy_beta": 0.01,
+    "loss_reduction": "mean",
+}
+"""What --algo ppo / vmappo change from the paper's A3C settings: CleanRL's ppo_atari (lr 2.5e-4 annealed, 8 games
+x 128 steps, Adam eps 1e-5, grad norm 0.5, value coefficient 0.5, entropy 0.01, per-sample mean). Its other
+settings are the fields' own defaults (4 epochs x 4 minibatches, clip 0.1, GAE lambda 0.95)."""
 
 
 def _validate(c: LearnerConfig) -> None:
@@ -102,20 +138,41 @@ def _validate(c: LearnerConfig) -> None:
         fail("rms_decay", c.rms_decay, "must be below 1 (1 never updates the mean square)")
     for name in ("entropy_beta", "value_alpha"):
         check_number(name, getattr(c, name), low=0)
+    check_number("adam_eps", c.adam_eps, low=0, low_open=True)
+    check_number("gae_lambda", c.gae_lambda, low=0, high=1)
+    check_number("ppo_clip", c.ppo_clip, low=0, high=1, low_open=True)
     if c.reward_clip is not None:
         check_number("reward_clip", c.reward_clip, low=0, low_open=True)
     if c.threads < 0:
         fail("threads", c.threads, "must be >= 0 (0: one per core)")
-    for name in ("t_max", "num_envs", "checkpoints", "workers", "total_steps"):
+    for name in ("t_max", "num_envs", "checkpoints", "workers", "total_steps", "ppo_epochs", "ppo_minibatches"):
         if getattr(c, name) < 1:
             fail(name, getattr(c, name), "must be an integer >= 1")
     if c.mode == "async" and c.pipeline == "on":
         fail("pipeline", c.pipeline, "is for sync mode (async workers already act and learn side by side)")
+    if c.learner == "ppo":
+        _validate_ppo(c)
+    if c.mode == "async" and c.optimizer == "adam":
+        fail("optimizer", c.optimizer, "async mode shares RMSProp's state between its workers: rmsprop or rmsprop-tf")
     if c.mode == "async" and c.num_envs < c.workers:
         fail("num_envs", c.num_envs, f"must be >= workers ({c.workers}) in async mode")
     if not 0 <= c.seed < SEED_LIMIT:
         fail("seed", c.seed, f"must be in 0..{SEED_LIMIT - 1}")
     check_device_name("device", c.device)
+
+
+def _validate_ppo(c: LearnerConfig) -> None:
+    """PPO runs in one process and plays, then learns: its ratio is to the very policy that played the rollout."""
+    if c.mode == "async":
+        fail("mode", c.mode, "ppo learns in sync mode (Hogwild workers would learn from another policy's rollouts)")
+    if c.pipeline == "on":
+        fail("pipeline", c.pipeline, "ppo plays, then learns (a pipelined rollout is one update old): use off or auto")
+    if c.ppo_minibatches > c.steps_per_update:
+        fail(
+            "ppo_minibatches",
+            c.ppo_minibatches,
+            f"at most the rollout's {c.steps_per_update} samples (t_max x num_envs)",
+        )
 
 
 def check_device_name(name: str, device: str) -> None:

@@ -35,7 +35,9 @@ class TrainingDiverged(RuntimeError):
 
 
 def make_optimizer(params: Any, cfg: LearnerConfig) -> torch.optim.Optimizer:
-    """RMSProp with the paper's settings, PyTorch's or TF1's (``cfg.optimizer``, see :mod:`agents.optim`)."""
+    """RMSProp with the paper's settings, PyTorch's or TF1's (``cfg.optimizer``, see :mod:`agents.optim`), or Adam."""
+    if cfg.optimizer == "adam":
+        return torch.optim.Adam(params, lr=cfg.lr, eps=cfg.adam_eps)
     if cfg.optimizer == "rmsprop-tf":
         return RMSpropTF(params, lr=cfg.lr, alpha=cfg.rms_decay, eps=cfg.rms_eps)
     return torch.optim.RMSprop(params, lr=cfg.lr, alpha=cfg.rms_decay, eps=cfg.rms_eps)
@@ -263,8 +265,15 @@ class ActorLearner:
         out, self.episode_rewards = self.episode_rewards, []
         return out
 
-    def restore_games(self, env_state: dict[str, Any], generator_state: torch.Tensor) -> None:
-        """Continue the games and the action sampling of a checkpoint."""
+    def rng_states(self) -> dict[str, torch.Tensor]:
+        """The generators a checkpoint keeps beside torch's own: the action sampling's (``actions``)."""
+        return {"actions": self.generator.get_state()}
+
+    def restore_rng(self, states: dict[str, torch.Tensor]) -> None:
+        self.generator.set_state(states["actions"].cpu())  # RNG states are CPU tensors whatever the device
+
+    def restore_games(self, env_state: dict[str, Any], rng_states: dict[str, torch.Tensor]) -> None:
+        """Continue the games and the random streams (:meth:`rng_states`) of a checkpoint."""
         self.env.load_state_dict(env_state)
-        self.generator.set_state(generator_state.cpu())  # RNG states are CPU tensors whatever the device
+        self.restore_rng(rng_states)
         self.obs = self.env.current_obs()

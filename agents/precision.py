@@ -38,13 +38,14 @@ def resolve_threads(threads: int) -> int:
     return threads or int(os.environ.get("VMAP_THREADS", "0")) or len(os.sched_getaffinity(0))
 
 
-def resolve_pipeline(pipeline: str, device: torch.device, mode: str, threads: int) -> str:
-    """``auto`` -> on for a sync run on the CPU with 2+ threads (acting on one, learning on the other), else off.
+def resolve_pipeline(pipeline: str, device: torch.device, mode: str, threads: int, learner: str = "a2c") -> str:
+    """``auto`` -> on for an A2C sync run on the CPU with 2+ threads (acting on one, learning on the other), else off.
 
-    On one thread the two halves would only take turns; on CUDA the overlap is untested here.
+    On one thread the two halves would only take turns; on CUDA the overlap is untested here;
+    PPO learns from the policy that played, never one update old.
     """
     if pipeline == "auto":
-        return "on" if mode == "sync" and device.type == "cpu" and threads >= 2 else "off"
+        return "on" if learner == "a2c" and mode == "sync" and device.type == "cpu" and threads >= 2 else "off"
     return pipeline
 
 

@@ -19,6 +19,7 @@ from agents.devices import resolve_device
 from agents.learner import ActorLearner, make_optimizer
 from agents.network import ActorCritic, make_model
 from agents.pipeline import Pipeline
+from agents.ppo import PPOLearner
 from agents.precision import resolve_pipeline
 from agents.trainer import StopCheck, UpdateHook, trainer_state
 from envs.config import GameConfig
@@ -37,8 +38,9 @@ class SyncTrainer:
         torch.manual_seed(cfg.seed)
         self.model = (model if model is not None else make_model(game)).to(self.device)
         self.optimizer = make_optimizer(self.model.parameters(), cfg)
-        self.actor = ActorLearner(game, cfg, cfg.num_envs, cfg.seed, self.device, acting)
-        pipelined = resolve_pipeline(cfg.pipeline, self.device, cfg.mode, torch.get_num_threads()) == "on"
+        learner_class = PPOLearner if cfg.learner == "ppo" else ActorLearner
+        self.actor = learner_class(game, cfg, cfg.num_envs, cfg.seed, self.device, acting)
+        pipelined = resolve_pipeline(cfg.pipeline, self.device, cfg.mode, torch.get_num_threads(), cfg.learner) == "on"
         if pipelined and self.actor.acting is self.model:
             raise ValueError("pipelining needs an acting copy: the worker would act with the weights being trained")
         self.pipeline = Pipeline(self.actor) if pipelined else None
@@ -60,7 +62,7 @@ class SyncTrainer:
 
     def state_dict(self) -> dict[str, Any]:
         state = trainer_state(self.model, self.optimizer, self.step, self.updates, self.game, self.cfg)
-        state["rng"]["actions"] = self.actor.generator.get_state()
+        state["rng"].update(self.actor.rng_states())
         state["env"] = self.actor.env.state_dict()
         if self.pipeline:
             state["played_ahead"] = self.pipeline.state_dict()
@@ -72,7 +74,7 @@ class SyncTrainer:
         self.optimizer.load_state_dict(state["optimizer"])
         self.step, self.updates = int(state["step"]), int(state["updates"])
         torch.set_rng_state(state["rng"]["torch"].cpu())  # RNG states are CPU tensors whatever the device
-        self.actor.restore_games(state["env"], state["rng"]["actions"])
+        self.actor.restore_games(state["env"], state["rng"])
         if self.pipeline:
             self.pipeline.load_state_dict(state.get("played_ahead"))
         elif state.get("played_ahead") is not None:  # its games stand a rollout past what was learned

@@ -13,12 +13,15 @@ when torch loads), timing two things for ``--updates`` sync updates:
 Each configuration is a ``SyncTrainer`` built with its learning model's layout and its acting
 model (the trainer's public ``model`` and ``acting`` arguments); nothing in it is patched.
 
+**PPO** (``--algo ppo``) is timed beside them with the new defaults and PPO's own settings (8 games x
+T_max 128, 4 epochs x 4 minibatches): its steps/s count environment steps, as A3C's do.
+
 The **baseline** is v0.1's path: fp32, NCHW, one torch thread per core, OpenMP's default
 (active) wait policy, play then learn. The **new defaults** are what ``vmap train`` does now. Rounds alternate
 baseline and new (shared machines are noisy) and the medians are compared; ``--busy`` repeats
 the rounds with one CPU-bound process beside them. The last two lines are
 ``speedup over the fp32 baseline: X`` (end-to-end sync, new over baseline) and
-``train/ceiling ratio: R`` (new end to end over the new ceiling).
+``train/ceiling ratio: R`` (new end to end over the new ceiling), then ``PPO over A3C`` (sync training).
 
     python bench/train_speed.py [--rounds 3] [--updates 60] [--async] [--busy] [--variants | --variant NAME]
 """
@@ -45,6 +48,7 @@ BASELINE = {
     "omp_wait": None,
     "gomp_spin": None,
     "pipeline": "off",
+    "learner": "a2c",
 }
 """v0.1: fp32, NCHW, acting with the learning model, a thread per core, OpenMP's default wait policy, play then
 learn. ``acting_copy``: False acts with the learning model itself, True with the run's acting copy (its precision's,
@@ -79,14 +83,21 @@ def new_defaults() -> dict:
     return {**variant(precision="auto", pipeline="auto"), "omp_wait": entry.OMP_WAIT_POLICY}
 
 
+def ppo_defaults() -> dict:
+    """The new defaults with PPO's update (agents/ppo.py; CleanRL's settings: 8 games x 128 steps, 4 x 4 batches)."""
+    return {**new_defaults(), "learner": "ppo"}
+
+
 # The child: one configuration, timing slices on request -----------------------------------------
+
+
 def child(settings: dict) -> None:
     """Build the trainer once, then time what stdin asks for: ``ceiling N``, ``train N``, ``async N``."""
     import torch
     from rollouts import random_rollout
 
     from agents import network
-    from agents.config import LearnerConfig
+    from agents.config import PPO_DEFAULTS, LearnerConfig
     from agents.learner import state_value
     from agents.pipeline import THREADS
     from agents.precision import resolve_threads
@@ -96,7 +107,8 @@ def child(settings: dict) -> None:
 
     torch.set_num_threads(resolve_threads(settings["threads"]))
     game = make_config("two-agent")
-    cfg = LearnerConfig(total_steps=10**9, precision=settings["precision"], pipeline=settings["pipeline"])
+    learner = PPO_DEFAULTS if settings["learner"] == "ppo" else {}
+    cfg = LearnerConfig(**learner, total_steps=10**9, precision=settings["precision"], pipeline=settings["pipeline"])
     model = network.make_model(game, channels_last=settings["channels_last"])
     if settings["acting_copy"] == "fp32":
         acting = network.make_acting_model(game, torch.float32)  # whatever the run's precision
@@ -226,9 +238,9 @@ def main() -> None:
     parser.add_argument("--variants", action="store_true", help="also time the variants the defaults beat")
     parser.add_argument("--variant", action="append", default=[], choices=VARIANTS, help="also time this one")
     args = parser.parse_args()
-    named = {"fp32 baseline": BASELINE, "new defaults": new_defaults()}
+    named = {"fp32 baseline": BASELINE, "new defaults": new_defaults(), "PPO, new defaults": ppo_defaults()}
     named.update({name: settings for name, settings in VARIANTS.items() if args.variants or name in args.variant})
-    print(f"two-agent holder pixels, 16 games x T_max 5; {os.cpu_count()} cores; slices of {args.updates} updates")
+    print(f"two-agent holder pixels, A3C 16 games x T_max 5; {os.cpu_count()} cores; slices of {args.updates} updates")
     children = {name: Child(settings) for name, settings in named.items()}
     try:
         quiet = slices(children, args.rounds, args.updates, "quiet")
@@ -250,6 +262,7 @@ def main() -> None:
     base, new = quiet["fp32 baseline"], quiet["new defaults"]
     print(f"speedup over the fp32 baseline: {new['train'] / base['train']:.2f}")
     print(f"train/ceiling ratio: {new['train'] / new['ceiling']:.3f}")
+    print(f"PPO over A3C, sync training steps/s: {quiet['PPO, new defaults']['train'] / new['train']:.2f}")
 
 
 if __name__ == "__main__":

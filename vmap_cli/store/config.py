@@ -28,14 +28,16 @@ from typing import Any
 
 import tomli_w
 
-from agents.config import SEED_LIMIT, LearnerConfig, check_device_name
+from agents.config import PPO_DEFAULTS, SEED_LIMIT, LearnerConfig, check_device_name
 from agents.curriculum import close_schedule, schedule_text
 from agents.evaluate import POLICIES
 from envs.config import PRESETS, GameConfig, check_error_rate, make_config
 from envs.validation import ConfigError, check_names, check_types, fail
 
-ALGOS = {"a3c": "none", "vma3c": "holder"}
-"""An algorithm is the learner with a map mode: A3C sees no map, VMA3C the holder picture."""
+ALGOS = {"a3c": "none", "vma3c": "holder", "ppo": "none", "vmappo": "holder"}
+"""An algorithm is a learner with a map mode: A3C and PPO see no map, VMA3C and VMPPO the holder picture."""
+ALGO_LEARNERS = {"a3c": "a2c", "vma3c": "a2c", "ppo": "ppo", "vmappo": "ppo"}
+"""The update rule of each algorithm (``learner.learner``); PPO's come with :data:`agents.config.PPO_DEFAULTS`."""
 VIDEO_SUFFIXES = (".mp4", ".gif", ".avi")
 """The video formats ``vmap eval --video`` writes, by suffix."""
 KEEP_CHECKPOINTS = ("all", "last", "models")
@@ -49,7 +51,8 @@ class RunConfig:
     preset: str = dataclasses.field(default="two-agent", metadata={"choices": tuple(PRESETS)})
     """Factory layout the game starts from (two-agent, three-agent)."""
     algo: str = dataclasses.field(default="vma3c", metadata={"choices": tuple(ALGOS)})
-    """a3c (no map) or vma3c (the visual communication map; holder unless --comm-map says otherwise)."""
+    """a3c or ppo (no map), vma3c or vmappo (the visual communication map; holder unless --comm-map says otherwise):
+    the paper's A3C learner or PPO (with PPO_DEFAULTS), each with or without the map."""
     eval_steps: int = 10_000
     """Steps each checkpoint is evaluated over (the paper: 10,000 = 50 episodes)."""
     eval_greedy: bool = False
@@ -191,11 +194,20 @@ class Config:
     learner: LearnerConfig
 
     def __post_init__(self) -> None:
-        if self.run.algo == "a3c" and self.game.shows_status:
-            allowed = "A3C sees no map (none, or blank for the control; --algo vma3c for a map)"
-            fail(f"comm_map={self.game.comm_map!r} for algo", "a3c", allowed)
-        if self.run.algo == "vma3c" and not self.game.shows_status:
-            fail(f"comm_map={self.game.comm_map!r} for algo", "vma3c", "VMA3C needs a map (holder or separate)")
+        algo = self.run.algo
+        with_map = {"a3c": "vma3c", "ppo": "vmappo"}
+        if algo in with_map and self.game.shows_status:
+            allowed = f"{algo.upper()} sees no map (none, or blank for the control; --algo {with_map[algo]} for a map)"
+            fail(f"comm_map={self.game.comm_map!r} for algo", algo, allowed)
+        if algo not in with_map and not self.game.shows_status:
+            fail(f"comm_map={self.game.comm_map!r} for algo", algo, f"{algo.upper()} needs a map (holder or separate)")
+        if self.learner.learner != ALGO_LEARNERS[algo]:
+            named = [a for a, learner in ALGO_LEARNERS.items() if learner == self.learner.learner]
+            fail(
+                f"learner for algo {algo}",
+                self.learner.learner,
+                f"{algo} learns with {ALGO_LEARNERS[algo]} (--algo {' or '.join(named)} for {self.learner.learner})",
+            )
         if self.run.eval_steps < self.game.max_steps:
             fail("eval_steps", self.run.eval_steps, f"at least one episode ({self.game.max_steps} steps)")
         learner = self.learner
@@ -254,7 +266,7 @@ class Config:
         device = resolve_device(learner.device)
         precision = resolve_precision(learner.precision, device)
         threads = 1 if learner.mode == "async" else resolve_threads(learner.threads)  # a worker: one thread
-        pipeline = resolve_pipeline(learner.pipeline, device, learner.mode, threads)
+        pipeline = resolve_pipeline(learner.pipeline, device, learner.mode, threads, learner.learner)
         resolved = learner.replace(precision=precision, threads=threads, pipeline=pipeline)
         return dataclasses.replace(self, learner=resolved)
 
@@ -374,6 +386,8 @@ def resolve(
         game_values["boxes"] = _boxes(game_values["boxes"])
     game = make_config(run.preset, **game_values)
     learner_values = {k: _none(v) for k, v in merged["learner"].items()}
+    if ALGO_LEARNERS[run.algo] == "ppo":  # the algo layer: below the file and the command line
+        learner_values = {**PPO_DEFAULTS, **learner_values}
     if "er_schedule" in learner_values:
         learner_values["er_schedule"] = close_schedule(learner_values["er_schedule"], game.error_rate)
     learner = LearnerConfig(**learner_values)

@@ -26,9 +26,20 @@ RECORD_VERSION = 2
 """Version of the run.json layout, stored in it as ``record_version``."""
 ADDED_RUN_SETTINGS = {"keep_checkpoints": "all"}
 """Run settings added to version 2 records since it was first written: what a record without them did."""
-ADDED_LEARNER_SETTINGS = {"er_schedule": [], "pipeline": "off"}
+ADDED_LEARNER_SETTINGS = {
+    "er_schedule": [],
+    "pipeline": "off",
+    "learner": "a2c",
+    "adam_eps": 1e-5,
+    "gae_lambda": 0.95,
+    "ppo_epochs": 4,
+    "ppo_minibatches": 4,
+    "ppo_clip": 0.1,
+    "ppo_clip_value": True,
+    "normalize_advantages": True,
+}
 """Learner settings added to version 2 records since: what a record without them did (no curriculum, play then
-learn)."""
+learn, the A2C update; PPO's settings at their defaults, unused by it)."""
 
 
 class RegistryError(Exception):
