@@ -169,13 +169,24 @@ def test_a_resumed_ppo_run_equals_an_uninterrupted_one(tmp_path):
     assert np.array_equal(a.actor.env.current_obs(), c.actor.env.current_obs())
 
 
+@pytest.fixture
+def one_thread():
+    """One torch thread, as every training run of a sweep has: two threads beside other work spin-wait."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
 @pytest.mark.slow
+@pytest.mark.usefixtures("one_thread")
 def test_ppo_solves_a_tiny_game():
-    """Measured on the AMD EPYC (fp32, 40k steps, seed 1): see the assertion's printout."""
+    """Measured on the AMD EPYC (fp32, one thread, beside two training runs): seeds 1-3 learn 154.8, 160.8 and
+    153.2 per 50-step episode in 21-28 s; scripted 195, random ~14."""
     steps = 2000
     ceiling = evaluate(TINY, scripted_policy, steps=steps).mean
     chance = evaluate(TINY, lambda env: random_policy(env, 0), steps=steps).mean
-    cfg = ppo_config(total_steps=40_960, lr=1e-3, seed=1, precision="fp32")
+    cfg = ppo_config(total_steps=20_480, num_envs=16, t_max=32, lr=1e-3, seed=1, precision="fp32")
     trainer = SyncTrainer(TINY, cfg)
     started = time.perf_counter()
     trainer.train(cfg.total_steps)
