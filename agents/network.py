@@ -9,6 +9,9 @@ Torsos by observation (SPEC section 3, the paper's Fig. 6 and Lemma 2):
   exactly V independent ConvNets, in one kernel call.
 * grid, input (S, C, H, W): two 3x3 convs (32, 64) at grid resolution, fc 256 (beyond the
   paper, for quick checks).
+* ``vector`` (beyond the paper): the pixels or grid torso on the pictures alone; each stacked
+  frame's status entries (one-hot, :mod:`envs.observe`) are concatenated to the flattened
+  convolutional features before the fc layer, the same information as the map, not drawn.
 
 All parameters are shared between the robots; actor head i is robot i's policy.
 
@@ -42,12 +45,20 @@ CHANNELS_LAST = True
 class ActorCritic(nn.Module):
     """``forward(obs uint8) -> (logits (B, N, 5), value (B,))``."""
 
-    def __init__(self, obs_shape: tuple[int, ...], n_robots: int, observation: str = "pixels") -> None:
+    def __init__(
+        self, obs_shape: tuple[int, ...], n_robots: int, observation: str = "pixels", status_inputs: int = 0
+    ) -> None:
+        """``status_inputs``: one-hot status entries a frame carries beside the picture (``comm_map='vector'``,
+        :mod:`envs.observe`): they skip the convolutions and join their features at the fc layer."""
         super().__init__()
         self.obs_shape = tuple(obs_shape)
         self.n_robots = n_robots
+        self.status_inputs = status_inputs
+        self.grid = observation == "grid"
+        extra = status_inputs * obs_shape[0]  # the entries of every stacked frame
         if observation == "grid":
             stack, planes, h, w = obs_shape
+            planes -= 1 if status_inputs else 0  # the status plane is no picture
             self.torso = nn.Sequential(
                 nn.Flatten(1, 2),
                 nn.Conv2d(stack * planes, 32, 3, padding=1),
@@ -55,7 +66,7 @@ class ActorCritic(nn.Module):
                 nn.Conv2d(32, 64, 3, padding=1),
                 nn.ReLU(),
                 nn.Flatten(),
-                nn.Linear(64 * h * w, 256),
+                nn.Linear(64 * h * w + extra, 256),
                 nn.ReLU(),
             )
             self.scale = 1.0
@@ -70,7 +81,7 @@ class ActorCritic(nn.Module):
                 nn.Conv2d(views * 16, views * 32, 4, stride=2, groups=views),
                 nn.ReLU(),
                 nn.Flatten(),
-                nn.Linear(views * 32 * side * side, 256),
+                nn.Linear(views * 32 * side * side + extra, 256),
                 nn.ReLU(),
             )
             self.scale = 1.0 / 255.0
@@ -105,9 +116,22 @@ class ActorCritic(nn.Module):
     def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``obs``: uint8 observations, or the floats :meth:`prepare` made of them."""
         x = obs if obs.is_floating_point() else self.prepare(obs, self.input_dtype(obs.device))
-        features = self.torso[1:](x)
+        if self.status_inputs:
+            frames, status = self._split(x)
+            convolved = self.torso[1:-2](frames)  # the convolutions and the flatten
+            features = self.torso[-2:](torch.cat([convolved, status.to(convolved.dtype)], dim=1))
+        else:
+            features = self.torso[1:](x)
         logits = self.actors(features).view(-1, self.n_robots, N_ACTIONS)
         return logits, self.critic(features).squeeze(-1)
+
+    def _split(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """A prepared ``vector`` input as (the pictures, the status entries (B, stack x status_inputs))."""
+        k = self.status_inputs
+        if self.grid:  # (B, S x (C + 1), H, W): each frame's last plane holds its entries
+            planes = x.unflatten(1, (self.obs_shape[0], -1))
+            return planes[:, :, :-1].flatten(1, 2), planes[:, :, -1].flatten(2)[..., :k].flatten(1)
+        return x[..., :-1, :], x[..., -1, :k].flatten(1)  # (B, S, F + 1, F): each frame's last row
 
 
 def input_shape(obs_shape: tuple[int, ...]) -> tuple[int, int, int]:
@@ -117,7 +141,7 @@ def input_shape(obs_shape: tuple[int, ...]) -> tuple[int, int, int]:
 
 def make_model(game: GameConfig, channels_last: bool | None = None) -> ActorCritic:
     """The network for ``game``'s observations and robots (channels-last: :data:`CHANNELS_LAST` by default)."""
-    model = ActorCritic(observation_shape(game), game.n_robots, game.observation)
+    model = ActorCritic(observation_shape(game), game.n_robots, game.observation, game.status_vector_size)
     if channels_last is not None:
         model.channels_last = channels_last and game.observation != "grid"
     return model.to(memory_format=torch.channels_last) if model.channels_last else model

@@ -16,7 +16,10 @@ import numpy as np
 
 from envs.validation import check_choice, check_names, check_number, check_types, fail
 
-COMM_MAPS = ("none", "holder", "separate", "blank")
+COMM_MAPS = ("none", "holder", "separate", "blank", "vector")
+STATUS_CODES = ("idle", "busy", "failed", "repairing")
+"""What the map says of a mapped robot, in the order of the vector channel's one-hot entries (the holder's icons:
+none, a bottle, a question mark, a wrench)."""
 OBSERVATIONS = ("pixels", "grid")
 
 
@@ -43,8 +46,9 @@ class GameConfig:
     max_steps: int = 200
     """Episode length; ending there is a truncation, not a terminal state."""
     comm_map: str = dataclasses.field(default="holder", metadata={"choices": COMM_MAPS})
-    """Visual communication map: 'none' (A3C), 'holder' (one picture), 'separate' (one per robot), or 'blank' (a
-    control for A3C: the holder's picture, its band always empty)."""
+    """Visual communication map: 'none' (A3C), 'holder' (one picture), 'separate' (one per robot), 'blank' (a
+    control for A3C: the holder's picture, its band always empty) or 'vector' (beyond the paper: the same statuses
+    as one-hot numbers beside the picture, not drawn; the network concatenates them to its convolutional features)."""
     map_all: bool = False
     """Map every robot; the default is the paper's condensed rule (pick-up robots only)."""
     status_on_robots: bool = False
@@ -93,8 +97,18 @@ class GameConfig:
 
     @property
     def shows_status(self) -> bool:
-        """Whether the map carries the mapped robots' status (holder, separate), not nothing (none, blank)."""
+        """Whether the map carries the mapped robots' status (holder, separate, vector), not nothing (none, blank)."""
+        return self.comm_map in ("holder", "separate", "vector")
+
+    @property
+    def draws_status(self) -> bool:
+        """Whether the status is drawn: in the picture's band or map pictures (holder, separate), or grid planes."""
         return self.comm_map in ("holder", "separate")
+
+    @property
+    def status_vector_size(self) -> int:
+        """One-hot entries of the ``vector`` channel a frame: one of STATUS_CODES per mapped robot (0 otherwise)."""
+        return self.n_mapped * len(STATUS_CODES) if self.comm_map == "vector" else 0
 
     @property
     def agent_names(self) -> tuple[str, ...]:
@@ -154,6 +168,11 @@ def _validate(cfg: GameConfig) -> None:
         fail("frame_size", cfg.frame_size, f"must be >= {min_side} (4 px per tile)")
     if cfg.frame_stack < 1:
         fail("frame_stack", cfg.frame_stack, "must be >= 1")
+    if cfg.observation == "pixels" and cfg.status_vector_size > cfg.frame_size:  # the status row of each frame
+        needs = f"{cfg.status_vector_size} one-hot entries ({cfg.n_mapped} robots x {len(STATUS_CODES)})"
+        fail("frame_size", cfg.frame_size, f"comm_map 'vector' needs a row of {needs}")
+    if cfg.observation == "grid" and cfg.status_vector_size > cfg.width * cfg.height:  # the status plane
+        fail("comm_map", cfg.comm_map, f"{cfg.status_vector_size} one-hot entries do not fit a grid plane")
 
 
 def check_error_rate(name: str, value: float) -> None:

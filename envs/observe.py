@@ -8,8 +8,15 @@ mode               shape                 content
 pixels, none       (S, F, F)             the grid picture
 pixels, holder     (S, F, F)             grid plus a band of slots below it (Lemma 1)
 pixels, separate   (1 + M, S, F, F)      grid picture, then one map picture per robot
+pixels, vector     (S, F + 1, F)         grid picture, then a status row (below)
 grid (any map)     (S, C, H, W)          one plane per object kind, map as extra planes
 =================  ====================  ===============================================
+
+``vector`` draws no map: a frame's last row carries the mapped robots' status as one-hot
+entries (robot-major, :data:`envs.config.STATUS_CODES` order, 255 for on so that the
+network's 1/255 scaling makes them 1), the rest of the row 0; in grid mode the same entries
+(1 for on) fill the first cells of one extra plane. The network reads that row as numbers
+beside its convolutional features, never as part of the picture (:mod:`agents.network`).
 
 All are ``uint8``; at reset the stack is filled with the first picture.
 """
@@ -19,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 from gymnasium import spaces
 
-from envs.config import GameConfig
+from envs.config import STATUS_CODES, GameConfig
 from envs.engine import BUSY, FAILED, MilkFactoryEngine
 from envs.render import (
     SLOT_BUSY,
@@ -37,9 +44,9 @@ from envs.render import (
 
 def grid_planes(cfg: GameConfig) -> int:
     """Planes of the symbolic observation: bottles, boxes, one per robot, two per mapped robot."""
-    mapped = cfg.n_mapped if cfg.shows_status else 0
+    mapped = cfg.n_mapped if cfg.draws_status else 0
     status = cfg.n_robots * 2 if cfg.status_on_robots else 0
-    return 2 + cfg.n_robots + 2 * mapped + status
+    return 2 + cfg.n_robots + 2 * mapped + status + (1 if cfg.comm_map == "vector" else 0)
 
 
 def observation_shape(cfg: GameConfig) -> tuple[int, ...]:
@@ -49,7 +56,17 @@ def observation_shape(cfg: GameConfig) -> tuple[int, ...]:
         return (s, grid_planes(cfg), cfg.height, cfg.width)
     if cfg.comm_map == "separate":
         return (1 + cfg.n_mapped, s, f, f)
+    if cfg.comm_map == "vector":
+        return (s, f + 1, f)
     return (s, f, f)
+
+
+def status_one_hot(cfg: GameConfig, status: np.ndarray) -> np.ndarray:
+    """(G, M x len(STATUS_CODES)) 0/1 entries of the mapped robots' status, as the holder's icons say it."""
+    codes = slot_codes(cfg, status) - SLOT_EMPTY  # (G, M) in 0..3, STATUS_CODES order
+    one_hot = np.zeros((*codes.shape, len(STATUS_CODES)), dtype=np.uint8)
+    np.put_along_axis(one_hot, codes[..., None], 1, axis=-1)
+    return one_hot.reshape(codes.shape[0], -1)
 
 
 def observation_space(cfg: GameConfig) -> spaces.Box:
@@ -120,6 +137,10 @@ class Observer:
         if cfg.observation == "grid":
             return self._planes(engine, status)
         frames = self.renderer.update(self.layout.codes(engine, status))
+        if cfg.comm_map == "vector":
+            row = np.zeros((frames.shape[0], 1, cfg.frame_size), dtype=np.uint8)
+            row[:, 0, : cfg.status_vector_size] = status_one_hot(cfg, status) * 255
+            return np.concatenate([frames, row], axis=1)
         if cfg.comm_map != "separate":
             return frames
         maps = self._map_table[slot_codes(cfg, status)]  # (G, M, F, F)
@@ -138,7 +159,7 @@ class Observer:
         for robot in range(cfg.n_robots):
             planes[games, 2 + robot, engine.pos[:, robot, 0], engine.pos[:, robot, 1]] = 1
         plane = 2 + cfg.n_robots
-        if cfg.shows_status:
+        if cfg.draws_status:
             for robot in range(cfg.n_mapped):
                 planes[:, plane] = (status[:, robot] == BUSY)[:, None, None]
                 planes[:, plane + 1] = (status[:, robot] == FAILED)[:, None, None]
@@ -149,4 +170,7 @@ class Observer:
                 planes[games, plane, at[0], at[1]] = status[:, robot] == BUSY
                 planes[games, plane + 1, at[0], at[1]] = status[:, robot] == FAILED
                 plane += 2
+        if cfg.comm_map == "vector":
+            cells = np.arange(cfg.status_vector_size)
+            planes[:, plane, cells // cfg.width, cells % cfg.width] = status_one_hot(cfg, status)
         return planes

@@ -54,6 +54,8 @@ def test_output_shapes(obs_shape, n_robots, observation):
         ("two-agent", "separate", "pixels"),
         ("three-agent", "separate", "pixels"),
         ("three-agent", "holder", "grid"),
+        ("two-agent", "vector", "pixels"),
+        ("three-agent", "vector", "grid"),
     ],
 )
 def test_make_model_fits_the_envs_observations(preset, comm_map, observation):
@@ -205,3 +207,29 @@ def test_all_parameters_get_gradients():
     (logits.sum() + value.sum()).backward()
     for name, p in model.named_parameters():
         assert p.grad is not None and p.grad.abs().sum() > 0, name  # none unused, none dead
+
+
+@pytest.mark.parametrize("observation", ["pixels", "grid"])
+def test_the_vector_channel_joins_at_the_fc_layer_and_skips_the_convolutions(observation):
+    """The status entries change the output, never the convolutional features; the fc layer takes them all."""
+    game = make_config("three-agent", comm_map="vector", observation=observation)
+    torch.manual_seed(0)
+    model = make_model(game, channels_last=False)
+    stack, k = observation_shape(game)[0], game.status_vector_size
+    fc = layers(model, nn.Linear)[0]
+    convolved_size = fc.in_features - stack * k
+    env = MilkFactoryVectorEnv(2, config=game)
+    obs = torch.from_numpy(env.reset(seed=0)[0])
+    other = obs.clone()
+    on = 255 if observation == "pixels" else 1
+    if observation == "pixels":
+        other[:, :, -1, :k] = on - other[:, :, -1, :k]  # every entry flipped
+    else:
+        other[:, :, -1].view(2, stack, -1)[..., :k] = on - other[:, :, -1].reshape(2, stack, -1)[..., :k]
+    with torch.no_grad():
+        x, y = model.prepare(obs), model.prepare(other)
+        (frames_x, status_x), (frames_y, status_y) = model._split(x), model._split(y)
+        assert torch.equal(frames_x, frames_y) and status_x.shape == (2, stack * k)
+        assert torch.equal(status_x + status_y, torch.ones_like(status_x))  # 0/1 entries after the scaling
+        assert model.torso[1:-2](frames_x).shape == (2, convolved_size)
+        assert not torch.equal(model(obs)[0], model(other)[0])

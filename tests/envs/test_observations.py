@@ -169,6 +169,48 @@ def test_grid_observation_hides_status_except_in_the_map_planes(comm_map):
         assert not np.array_equal(planes[2], planes[1])
 
 
+# The four games' statuses as the vector channel's one-hot entries (idle, busy, failed, repairing a robot).
+ONE_HOT = [
+    [1, 0, 0, 0, 1, 0, 0, 0],
+    [0, 1, 0, 0, 1, 0, 0, 0],
+    [0, 0, 1, 0, 1, 0, 0, 0],
+    [0, 0, 1, 0, 0, 1, 0, 0],  # failed while carrying reads failed, as the holder's icon does
+]
+
+
+def test_vector_frames_are_the_none_picture_and_a_row_of_the_one_hot_status():
+    cfg = envs.make_config("three-agent", comm_map="vector")
+    frames = pictures(comm_map="vector")
+    assert frames.shape == (4, cfg.frame_size + 1, cfg.frame_size) and cfg.status_vector_size == 8
+    np.testing.assert_array_equal(frames[:, : cfg.frame_size], pictures(comm_map="none"))
+    row = frames[:, cfg.frame_size]
+    np.testing.assert_array_equal(row[:, :8], np.array(ONE_HOT, dtype=np.uint8) * 255)
+    assert not row[:, 8:].any()
+
+
+def test_vector_grid_observation_has_one_status_plane_and_no_map_planes():
+    planes = pictures(comm_map="vector", observation="grid")
+    none = pictures(comm_map="none", observation="grid")
+    assert planes.shape[1] == none.shape[1] + 1
+    np.testing.assert_array_equal(planes[:, :-1], none)
+    np.testing.assert_array_equal(planes[:, -1].reshape(4, -1)[:, :8], ONE_HOT)
+    assert not planes[:, -1].reshape(4, -1)[:, 8:].any()
+
+
+def test_vector_with_map_all_says_the_mechanic_is_repairing():
+    row = pictures(comm_map="vector", map_all=True)[:, -1, :12]
+    mechanic = row[:, 8:12] // 255
+    np.testing.assert_array_equal(mechanic, [[1, 0, 0, 0], [1, 0, 0, 0], [0, 0, 0, 1], [0, 0, 0, 1]])
+
+
+def test_vector_is_vma3cs_and_a3c_refuses_it():
+    from vmap_cli.store.config import resolve
+
+    assert resolve(cli_values={"run": {"algo": "vma3c"}, "game": {"comm_map": "vector"}}).game.comm_map == "vector"
+    with pytest.raises(ConfigError, match="A3C sees no map"):
+        resolve(cli_values={"run": {"algo": "a3c"}, "game": {"comm_map": "vector"}})
+
+
 def test_grid_observation_planes():
     env = gymnasium.make("MilkFactory-v0", preset="two-agent", observation="grid", comm_map="holder")
     env.reset(seed=0)
