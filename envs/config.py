@@ -183,6 +183,11 @@ def check_error_rate(name: str, value: float) -> None:
 PRESETS: dict[str, dict[str, Any]] = {
     "two-agent": dict(n_pickup=1, n_mechanic=1, n_bottles=1, boxes=((4, 2),)),
     "three-agent": dict(n_pickup=2, n_mechanic=1, n_bottles=2, boxes=((4, 0), (4, 4))),
+    "four-agent": dict(n_pickup=3, n_mechanic=1, n_bottles=3, boxes=((4, 0), (4, 2), (4, 4))),
+    "six-agent": dict(width=7, n_pickup=4, n_mechanic=2, n_bottles=4, boxes=((4, 0), (4, 2), (4, 4), (4, 6))),
+    "ten-agent": dict(
+        width=9, height=6, n_pickup=7, n_mechanic=3, n_bottles=6, boxes=((5, 0), (5, 2), (5, 4), (5, 6), (5, 8))
+    ),
 }
 
 

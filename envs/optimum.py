@@ -22,6 +22,7 @@ phase is the step number, which the induction walks. Transitions come from
 from __future__ import annotations
 
 import itertools
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -61,7 +62,7 @@ class _States:
         self.tiles = (cfg.height - 1) * cfg.width
         self.columns = cfg.width + 2  # -1 (picked) .. width (past the edge)
         self.radices = [self.tiles] * cfg.n_pickup + [2] * cfg.n_pickup + [self.columns] * cfg.n_bottles
-        self.count = int(np.prod(self.radices))
+        self.count = math.prod(self.radices)  # a Python int: numpy's int64 overflows for the bigger presets
 
     def decode(self, index: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(pos (G, P, 2), carrying (G, P), bottles (G, K)) of each state index."""

@@ -8,7 +8,9 @@ It reads only ``info`` (the true state), so it plays any layout the config can e
   are left to it); it waits there and picks the moment the bottle is above it.
 * A mechanic goes to the nearest failed robot and repairs it at once; otherwise it waits
   next to the pick-up robots (for one robot: beside it, off its path), so that a failure
-  costs one step.
+  costs one step. With several mechanics, each (in index order) takes the nearest failed
+  robot that no earlier mechanic has taken, and waits on a tile no earlier one has chosen:
+  two never walk to one repair while another robot waits.
 
 Robots are planned in index order, as the engine moves them, so a plan never walks into
 a tile that an earlier robot has just taken.
@@ -64,8 +66,10 @@ class ScriptedPolicy:
             actions[robot] = action
             paths.append(path)
             pos[robot] = self._moved(pos, robot, action)
+        taken: set[int] = set()  # failed robots an earlier mechanic is repairing or walking to
+        waits: set[Tile] = set()  # tiles earlier mechanics stand by on (or walk to)
         for robot in range(c.n_pickup, c.n_robots):
-            actions[robot] = self._mechanic(robot, pos, failed, paths)
+            actions[robot] = self._mechanic(robot, pos, failed, paths, taken, waits)
             pos[robot] = self._moved(pos, robot, actions[robot])
         return actions
 
@@ -86,13 +90,24 @@ class ScriptedPolicy:
         claimed.add(best_bottle)
         return self._go(robot, pos, (1, best[2]), act_at_target=best[0] == 0 and best[1] == 0)
 
-    def _mechanic(self, robot: int, pos: list[Tile], failed: list[bool], paths: list[list[Tile]]) -> int:
+    def _mechanic(
+        self,
+        robot: int,
+        pos: list[Tile],
+        failed: list[bool],
+        paths: list[list[Tile]],
+        taken: set[int],
+        waits: set[Tile],
+    ) -> int:
         c = self.config
-        broken = [i for i in range(c.n_pickup) if failed[i]]
+        broken = [i for i in range(c.n_pickup) if failed[i] and i not in taken]
         if broken:
-            if any(_manhattan(pos[robot], pos[i]) == 1 for i in broken):
+            beside = [i for i in broken if _manhattan(pos[robot], pos[i]) == 1]
+            if beside:
+                taken.add(beside[0])  # the engine repairs the lowest index beside it
                 return ACT
             target = min(broken, key=lambda i: _manhattan(pos[robot], pos[i]))
+            taken.add(target)
             spots = [t for t in _neighbours(pos[target], c) if t not in pos]
             if not spots:
                 return ACT
@@ -101,7 +116,7 @@ class ScriptedPolicy:
         # Stand by: next to the pick-up robots, off the tiles they are about to walk.
         busy_tiles = {t for path in paths for t in path} | set(pos[: c.n_pickup])
         floor = [(r, col) for r in range(1, c.height) for col in range(c.width)]
-        free = [t for t in floor if t not in busy_tiles and (t not in pos or t == pos[robot])]
+        free = [t for t in floor if t not in busy_tiles | waits and (t not in pos or t == pos[robot])]
         if not free:
             return ACT
         watched = [pos[i] for i in range(c.n_pickup)]
@@ -110,6 +125,7 @@ class ScriptedPolicy:
             return (max(_manhattan(tile, w) for w in watched), _manhattan(tile, pos[robot]))
 
         goal = min(free, key=cost)
+        waits.add(goal)
         if goal == pos[robot]:
             return ACT
         path = self._path(robot, pos, goal, avoid_robots=True, avoid=busy_tiles)

@@ -1,6 +1,7 @@
 """Print the exact best expected score at ER 0 of the presets (envs.optimum): upper and lower bounds.
 
-python scripts/optimum.py                      # both presets (three-agent's lower bound: ~2 min)
+python scripts/optimum.py                      # every preset (three-agent's lower bound: ~2 min; the bigger
+                                               # presets are not tractable, and say so)
 python scripts/optimum.py --preset two-agent
 """
 
@@ -22,7 +23,11 @@ def main() -> None:
     for preset in args.preset or sorted(PRESETS, key=len):
         for mechanics in ("removed", "parked"):
             started = time.perf_counter()
-            best = optimum(make_config(preset, error_rate=0.0), mechanics)
+            try:
+                best = optimum(make_config(preset, error_rate=0.0), mechanics)
+            except ValueError as exc:  # the tables would take gigabytes: say so, and go on
+                print(f"| {preset} | {mechanics} | not tractable ({exc}) | - | - | - |")
+                continue
             took = time.perf_counter() - started
             row = f"{best.mean:.1f} | {best.low:g} - {best.high:g} | {best.starts} | {took:.1f}"
             print(f"| {preset} | {mechanics} ({'upper' if mechanics == 'removed' else 'lower'} bound) | {row} |")

@@ -253,6 +253,14 @@ def frame_of(preset, pos, bottles, carrying=None, failed=None, comm_map="holder"
             [(2, 1), (2, 3), (3, 5), (4, 2), (3, 0)],
             [1, 3, 5],
         ),
+        ("four-agent", {}, [(2, 1), (3, 3), (2, 3), (1, 0)], [1, 2, 3]),
+        ("six-agent", {}, [(1, 0), (1, 2), (2, 4), (3, 6), (2, 1), (3, 3)], [0, 2, 4, 6]),
+        (
+            "ten-agent",
+            {},
+            [(1, 0), (1, 2), (1, 4), (1, 6), (1, 8), (2, 1), (2, 3), (3, 5), (4, 7), (3, 0)],
+            [0, 1, 2, 3, 4, 5],
+        ),
     ],
 )
 def test_every_object_has_a_distinct_grey_level(preset, overrides, pos, bottles):

@@ -37,3 +37,9 @@ def test_a_layout_too_big_to_tabulate_is_refused():
     cfg = make_config("three-agent", error_rate=0.0, n_pickup=3, n_bottles=3, width=7, boxes=((4, 0), (4, 6)))
     with pytest.raises(ValueError, match="joint actions"):
         optimum(cfg)
+
+
+def test_a_layout_too_big_for_the_tables_is_refused_with_its_exact_state_count():
+    """ten-agent has about 8.5e19 states: numpy's int64 product overflowed to a 'negative dimension'."""
+    with pytest.raises(ValueError, match=r"84,733,213,446,090,000,000 states x 78125 joint actions"):
+        optimum(make_config("ten-agent", error_rate=0.0), "removed")

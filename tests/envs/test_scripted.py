@@ -9,6 +9,7 @@ from gymnasium.utils.env_checker import check_env
 
 import envs
 from envs.config import make_config
+from envs.engine import ACT, LEFT, RIGHT, UP
 from envs.optimum import best_from
 
 BIG = dict(width=7, height=6, n_pickup=3, n_mechanic=2, n_bottles=3, boxes=((5, 0), (5, 3), (5, 6)))
@@ -123,3 +124,52 @@ def test_big_factory_vector_env_runs():
         obs, reward, _, truncated, info = vec.step(rng.integers(0, 5, size=(4, 5)))
     assert obs.shape == (4, 4, 84, 84)
     assert (info["step"] == 10).all()
+
+
+# -- several mechanics and the bigger presets ------------------------------------------------------
+
+
+def scripted_step(preset: str, pos, failed) -> np.ndarray:
+    """The scripted joint action in a hand-built state of ``preset`` (robots at ``pos``, pick-up robots ``failed``)."""
+    env = gymnasium.make("MilkFactory-v0", preset=preset, error_rate=0.0)
+    _, info = env.reset(seed=0)
+    c = env.unwrapped.config
+    info = {
+        **info,
+        "robots": np.array(pos),
+        "status": ["failed" if f else "idle" for f in failed] + ["idle"] * c.n_mechanic,
+        "carrying": np.zeros(c.n_robots, dtype=bool),
+    }
+    return envs.ScriptedPolicy(env).act(info)
+
+
+def test_two_mechanics_beside_one_failed_robot_repair_it_once():
+    #           pick-ups 0-3                 mechanics 4, 5 on both sides of pick-up 0
+    pos = [(2, 3), (1, 0), (1, 6), (3, 6), (2, 2), (2, 4)]
+    actions = scripted_step("six-agent", pos, [True, False, False, False])
+    assert (actions[4:] == ACT).sum() == 1, actions  # the second one does not act on the same robot
+
+
+def test_two_mechanics_head_for_two_failed_robots_one_each():
+    pos = [(1, 0), (1, 6), (3, 3), (2, 3), (4, 1), (4, 5)]  # pick-ups 0 and 1 failed at the two far corners
+    actions = scripted_step("six-agent", pos, [True, True, False, False])
+    left, right = actions[4], actions[5]
+    assert left in (LEFT, UP) and right in (RIGHT, UP), actions
+
+
+@pytest.mark.parametrize("preset", ["four-agent", "six-agent", "ten-agent"])
+def test_the_bigger_presets_are_played_well_by_the_scripted_policy(preset):
+    """One episode at ER 0.05: the team delivers (the bottles' flow, not the robots, is the limit: the robot
+    nearest the belt takes most), every pick-up robot delivers at least once, the mechanics repair. Measured over
+    10,000 steps (docs/game.md): 968.0, 1006.6 and 1331.6 an episode against random's 103.2, 169.4 and 275.2."""
+    env = gymnasium.make("MilkFactory-v0", preset=preset, observation="grid", error_rate=0.05)
+    c = env.unwrapped.config
+    rewards = np.zeros(c.n_robots)
+    policy = envs.ScriptedPolicy(env)
+    _, info = env.reset(seed=0)
+    truncated = False
+    while not truncated:
+        _, _, _, truncated, info = env.step(policy.act(info))
+        rewards += info["agent_rewards"]
+    assert rewards[: c.n_pickup].sum() >= 300 and (rewards[: c.n_pickup] >= 20).all(), rewards
+    assert rewards[c.n_pickup :].sum() >= 50, rewards

@@ -48,14 +48,14 @@ def test_bad_config_values(overrides, named):
 
 
 def test_unknown_preset():
-    with pytest.raises(ValueError, match="'four-agent'"):
-        make_config("four-agent")
-    with pytest.raises(ValueError, match="'four-agent'"):
-        gymnasium.make("MilkFactory-v0", preset="four-agent")
-    with pytest.raises(ValueError, match="'four-agent'"):
-        envs.parallel_env(preset="four-agent")
-    with pytest.raises(ValueError, match="'four-agent'"):
-        envs.make_vec(2, preset="four-agent")
+    with pytest.raises(ValueError, match="'five-agent'"):
+        make_config("five-agent")
+    with pytest.raises(ValueError, match="'five-agent'"):
+        gymnasium.make("MilkFactory-v0", preset="five-agent")
+    with pytest.raises(ValueError, match="'five-agent'"):
+        envs.parallel_env(preset="five-agent")
+    with pytest.raises(ValueError, match="'five-agent'"):
+        envs.make_vec(2, preset="five-agent")
 
 
 def test_unknown_option_name():
