@@ -215,3 +215,42 @@ def test_ppo_settings_that_cannot_work_are_refused_naming_the_value(changes, nam
 def test_adam_is_refused_in_async_mode():
     with pytest.raises(ConfigError, match="invalid optimizer='adam'"):
         LearnerConfig(mode="async", optimizer="adam")
+
+
+def test_the_ppo_algos_bring_ppos_defaults_below_what_the_user_gives():
+    from vmap_cli.store.config import resolve
+
+    ppo = resolve(cli_values={"run": {"algo": "vmappo"}})
+    assert ppo.learner.learner == "ppo" and ppo.game.comm_map == "holder"
+    assert {k: getattr(ppo.learner, k) for k in PPO_DEFAULTS} == PPO_DEFAULTS
+    mine = resolve(cli_values={"run": {"algo": "ppo"}, "learner": {"lr": 1e-3, "t_max": 64}})
+    assert (mine.learner.lr, mine.learner.t_max, mine.learner.num_envs) == (1e-3, 64, 8)
+    assert mine.game.comm_map == "none"
+    a3c = resolve(cli_values={"run": {"algo": "a3c"}})
+    assert (a3c.learner.learner, a3c.learner.lr, a3c.learner.optimizer) == ("a2c", 1e-3, "rmsprop")
+
+
+def test_a_learner_that_disagrees_with_the_algo_is_refused_naming_both():
+    from vmap_cli.store.config import resolve
+
+    with pytest.raises(ConfigError, match=r"invalid learner for algo vma3c='ppo': vma3c learns with a2c"):
+        resolve(cli_values={"run": {"algo": "vma3c"}, "learner": {"learner": "ppo"}})
+
+
+def test_a_record_from_before_ppo_reads_as_an_a2c_run():
+    from vmap_cli.store.config import Config
+    from vmap_cli.store.record import with_added_settings
+
+    config = Config.from_dict(with_added_settings(old_record_config()))
+    assert config.learner.learner == "a2c" and config.learner.optimizer == "rmsprop"
+
+
+def old_record_config() -> dict:
+    """A config as a run of vmap before PPO recorded it: no learner, adam_eps, gae_lambda or ppo_* keys."""
+    from vmap_cli.store.config import resolve
+
+    data = resolve(cli_values={"run": {"algo": "vma3c"}}).to_dict()
+    for key in ("learner", "adam_eps", "gae_lambda", "ppo_epochs", "ppo_minibatches", "ppo_clip"):
+        del data["learner"][key]
+    del data["learner"]["ppo_clip_value"], data["learner"]["normalize_advantages"]
+    return data
