@@ -133,3 +133,28 @@ def test_a_replay_says_nothing_of_when_its_seed_reached_the_ceiling() -> None:
     replay.row |= {"id": "vma3c-s1.replay-greedy", "replay_of": "vma3c-s1"}
     found = MethodCell("VMA3C (greedy)", "vma3c", 0.01, [replay, run(2, 440.0)]).summary()
     assert found["steps_to"]["0.9"] == {2: 100_000}
+
+
+def paper_cell(algo: str, finals: list[float]) -> dict:
+    """A summary cell of one of the paper's methods at ER 0.05 in fp32, as the summary table reads it."""
+    method = f"{algo.upper()} precision=fp32"
+    return {"algo": algo, "method": method, "error_rate": 0.05, "finals": finals, "final": {}, "machines": {}}
+
+
+@pytest.mark.parametrize(
+    ("a3c", "vma3c", "says"),
+    [
+        ([103.6, 103.8], [103.3], "too few seeds to say"),  # the bracket would be one seed's range alone
+        ([103.6], [103.3], "too few seeds to say"),
+        ([100.0, 101.0], [200.0, 210.0], "map helps"),
+        ([100.0, 101.0], [90.0, 95.0], "map hurts"),
+        ([100.0, 110.0], [105.0, 108.0], "no difference shown"),
+    ],
+)
+def test_the_summary_says_nothing_below_two_seeds_a_side(a3c, vma3c, says) -> None:
+    from vmap_cli.analysis.summary import summary_rows
+
+    cells = [paper_cell("a3c", a3c), paper_cell("vma3c", vma3c)]
+    exp = {"preset": "two-agent", "total_steps": 4_000_000, "cells": cells}
+    (row,) = summary_rows([exp])
+    assert row["says"] == says and row["seeds"] == {"a3c": len(a3c), "vma3c": len(vma3c)}

@@ -17,6 +17,9 @@ from vmap_cli.analysis.stats import RANGE, difference, interval_text, iqm, strat
 from vmap_cli.analysis.verdicts import precision_of
 
 HELPS, HURTS, UNCLEAR = "map helps", "map hurts", "no difference shown"
+FEW = "too few seeds to say"
+MIN_SEEDS = 2
+"""Seeds a side before a row says anything: one seed's bracket is the other side's seed range alone."""
 
 
 def _finals(cell: dict[str, Any]) -> list[float]:
@@ -41,7 +44,9 @@ def summary_rows(experiments: list[dict[str, Any]]) -> list[dict[str, Any]]:
     for exp in experiments:
         for (precision, er), (a3c, vma3c) in _paper_pairs(exp).items():
             gap = difference(_finals(vma3c), _finals(a3c))
-            if gap.low is None:
+            if min(len(_finals(vma3c)), len(_finals(a3c))) < MIN_SEEDS:
+                says = FEW
+            elif gap.low is None:
                 says = UNCLEAR
             else:
                 says = HELPS if gap.low > 0 else HURTS if gap.high < 0 else UNCLEAR
@@ -156,5 +161,6 @@ SUMMARY_NOTE = (
     "the lowest and highest difference over every pairing of a VMA3C seed with an A3C seed "
     f"({RANGE}s, below 5 seeds a side) or a 95 % bootstrap interval (from 5 a side). *says*: the "
     "map helps where the whole bracket is above 0, hurts where it is below, else no difference is "
-    "shown. *machines*: where the two methods' seeds ran (a sync run is bit-identical on one kind)."
+    f"shown; below {MIN_SEEDS} seeds on either side it says nothing. *machines*: where the two "
+    "methods' seeds ran (a sync run is bit-identical on one kind)."
 )
