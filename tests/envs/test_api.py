@@ -13,15 +13,18 @@ from pettingzoo.test import parallel_api_test, parallel_seed_test
 
 import envs
 
-# The env's own lists, so that a new preset, map or observation mode meets the checkers too.
-PRESETS = list(envs.PRESETS)
+# The env's own lists, so that a new map or observation mode meets the checkers too; every map and
+# observation on the paper's presets, and each bigger preset once with every map (pixels), the
+# checkers being slow on ten robots.
+PAPER_PRESETS = ["two-agent", "three-agent"]
 COMM_MAPS = list(envs.COMM_MAPS)
 OBSERVATIONS = list(envs.OBSERVATIONS)
+PRESETS = list(envs.PRESETS)
+CASES = [(p, m, o) for p in PAPER_PRESETS for m in COMM_MAPS for o in OBSERVATIONS]
+CASES += [(p, m, "pixels") for p in PRESETS if p not in PAPER_PRESETS for m in ("holder", "vector")]
 
 
-@pytest.mark.parametrize("observation", OBSERVATIONS)
-@pytest.mark.parametrize("comm_map", COMM_MAPS)
-@pytest.mark.parametrize("preset", PRESETS)
+@pytest.mark.parametrize(("preset", "comm_map", "observation"), CASES)
 def test_gymnasium_check_env(preset, comm_map, observation):
     env = gymnasium.make("MilkFactory-v0", preset=preset, comm_map=comm_map, observation=observation)
     with warnings.catch_warnings():
@@ -35,9 +38,7 @@ def test_gymnasium_check_env_with_render(preset):
     check_env(env.unwrapped)
 
 
-@pytest.mark.parametrize("observation", OBSERVATIONS)
-@pytest.mark.parametrize("comm_map", COMM_MAPS)
-@pytest.mark.parametrize("preset", PRESETS)
+@pytest.mark.parametrize(("preset", "comm_map", "observation"), CASES)
 def test_pettingzoo_parallel_api(preset, comm_map, observation):
     env = envs.parallel_env(preset=preset, comm_map=comm_map, observation=observation)
     parallel_api_test(env, num_cycles=60)
