@@ -93,3 +93,19 @@ def resume_steps(run_dir: Path) -> dict[str, str | None]:
             meta = next(r for r in records if isinstance(r, Metadata) and r.name == "vmap.segment")
         out[path.name] = meta.metadata.get("resume_step")
     return out
+
+
+TINY = make_config(
+    None,
+    width=3,
+    height=3,
+    n_pickup=1,
+    n_mechanic=0,
+    n_bottles=1,
+    boxes=((2, 1),),
+    error_rate=0.0,
+    max_steps=50,
+    observation="grid",
+    comm_map="holder",
+)
+"""One pick-up robot, one bottle, one box on a 3x3 grid, 50-step episodes, symbolic observations."""

@@ -8,7 +8,7 @@ import time
 import numpy as np
 import pytest
 import torch
-from helpers import assert_same_tree
+from helpers import TINY, assert_same_tree
 
 from agents.checkpoint import load_checkpoint, save_checkpoint
 from agents.config import PPO_DEFAULTS, LearnerConfig
@@ -18,21 +18,6 @@ from agents.ppo import PPOLearner, gae, joint_log_prob, ppo_loss
 from agents.sync import SyncTrainer
 from envs.config import make_config
 from envs.validation import ConfigError
-
-TINY = make_config(
-    None,
-    width=3,
-    height=3,
-    n_pickup=1,
-    n_mechanic=0,
-    n_bottles=1,
-    boxes=((2, 1),),
-    error_rate=0.0,
-    max_steps=50,
-    observation="grid",
-    comm_map="holder",
-)
-"""One pick-up robot, one bottle, one box on a 3x3 grid, 50-step episodes, symbolic observations."""
 
 
 def ppo_config(**changes) -> LearnerConfig:

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from helpers import assert_same_tree
+from helpers import TINY, assert_same_tree
 from torch import nn
 
 from agents.config import LearnerConfig
@@ -34,21 +34,6 @@ pytestmark = pytest.mark.slow  # trains, or starts processes
 
 torch.set_num_threads(1)
 ROOT = Path(__file__).resolve().parents[2]
-
-TINY = make_config(
-    None,
-    width=3,
-    height=3,
-    n_pickup=1,
-    n_mechanic=0,
-    n_bottles=1,
-    boxes=((2, 1),),
-    error_rate=0.0,
-    max_steps=50,
-    observation="grid",
-    comm_map="holder",
-)
-"""One pick-up robot, one bottle, one box on a 3x3 grid, 50-step episodes, symbolic observations."""
 
 
 def params(model: nn.Module) -> dict[str, torch.Tensor]:
