@@ -1,15 +1,14 @@
 """Checkpoints: save atomically, load safely, refuse what does not fit.
 
-A checkpoint is a trainer's ``state_dict()`` (:func:`agents.trainer.trainer_state`): the
-model, the optimiser state, the step and update counts, the random states (``rng``: torch's,
-and in sync mode the action generator's, beside ``env``, the games with their generators
-and frame stacks) and ``config``, the game and learner configs that built it. It is
-serialised, sealed with the SHA-256 of those bytes (a flipped bit anywhere is caught on
-every load, whoever names the file), written to a temporary file and renamed, so a crash
-never leaves half a checkpoint, and read with ``torch.load(weights_only=True)``, which
-unpickles no code. numpy arrays are
-stored as tensors (the safe loader refuses numpy objects) behind a ``{"__numpy__": tensor}``
-marker and turned back on load.
+A checkpoint is a trainer's ``state_dict()`` (:func:`agents.trainer.trainer_state`): the model,
+the optimiser state, the step and update counts, the random states (``rng``: torch's, and in
+sync mode the action generator's, beside ``env``, the games with their generators and frame
+stacks; ``memory``, a recurrent network's state) and ``config``, the game and learner configs
+that built it. It is serialised, sealed with the SHA-256 of those bytes (a flipped bit anywhere
+is caught on every load, whoever names the file), written to a temporary file and renamed, so a
+crash never leaves half a checkpoint, and read with ``torch.load(weights_only=True)``, which
+unpickles no code. numpy arrays are stored as tensors (the safe loader refuses numpy objects)
+behind a ``{"__numpy__": tensor}`` marker and turned back on load.
 
 A checkpoint is of one of two kinds (``kind`` in it; none: ``full``): ``full``, all of the
 above, from which a run resumes; or ``model`` (:func:`model_only`), the network's weights,

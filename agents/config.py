@@ -15,6 +15,8 @@ PRECISIONS = ("auto", "fp32", "bf16")
 PIPELINES = ("auto", "on", "off")
 OPTIMIZERS = ("rmsprop", "rmsprop-tf", "adam")
 LEARNERS = ("a2c", "ppo")
+MEMORIES = ("none", "lstm")
+"""What the network remembers between steps: nothing (the paper: the 4-frame stack alone) or an LSTM state."""
 SEED_LIMIT = 2**32
 """Seeds are below this: numpy's and torch's generators both take them."""
 REDUCTIONS = ("sum", "mean")
@@ -27,6 +29,9 @@ class LearnerConfig:
     learner: str = dataclasses.field(default="a2c", metadata={"choices": LEARNERS})
     """The update rule: a2c (the paper's n-step actor-critic, one step a rollout) or ppo (GAE, the clipped
     surrogate, minibatch epochs over a rollout); --algo ppo / vmappo choose it with PPO's defaults (PPO_DEFAULTS)."""
+    memory: str = dataclasses.field(default="none", metadata={"choices": MEMORIES})
+    """none (the paper: what the 4-frame stack shows) or lstm (an LSTM cell after the fc layer, its state carried
+    across steps and rollouts, reset at episode ends, kept in checkpoints; sync mode, played then learned)."""
     lr: float = 1e-3
     """RMSProp learning rate at the start of training, in (0, 1]."""
     lr_anneal: bool = True
@@ -152,6 +157,8 @@ def _validate(c: LearnerConfig) -> None:
         fail("pipeline", c.pipeline, "is for sync mode (async workers already act and learn side by side)")
     if c.learner == "ppo":
         _validate_ppo(c)
+    if c.memory != "none":
+        _validate_memory(c)
     if c.mode == "async" and c.optimizer == "adam":
         fail("optimizer", c.optimizer, "async mode shares RMSProp's state between its workers: rmsprop or rmsprop-tf")
     if c.mode == "async" and c.num_envs < c.workers:
@@ -172,6 +179,20 @@ def _validate_ppo(c: LearnerConfig) -> None:
             "ppo_minibatches",
             c.ppo_minibatches,
             f"at most the rollout's {c.steps_per_update} samples (t_max x num_envs)",
+        )
+
+
+def _validate_memory(c: LearnerConfig) -> None:
+    """A recurrent network learns from a rollout unrolled from the state it was played with: one process, in order."""
+    if c.mode == "async":
+        fail("mode", c.mode, f"memory {c.memory} learns in sync mode (its state is carried by the one batch of games)")
+    if c.pipeline == "on":
+        fail("pipeline", c.pipeline, f"memory {c.memory} plays, then learns: use off or auto")
+    if c.learner == "ppo" and c.ppo_minibatches > c.num_envs:
+        fail(
+            "ppo_minibatches",
+            c.ppo_minibatches,
+            f"with memory a minibatch is whole games' rollouts: at most num_envs ({c.num_envs})",
         )
 
 

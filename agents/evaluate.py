@@ -17,6 +17,7 @@ import numpy as np
 import torch
 
 from agents.learner import sample_actions
+from agents.network import ActorCritic
 from envs.config import GameConfig
 from envs.engine import N_ACTIONS
 from envs.scripted import ScriptedPolicy
@@ -61,13 +62,22 @@ class EvalResult:
         }
 
 
-def model_policy(model: torch.nn.Module, device: torch.device, greedy: bool, seed: int) -> Policy:
-    """Actions from the network: sampled from its heads (the default) or their argmax."""
+def model_policy(model: ActorCritic, device: torch.device, greedy: bool, seed: int) -> Policy:
+    """Actions from the network: sampled from its heads (the default) or their argmax.
+
+    A recurrent network's memory starts empty at the first call and is carried from step to
+    step: an evaluation's games each play one episode, from its first step (:class:`Evaluation`).
+    """
     generator = torch.Generator().manual_seed(seed)
+    memory: torch.Tensor | None = None
 
     @torch.no_grad()
     def act(obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
-        logits, _ = model(torch.from_numpy(obs).to(device))
+        nonlocal memory
+        x = torch.from_numpy(obs).to(device)
+        if memory is None:
+            memory = model.initial_state(x.shape[0], device)
+        logits, _, memory = model.step(x, memory)
         if greedy:
             return logits.argmax(dim=-1).cpu().numpy()
         return sample_actions(logits, generator).numpy()

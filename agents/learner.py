@@ -51,9 +51,11 @@ def annealed_lr(cfg: LearnerConfig, step: int) -> float:
 
 
 @torch.no_grad()
-def state_value(model: torch.nn.Module, obs: torch.Tensor) -> torch.Tensor:
-    """V(``obs``) in fp32, computed in the precision of the caller's autocast context (none: fp32)."""
-    return model(obs)[1].float()
+def state_value(model: ActorCritic, obs: torch.Tensor, memory: torch.Tensor | None = None) -> torch.Tensor:
+    """V(``obs``) in fp32, computed in the precision of the caller's autocast context (none: fp32).
+
+    ``memory``: a recurrent network's state before ``obs`` (:meth:`ActorCritic.step`)."""
+    return model.step(obs, memory)[1].float()
 
 
 def sample_actions(logits: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
@@ -111,8 +113,10 @@ class ActorLearner:
         self.game, self.cfg, self.device = game, cfg, device
         self.precision = resolve_precision(cfg.precision, device)
         if acting is None:
-            acting = make_acting_model(game, compute_dtype(self.precision))
+            acting = make_acting_model(game, compute_dtype(self.precision), cfg.memory)
         self.acting = acting.to(device)
+        self.memory = self.acting.initial_state(num_envs, device)
+        """A recurrent network's state before the games' current observations (None without memory)."""
         self.env = MilkFactoryVectorEnv(num_envs, config=game, autoreset_mode="same_step", copy=False)
         self.rollout = Rollout(cfg.t_max, num_envs, observation_shape(game), game.n_robots, device)
         self.generator = torch.Generator().manual_seed(seed)
@@ -161,13 +165,13 @@ class ActorLearner:
         prepared on the way where ``model``'s own input is the same numbers (:meth:`training_inputs`).
         """
         ro, clip = rollout, self.cfg.reward_clip
-        ro.start()
+        ro.start(self.memory)
         inputs = self.training_inputs(model, ro, learner)
         for t in range(self.cfg.t_max):
             obs = self.obs_tensor()
             ro.obs[t].copy_(obs)
             x = obs if inputs is None else model.prepare(obs, inputs.dtype, out=inputs[t])
-            logits, _ = model(x)
+            logits, _, memory = model.step(x, self.memory)
             if not torch.isfinite(logits).all():
                 raise TrainingDiverged("training diverged: the actor heads are no longer finite (lower --lr?)")
             actions = sample_actions(logits, self.generator)
@@ -180,18 +184,21 @@ class ActorLearner:
             ro.rewards[t].copy_(torch.from_numpy(reward.astype(np.float32)))
             ro.ended[t] = torch.from_numpy(terminated | truncated)
             if truncated.any():  # a time limit is not a terminal state: continue from V(final obs)
-                games = np.flatnonzero(truncated)
-                final = torch.from_numpy(np.stack(info["final_obs"][games])).to(self.device)
-                ro.bootstrap[t, torch.from_numpy(games)] = state_value(model, final)
-                self.episode_rewards.extend(float(v) for v in info["final_info"]["score"][games])
+                games = torch.from_numpy(np.flatnonzero(truncated))
+                final = torch.from_numpy(np.stack(info["final_obs"][games.numpy()])).to(self.device)
+                remembered = None if memory is None else memory[:, games.to(self.device)]
+                ro.bootstrap[t, games] = state_value(model, final, remembered)
+                self.episode_rewards.extend(float(v) for v in info["final_info"]["score"][games.numpy()])
+            if memory is not None:  # a new episode starts with an empty memory
+                self.memory = memory * ~ro.ended[t].view(1, -1, 1)
         if inputs is not None:
             ro.prepared = inputs.flatten(0, 1)
 
     # 2. returns and 3. the loss ---------------------------------------------------------------
-    def value(self, model: torch.nn.Module, obs: torch.Tensor) -> torch.Tensor:
+    def value(self, model: ActorCritic, obs: torch.Tensor, memory: torch.Tensor | None = None) -> torch.Tensor:
         """V(``obs``) in fp32, computed in the run's training precision (the learning side's bootstrap)."""
         with autocast(self.precision, self.device):
-            return state_value(model, obs)
+            return state_value(model, obs, memory)
 
     def loss(
         self, model: torch.nn.Module, rollout: Rollout, last_value: Callable[[], torch.Tensor]
@@ -204,7 +211,7 @@ class ActorLearner:
         ro, cfg = rollout, self.cfg
         obs, actions = ro.flat()
         with autocast(self.precision, self.device):  # the forward pass only: the loss is computed in fp32
-            logits, values = model(obs)
+            logits, values = model.unroll(obs, ro.initial_memory, ro.ended)
         returns = n_step_returns(ro.rewards, ro.ended, ro.bootstrap, last_value(), cfg.gamma).flatten()
         return a3c_loss(
             logits.float(), values.float(), actions, returns, cfg.value_alpha, cfg.entropy_beta, cfg.loss_reduction
@@ -224,7 +231,7 @@ class ActorLearner:
         if self.acting is not model:
             self.acting.load_state_dict(model.state_dict())
         self.collect(self.acting, self.rollout, model)
-        last_value = partial(self.value, model, self.obs_tensor())
+        last_value = partial(self.value, model, self.obs_tensor(), self.memory)
         record = self.learn(model, optimizer, step, self.rollout, last_value, shared)
         return self.finish_record(record, started)
 
@@ -272,8 +279,12 @@ class ActorLearner:
     def restore_rng(self, states: dict[str, torch.Tensor]) -> None:
         self.generator.set_state(states["actions"].cpu())  # RNG states are CPU tensors whatever the device
 
-    def restore_games(self, env_state: dict[str, Any], rng_states: dict[str, torch.Tensor]) -> None:
-        """Continue the games and the random streams (:meth:`rng_states`) of a checkpoint."""
+    def restore_games(
+        self, env_state: dict[str, Any], rng_states: dict[str, torch.Tensor], memory: torch.Tensor | None = None
+    ) -> None:
+        """Continue the games, the random streams (:meth:`rng_states`) and the network's memory of a checkpoint."""
         self.env.load_state_dict(env_state)
         self.restore_rng(rng_states)
         self.obs = self.env.current_obs()
+        if self.memory is not None:
+            self.memory = memory.to(self.device)

@@ -13,6 +13,12 @@ Torsos by observation (SPEC section 3, the paper's Fig. 6 and Lemma 2):
   frame's status entries (one-hot, :mod:`envs.observe`) are concatenated to the flattened
   convolutional features before the fc layer, the same information as the map, not drawn.
 
+``memory='lstm'`` (beyond the paper): an LSTM of 256 after the fc layer, the heads reading
+its output, so that a robot can remember what the 4-frame stack forgets (that it picked a
+bottle 3 steps ago). A recurrent network plays with :meth:`ActorCritic.step`, carrying its state
+(:data:`agents.config.MEMORIES`), and learns from a rollout with :meth:`ActorCritic.unroll`, which runs the
+torso on every step at once and the LSTM over the steps in order, its state reset where an episode ended.
+
 All parameters are shared between the robots; actor head i is robot i's policy.
 
 The learning model's pixel torsos run in the channels-last memory format
@@ -29,6 +35,7 @@ import math
 import torch
 from torch import nn
 
+from agents.config import MEMORIES
 from envs.config import GameConfig
 from envs.engine import N_ACTIONS
 from envs.observe import observation_shape
@@ -42,18 +49,31 @@ CHANNELS_LAST = True
 """Pixel torsos in channels-last layout, unless :func:`make_model` is told otherwise."""
 
 
+FEATURES = 256
+"""The fc layer's width, and the LSTM's."""
+
+
 class ActorCritic(nn.Module):
-    """``forward(obs uint8) -> (logits (B, N, 5), value (B,))``."""
+    """``forward(obs uint8) -> (logits (B, N, 5), value (B,))``; recurrent: ``step(obs, state)``, ``unroll``."""
 
     def __init__(
-        self, obs_shape: tuple[int, ...], n_robots: int, observation: str = "pixels", status_inputs: int = 0
+        self,
+        obs_shape: tuple[int, ...],
+        n_robots: int,
+        observation: str = "pixels",
+        status_inputs: int = 0,
+        memory: str = "none",
     ) -> None:
         """``status_inputs``: one-hot status entries a frame carries beside the picture (``comm_map='vector'``,
-        :mod:`envs.observe`): they skip the convolutions and join their features at the fc layer."""
+        :mod:`envs.observe`): they skip the convolutions and join their features at the fc layer.
+        ``memory``: one of :data:`agents.config.MEMORIES`."""
         super().__init__()
+        if memory not in MEMORIES:
+            raise ValueError(f"memory {memory!r}: allowed {', '.join(MEMORIES)}")
         self.obs_shape = tuple(obs_shape)
         self.n_robots = n_robots
         self.status_inputs = status_inputs
+        self.memory = memory
         self.grid = observation == "grid"
         extra = status_inputs * obs_shape[0]  # the entries of every stacked frame
         if observation == "grid":
@@ -66,7 +86,7 @@ class ActorCritic(nn.Module):
                 nn.Conv2d(32, 64, 3, padding=1),
                 nn.ReLU(),
                 nn.Flatten(),
-                nn.Linear(64 * h * w + extra, 256),
+                nn.Linear(64 * h * w + extra, FEATURES),
                 nn.ReLU(),
             )
             self.scale = 1.0
@@ -81,13 +101,18 @@ class ActorCritic(nn.Module):
                 nn.Conv2d(views * 16, views * 32, 4, stride=2, groups=views),
                 nn.ReLU(),
                 nn.Flatten(),
-                nn.Linear(views * 32 * side * side + extra, 256),
+                nn.Linear(views * 32 * side * side + extra, FEATURES),
                 nn.ReLU(),
             )
             self.scale = 1.0 / 255.0
         self.channels_last = observation != "grid" and CHANNELS_LAST
-        self.critic = nn.Linear(256, 1)
-        self.actors = nn.Linear(256, n_robots * N_ACTIONS)  # N heads of 5 logits, one matmul
+        self.core = nn.LSTM(FEATURES, FEATURES) if memory == "lstm" else None
+        self.critic = nn.Linear(FEATURES, 1)
+        self.actors = nn.Linear(FEATURES, n_robots * N_ACTIONS)  # N heads of 5 logits, one matmul
+
+    @property
+    def recurrent(self) -> bool:
+        return self.core is not None
 
     def prepare(
         self, obs: torch.Tensor, dtype: torch.dtype = torch.float32, out: torch.Tensor | None = None
@@ -114,14 +139,71 @@ class ActorCritic(nn.Module):
         return self.critic.weight.dtype
 
     def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """``obs``: uint8 observations, or the floats :meth:`prepare` made of them."""
+        """``obs``: uint8 observations, or the floats :meth:`prepare` made of them (a network without memory)."""
+        if self.recurrent:
+            raise TypeError("a recurrent network plays with step(obs, state) and learns with unroll(...)")
+        return self._heads(self._features(obs))
+
+    def initial_state(self, batch: int, device: torch.device | str = "cpu") -> torch.Tensor | None:
+        """``batch`` games' memory at an episode's start: zeros (2, batch, 256), the LSTM's (h, c); None without."""
+        if not self.recurrent:
+            return None
+        return torch.zeros((2, batch, FEATURES), device=device)
+
+    def step(
+        self, obs: torch.Tensor, state: torch.Tensor | None
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        """One step of play: ``(logits, value, the state after obs)``; ``state`` from :meth:`initial_state`.
+
+        Without memory, ``forward`` with the state passed through (None). The state stays fp32
+        whatever the precision the cell computes in, so that a checkpoint holds it exactly.
+        """
+        features = self._features(obs)
+        if not self.recurrent:
+            return *self._heads(features), None
+        output, state = self._remember(features.unsqueeze(0), state)
+        return *self._heads(output[0]), state
+
+    def unroll(
+        self, obs: torch.Tensor, state: torch.Tensor | None, ended: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """A rollout's outputs, (T*B, N, 5) and (T*B,), time-major as ``obs`` (T*B, ...) is.
+
+        ``state``: the memory before the rollout's first step; ``ended`` (T, B): the episodes
+        that ended at each step, whose memory restarts at zero for the next one. The torso runs
+        on all T*B observations at once, the LSTM on each stretch of steps between two episode ends
+        as one sequence (3-5x faster than a cell called step by step, whose weight gradients are
+        summed once a step). Without memory: ``forward``.
+        """
+        if not self.recurrent:
+            return self(obs)
+        features = self._features(obs).unflatten(0, ended.shape)
+        cuts = (torch.nonzero(ended.any(dim=1)).flatten() + 1).tolist()
+        outputs, start = [], 0
+        for stop in [*cuts, ended.shape[0]]:
+            if stop > start:
+                output, state = self._remember(features[start:stop], state)
+                outputs.append(output)
+                state = state * ~ended[stop - 1].view(1, -1, 1)
+            start = stop
+        return self._heads(torch.cat(outputs).flatten(0, 1))
+
+    def _features(self, obs: torch.Tensor) -> torch.Tensor:
         x = obs if obs.is_floating_point() else self.prepare(obs, self.input_dtype(obs.device))
         if self.status_inputs:
             frames, status = self._split(x)
             convolved = self.torso[1:-2](frames)  # the convolutions and the flatten
-            features = self.torso[-2:](torch.cat([convolved, status.to(convolved.dtype)], dim=1))
-        else:
-            features = self.torso[1:](x)
+            return self.torso[-2:](torch.cat([convolved, status.to(convolved.dtype)], dim=1))
+        return self.torso[1:](x)
+
+    def _remember(self, features: torch.Tensor, state: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The LSTM over a sequence (L, B, 256) in its weights' dtype: its outputs in the features' dtype, the
+        last (h, c) in fp32."""
+        dtype = self.core.weight_ih_l0.dtype
+        output, (h, c) = self.core(features.to(dtype), (state[:1].to(dtype), state[1:].to(dtype)))
+        return output.to(features.dtype), torch.cat([h, c]).float()
+
+    def _heads(self, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         logits = self.actors(features).view(-1, self.n_robots, N_ACTIONS)
         return logits, self.critic(features).squeeze(-1)
 
@@ -139,15 +221,15 @@ def input_shape(obs_shape: tuple[int, ...]) -> tuple[int, int, int]:
     return (math.prod(obs_shape[:-2]), *obs_shape[-2:])
 
 
-def make_model(game: GameConfig, channels_last: bool | None = None) -> ActorCritic:
+def make_model(game: GameConfig, channels_last: bool | None = None, memory: str = "none") -> ActorCritic:
     """The network for ``game``'s observations and robots (channels-last: :data:`CHANNELS_LAST` by default)."""
-    model = ActorCritic(observation_shape(game), game.n_robots, game.observation, game.status_vector_size)
+    model = ActorCritic(observation_shape(game), game.n_robots, game.observation, game.status_vector_size, memory)
     if channels_last is not None:
         model.channels_last = channels_last and game.observation != "grid"
     return model.to(memory_format=torch.channels_last) if model.channels_last else model
 
 
-def make_acting_model(game: GameConfig, dtype: torch.dtype) -> ActorCritic:
+def make_acting_model(game: GameConfig, dtype: torch.dtype, memory: str = "none") -> ActorCritic:
     """The copy of the network that plays (its weights loaded from the learning model), for ``dtype``.
 
     fp32: NCHW, the faster layout for fp32 inference at 16 to 50 observations. bf16: the
@@ -156,5 +238,5 @@ def make_acting_model(game: GameConfig, dtype: torch.dtype) -> ActorCritic:
     weights at every prediction. Its layers compute as bf16 autocast would, bias included.
     """
     if dtype == torch.float32:
-        return make_model(game, channels_last=False)
-    return make_model(game, channels_last=True).to(dtype)
+        return make_model(game, channels_last=False, memory=memory)
+    return make_model(game, channels_last=True, memory=memory).to(dtype)

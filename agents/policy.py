@@ -39,7 +39,11 @@ def load_policy(
         game = GameConfig.from_dict(state["config"]["game"])
     except (ConfigError, TypeError) as exc:
         raise CheckpointError(f"corrupt checkpoint {path}: its game config is invalid ({exc})") from None
-    model = make_model(game, channels_last=False)  # for acting: NCHW is the faster layout
+    memory = state["config"].get("learner", {}).get("memory", "none")  # checkpoints from before memory have none
+    try:
+        model = make_model(game, channels_last=False, memory=memory)  # for acting: NCHW is the faster layout
+    except ValueError as exc:
+        raise CheckpointError(f"corrupt checkpoint {path}: {exc}") from None
     try:
         model.load_state_dict(state["model"])
     except RuntimeError as exc:

@@ -24,6 +24,7 @@ import torch.nn.functional as F
 from agents.config import LearnerConfig
 from agents.curriculum import error_rate_at
 from agents.learner import ActorLearner, annealed_lr, apply_gradients
+from agents.network import ActorCritic
 from agents.precision import autocast
 from agents.rollout import Rollout
 from envs.config import GameConfig
@@ -128,10 +129,28 @@ class PPOLearner(ActorLearner):
             return model.prepare(obs, model.input_dtype(self.device))
 
     @torch.no_grad()
-    def _old_policy(self, model: torch.nn.Module, x: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, ...]:
+    def _old_policy(self, model: ActorCritic, x: torch.Tensor, rollout: Rollout) -> tuple[torch.Tensor, ...]:
         with autocast(self.precision, self.device):
-            logits, values = model(x)
-        return joint_log_prob(logits.float(), actions), values.float()
+            logits, values = model.unroll(x, rollout.initial_memory, rollout.ended)
+        return joint_log_prob(logits.float(), rollout.actions.flatten(0, 1)), values.float()
+
+    def _minibatches(self, rollout: Rollout) -> list[tuple[torch.Tensor, torch.Tensor | None]]:
+        """One epoch's minibatches: (the samples' indices into the flat rollout, the games' initial memory).
+
+        Without memory, shuffled samples; with it, shuffled games, each minibatch whole games'
+        rollouts in time order (indices time-major, as :meth:`ActorCritic.unroll` returns them),
+        unrolled from the memory they were played with (CleanRL's ppo_atari_lstm).
+        """
+        steps, games = rollout.rewards.shape
+        if rollout.initial_memory is None:
+            order = torch.randperm(steps * games, generator=self.shuffle).to(self.device)
+            return [(batch, None) for batch in order.chunk(self.cfg.ppo_minibatches)]
+        order = torch.randperm(games, generator=self.shuffle).to(self.device)
+        times = torch.arange(steps, device=self.device).unsqueeze(1) * games
+        return [
+            ((times + chosen).flatten(), rollout.initial_memory[:, chosen])
+            for chosen in order.chunk(self.cfg.ppo_minibatches)
+        ]
 
     def learn(
         self,
@@ -147,7 +166,7 @@ class PPOLearner(ActorLearner):
         lr = annealed_lr(cfg, step)
         obs, actions = rollout.flat()
         x = self._inputs(model, obs)
-        old_log_probs, old_values = self._old_policy(model, x, actions)
+        old_log_probs, old_values = self._old_policy(model, x, rollout)
         advantages, returns = gae(
             rollout.rewards,
             rollout.ended,
@@ -158,12 +177,10 @@ class PPOLearner(ActorLearner):
             cfg.gae_lambda,
         )
         advantages, returns = advantages.flatten(), returns.flatten()
-        samples = advantages.shape[0]
         sums: dict[str, float] = {}
         steps = 0
         for _ in range(cfg.ppo_epochs):
-            order = torch.randperm(samples, generator=self.shuffle).to(self.device)
-            for batch in order.chunk(cfg.ppo_minibatches):
+            for batch, memory in self._minibatches(rollout):
                 adv = advantages[batch]
                 if cfg.normalize_advantages and adv.numel() > 1:
                     adv = (adv - adv.mean()) / (adv.std() + 1e-8)
@@ -171,7 +188,11 @@ class PPOLearner(ActorLearner):
                 if model.channels_last:  # a gather lays the minibatch out NCHW again
                     inputs = inputs.contiguous(memory_format=torch.channels_last)
                 with autocast(self.precision, self.device):
-                    logits, values = model(inputs)
+                    if memory is None:
+                        logits, values = model(inputs)
+                    else:
+                        ended = rollout.ended.flatten()[batch].view(rollout.t_max, -1)
+                        logits, values = model.unroll(inputs, memory, ended)
                 loss, terms = ppo_loss(
                     logits.float(),
                     values.float(),

@@ -38,14 +38,18 @@ def resolve_threads(threads: int) -> int:
     return threads or int(os.environ.get("VMAP_THREADS", "0")) or len(os.sched_getaffinity(0))
 
 
-def resolve_pipeline(pipeline: str, device: torch.device, mode: str, threads: int, learner: str = "a2c") -> str:
+def resolve_pipeline(
+    pipeline: str, device: torch.device, mode: str, threads: int, learner: str = "a2c", memory: str = "none"
+) -> str:
     """``auto`` -> on for an A2C sync run on the CPU with 2+ threads (acting on one, learning on the other), else off.
 
     On one thread the two halves would only take turns; on CUDA the overlap is untested here;
-    PPO learns from the policy that played, never one update old.
+    PPO learns from the policy that played, never one update old; a recurrent network's
+    rollout is unrolled from the state it was played with.
     """
     if pipeline == "auto":
-        return "on" if learner == "a2c" and mode == "sync" and device.type == "cpu" and threads >= 2 else "off"
+        plain = learner == "a2c" and memory == "none"
+        return "on" if plain and mode == "sync" and device.type == "cpu" and threads >= 2 else "off"
     return pipeline
 
 

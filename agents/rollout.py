@@ -19,6 +19,8 @@ class Rollout:
         """The episode ended at this step (terminal or truncated): the return restarts from ``bootstrap``."""
         self.bootstrap = torch.zeros((t_max, num_envs), dtype=torch.float32, device=device)
         """Where ``ended``: the value to continue from, 0 at a terminal state, V(final obs) at a truncation."""
+        self.initial_memory: torch.Tensor | None = None
+        """A recurrent network's state before the rollout's first step (None without memory)."""
         self.prepared: torch.Tensor | None = None
         """The observations, flattened, as the training pass's input (``ActorCritic.prepare``), where the
         acting side prepared them; None: the network converts ``obs`` itself."""
@@ -35,8 +37,10 @@ class Rollout:
             self._inputs, self._channels_last = buffer, channels_last
         return buffer
 
-    def start(self) -> None:
-        """A new rollout is played into the buffers: no episode has ended in it and nothing is prepared."""
+    def start(self, memory: torch.Tensor | None = None) -> None:
+        """A new rollout is played into the buffers, from a recurrent network's state ``memory``: no episode has
+        ended in it and nothing is prepared."""
+        self.initial_memory = memory
         self.ended.zero_()
         self.bootstrap.zero_()
         self.prepared = None

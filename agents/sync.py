@@ -36,11 +36,12 @@ class SyncTrainer:
         self.game, self.cfg = game, cfg
         self.device = resolve_device(cfg.device)
         torch.manual_seed(cfg.seed)
-        self.model = (model if model is not None else make_model(game)).to(self.device)
+        self.model = (model if model is not None else make_model(game, memory=cfg.memory)).to(self.device)
         self.optimizer = make_optimizer(self.model.parameters(), cfg)
         learner_class = PPOLearner if cfg.learner == "ppo" else ActorLearner
         self.actor = learner_class(game, cfg, cfg.num_envs, cfg.seed, self.device, acting)
-        pipelined = resolve_pipeline(cfg.pipeline, self.device, cfg.mode, torch.get_num_threads(), cfg.learner) == "on"
+        threads = torch.get_num_threads()
+        pipelined = resolve_pipeline(cfg.pipeline, self.device, cfg.mode, threads, cfg.learner, cfg.memory) == "on"
         if pipelined and self.actor.acting is self.model:
             raise ValueError("pipelining needs an acting copy: the worker would act with the weights being trained")
         self.pipeline = Pipeline(self.actor) if pipelined else None
@@ -64,6 +65,8 @@ class SyncTrainer:
         state = trainer_state(self.model, self.optimizer, self.step, self.updates, self.game, self.cfg)
         state["rng"].update(self.actor.rng_states())
         state["env"] = self.actor.env.state_dict()
+        if self.actor.memory is not None:
+            state["memory"] = self.actor.memory.cpu().clone()
         if self.pipeline:
             state["played_ahead"] = self.pipeline.state_dict()
         return state
@@ -74,7 +77,9 @@ class SyncTrainer:
         self.optimizer.load_state_dict(state["optimizer"])
         self.step, self.updates = int(state["step"]), int(state["updates"])
         torch.set_rng_state(state["rng"]["torch"].cpu())  # RNG states are CPU tensors whatever the device
-        self.actor.restore_games(state["env"], state["rng"])
+        if self.actor.memory is not None and not isinstance(state.get("memory"), torch.Tensor):
+            raise CheckpointError("this checkpoint holds no memory state for its recurrent network")
+        self.actor.restore_games(state["env"], state["rng"], state.get("memory"))
         if self.pipeline:
             self.pipeline.load_state_dict(state.get("played_ahead"))
         elif state.get("played_ahead") is not None:  # its games stand a rollout past what was learned

@@ -53,7 +53,7 @@ def resolve_beside(beside: str, config: Config) -> bool:
 
 def evaluation_model(config: Config, model: ActorCritic, device: torch.device) -> ActorCritic:
     """An fp32 NCHW copy of ``model``'s weights now (the fp32 acting copy: the faster layout at 50 observations)."""
-    acting = make_acting_model(config.game, torch.float32).to(device)
+    acting = make_acting_model(config.game, torch.float32, config.learner.memory).to(device)
     acting.load_state_dict(model.state_dict())
     return acting.eval()
 

@@ -266,7 +266,7 @@ class Config:
         device = resolve_device(learner.device)
         precision = resolve_precision(learner.precision, device)
         threads = 1 if learner.mode == "async" else resolve_threads(learner.threads)  # a worker: one thread
-        pipeline = resolve_pipeline(learner.pipeline, device, learner.mode, threads, learner.learner)
+        pipeline = resolve_pipeline(learner.pipeline, device, learner.mode, threads, learner.learner, learner.memory)
         resolved = learner.replace(precision=precision, threads=threads, pipeline=pipeline)
         return dataclasses.replace(self, learner=resolved)
 
@@ -359,7 +359,12 @@ def read_toml(path: Path) -> dict[str, dict[str, Any]]:
     return data
 
 
+NAMED_CHOICES = {f.name for f in dataclasses.fields(LearnerConfig) if "choices" in f.metadata}
+"""Learner settings whose values are names (``memory = "none"`` is a choice, not a missing value)."""
+
+
 def _none(value: Any) -> Any:
+    """'none' in a file or on the command line: an optional setting turned off (``reward_clip``)."""
     return None if isinstance(value, str) and value.lower() == "none" else value
 
 
@@ -385,7 +390,7 @@ def resolve(
     if "boxes" in game_values:
         game_values["boxes"] = _boxes(game_values["boxes"])
     game = make_config(run.preset, **game_values)
-    learner_values = {k: _none(v) for k, v in merged["learner"].items()}
+    learner_values = {k: v if k in NAMED_CHOICES else _none(v) for k, v in merged["learner"].items()}
     if ALGO_LEARNERS[run.algo] == "ppo":  # the algo layer: below the file and the command line
         learner_values = {**PPO_DEFAULTS, **learner_values}
     if "er_schedule" in learner_values:

@@ -37,9 +37,10 @@ ADDED_LEARNER_SETTINGS = {
     "ppo_clip": 0.1,
     "ppo_clip_value": True,
     "normalize_advantages": True,
+    "memory": "none",
 }
 """Learner settings added to version 2 records since: what a record without them did (no curriculum, play then
-learn, the A2C update; PPO's settings at their defaults, unused by it)."""
+learn, the A2C update; PPO's settings at their defaults, unused by it; no memory)."""
 
 
 class RegistryError(Exception):
