@@ -21,9 +21,10 @@ The **baseline** is v0.1's path: fp32, NCHW, one torch thread per core, OpenMP's
 baseline and new (shared machines are noisy) and the medians are compared; ``--busy`` repeats
 the rounds with one CPU-bound process beside them. The last two lines are
 ``speedup over the fp32 baseline: X`` (end-to-end sync, new over baseline) and
-``train/ceiling ratio: R`` (new end to end over the new ceiling), then ``PPO over A3C`` (sync training).
+``train/ceiling ratio: R`` (new end to end over the new ceiling), then ``PPO over A3C`` (sync training);
+``--memory`` adds ``--memory lstm`` rows and their ratios to A3C played then learned and to PPO.
 
-    python bench/train_speed.py [--rounds 3] [--updates 60] [--async] [--busy] [--variants | --variant NAME]
+    python bench/train_speed.py [--rounds 3] [--updates 60] [--async] [--busy] [--memory] [--variants | --variant NAME]
 """
 
 from __future__ import annotations
@@ -49,6 +50,7 @@ BASELINE = {
     "gomp_spin": None,
     "pipeline": "off",
     "learner": "a2c",
+    "memory": "none",
 }
 """v0.1: fp32, NCHW, acting with the learning model, a thread per core, OpenMP's default wait policy, play then
 learn. ``acting_copy``: False acts with the learning model itself, True with the run's acting copy (its precision's,
@@ -88,6 +90,16 @@ def ppo_defaults() -> dict:
     return {**new_defaults(), "learner": "ppo"}
 
 
+def memory_rows() -> dict[str, dict]:
+    """--memory lstm beside what it is compared with: a recurrent run plays, then learns, as a sweep's runs all do."""
+    played_then_learned = {**new_defaults(), "pipeline": "off"}
+    return {
+        "A3C, play then learn": played_then_learned,
+        "A3C + LSTM": {**played_then_learned, "memory": "lstm"},
+        "PPO + LSTM": {**ppo_defaults(), "memory": "lstm"},
+    }
+
+
 # The child: one configuration, timing slices on request -----------------------------------------
 
 
@@ -108,8 +120,11 @@ def child(settings: dict) -> None:
     torch.set_num_threads(resolve_threads(settings["threads"]))
     game = make_config("two-agent")
     learner = PPO_DEFAULTS if settings["learner"] == "ppo" else {}
-    cfg = LearnerConfig(**learner, total_steps=10**9, precision=settings["precision"], pipeline=settings["pipeline"])
-    model = network.make_model(game, channels_last=settings["channels_last"])
+    memory = settings["memory"]
+    cfg = LearnerConfig(
+        **learner, total_steps=10**9, precision=settings["precision"], pipeline=settings["pipeline"], memory=memory
+    )
+    model = network.make_model(game, channels_last=settings["channels_last"], memory=memory)
     if settings["acting_copy"] == "fp32":
         acting = network.make_acting_model(game, torch.float32)  # whatever the run's precision
     else:
@@ -123,6 +138,7 @@ def child(settings: dict) -> None:
     # acting (ActorLearner.training_inputs): here the acting side converts into that buffer and the
     # training pass reads a copy converted once, so that the two threads never share one.
     spare = random_rollout(game, cfg, cfg.num_envs)
+    spare.initial_memory = model.initial_state(cfg.num_envs)
     infer, bootstrap = spare.obs[0], torch.zeros(cfg.num_envs)
     inputs = actor.training_inputs(act, spare, learn)
     if inputs is not None:
@@ -131,9 +147,10 @@ def child(settings: dict) -> None:
     @torch.no_grad()
     def acting_side() -> None:
         """T_max batched predictions, then the bootstrap V(s_T)'s."""
+        state = spare.initial_memory
         for t in range(cfg.t_max):
-            act(infer if inputs is None else act.prepare(infer, inputs.dtype, out=inputs[t]))
-        state_value(act, infer)
+            _, _, state = act.step(infer if inputs is None else act.prepare(infer, inputs.dtype, out=inputs[t]), state)
+        state_value(act, infer, state)
 
     def learning_side() -> None:
         actor.learn(learn, trainer.optimizer, 0, spare, lambda: bootstrap)
@@ -237,8 +254,11 @@ def main() -> None:
     parser.add_argument("--busy", action="store_true", help="also measure beside one CPU-bound process")
     parser.add_argument("--variants", action="store_true", help="also time the variants the defaults beat")
     parser.add_argument("--variant", action="append", default=[], choices=VARIANTS, help="also time this one")
+    parser.add_argument("--memory", action="store_true", help="also time --memory lstm with A3C and PPO")
     args = parser.parse_args()
     named = {"fp32 baseline": BASELINE, "new defaults": new_defaults(), "PPO, new defaults": ppo_defaults()}
+    if args.memory:
+        named.update(memory_rows())
     named.update({name: settings for name, settings in VARIANTS.items() if args.variants or name in args.variant})
     print(f"two-agent holder pixels, A3C 16 games x T_max 5; {os.cpu_count()} cores; slices of {args.updates} updates")
     children = {name: Child(settings) for name, settings in named.items()}
@@ -263,6 +283,11 @@ def main() -> None:
     print(f"speedup over the fp32 baseline: {new['train'] / base['train']:.2f}")
     print(f"train/ceiling ratio: {new['train'] / new['ceiling']:.3f}")
     print(f"PPO over A3C, sync training steps/s: {quiet['PPO, new defaults']['train'] / new['train']:.2f}")
+    if args.memory:
+        lstm = quiet["A3C + LSTM"]["train"] / quiet["A3C, play then learn"]["train"]
+        print(f"A3C + LSTM over A3C (both play then learn), sync training steps/s: {lstm:.2f}")
+        ppo = quiet["PPO, new defaults"]["train"]
+        print(f"PPO + LSTM over PPO, sync training steps/s: {quiet['PPO + LSTM']['train'] / ppo:.2f}")
 
 
 if __name__ == "__main__":

@@ -293,3 +293,12 @@ def test_a_recurrent_ppo_learner_solves_a_tiny_game():
     trainer.close()
     print(f"tiny game, PPO + LSTM: scripted {ceiling}, random {chance}, learned {learned} in {seconds:.1f} s")
     assert learned > 0.6 * ceiling, (learned, ceiling, chance)
+
+
+def test_the_report_names_a_recurrent_method_apart():
+    from vmap_cli.analysis.report import method_of
+    from vmap_cli.store.config import resolve
+    from vmap_cli.store.results import RunResult
+
+    config = resolve(cli_values={"run": {"algo": "vma3c"}, "learner": {"memory": "lstm"}})
+    assert method_of(RunResult(row={"id": "x"}, config=config)) == "VMA3C memory=lstm"
