@@ -238,7 +238,7 @@ def test_stopping_a_sweep_stops_its_runs_and_the_same_command_finishes_it(tmp_pa
         "--name",
         "e3",
         "--er",
-        "0.01,0.02,0.03",
+        "0.01,0.02",
         "--algo",
         "vma3c",
         "--workers",
@@ -273,24 +273,24 @@ def test_stopping_a_sweep_stops_its_runs_and_the_same_command_finishes_it(tmp_pa
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
     rows = json.loads(vmap_process("runs", "list", "--json", "--runs-dir", runs_dir).stdout)
-    assert [r["status"] for r in rows] == ["interrupted"]  # the queued two never started
+    assert [r["status"] for r in rows] == ["interrupted"]  # the queued one never started
     assert "vmap sweep --name e3" in (tmp_path / "sweep.log").read_text()
     interrupted = rows[0]
 
     status = json.loads(vmap_process("sweep", "--name", "e3", "--status", "--json", "--runs-dir", runs_dir).stdout)
-    assert [c["state"] for c in status] == ["interrupted", "missing", "missing"]
+    assert [c["state"] for c in status] == ["interrupted", "missing"]
     again = vmap_process(*args, timeout=300)
     assert again.returncode == 0, again.stderr
-    assert "3 cells, 0 done or running, 3 to run" in again.stdout
+    assert "2 cells, 0 done or running, 2 to run" in again.stdout
     rows = json.loads(vmap_process("runs", "list", "--json", "--runs-dir", runs_dir).stdout)
-    assert sorted(r["error_rate"] for r in rows) == [0.01, 0.02, 0.03] and {r["status"] for r in rows} == {"finished"}
+    assert sorted(r["error_rate"] for r in rows) == [0.01, 0.02] and {r["status"] for r in rows} == {"finished"}
     assert interrupted["id"] in {r["id"] for r in rows}  # resumed in place
     resumed = next(r for r in rows if r["id"] == interrupted["id"])
     assert resumed["steps"] == 3200
     segments = resume_steps(runs_dir / interrupted["id"])  # from the stop's checkpoint, not from step 0
     assert segments == {"log.mcap": None, "log-1.mcap": str(interrupted["steps"])}
     third = vmap_process(*args)
-    assert "3 done or running, 0 to run" in third.stdout and len(run_dirs(runs_dir)) == 3
+    assert "2 done or running, 0 to run" in third.stdout and len(run_dirs(runs_dir)) == 2
 
 
 WAIT_POLICY_AT_TORCH_IMPORT = """

@@ -192,3 +192,29 @@ def test_an_out_folder_that_cannot_be_is_bad_input_naming_it(tmp_path: Path, mak
     result = run_cli(command, *source, "--out", out, "--runs-dir", tmp_path / "runs")
     assert_user_error(result, f"invalid --out {str(out)!r}", words)
     assert sorted(tmp_path.iterdir()) == before
+
+
+A_STOP_AS_THE_COMMAND_EXITS = """
+import atexit, os, signal, sys, time, types
+command = types.ModuleType("vmap_cli.cli.main")
+def cli(prog_name):
+    def stop_now():  # what a sweep stopping its runs sends a run that is just exiting
+        os.kill(os.getpid(), signal.{signal})
+        time.sleep(0.2)
+    atexit.register(stop_now)
+    sys.exit({code})
+command.cli = cli
+sys.modules["vmap_cli.cli.main"] = command
+from vmap_cli.cli.entry import main
+main()
+"""
+
+
+@pytest.mark.parametrize(("signum", "code"), [("SIGINT", 0), ("SIGTERM", 0), ("SIGINT", 2)])
+def test_a_stop_that_arrives_while_a_command_exits_keeps_its_exit_status(signum: str, code: int) -> None:
+    import subprocess
+    import sys
+
+    script = A_STOP_AS_THE_COMMAND_EXITS.format(signal=signum, code=code)
+    ended = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
+    assert (ended.returncode, ended.stderr) == (code, "")

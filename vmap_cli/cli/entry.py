@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import signal
 import sys
 
 OMP_WAIT_POLICY: str | None = "PASSIVE"
@@ -28,4 +29,16 @@ def main() -> None:
         cli(prog_name="vmap")
     except KeyboardInterrupt:
         print("Aborted.", file=sys.stderr)
+        ignore_stops()
         sys.exit(130)
+    except SystemExit:
+        ignore_stops()
+        raise
+
+
+def ignore_stops() -> None:
+    """The command has ended and its exit status is decided: a Ctrl-C or SIGTERM that arrives while the interpreter
+    shuts down (a sweep stopping its runs as one finishes) has nothing left to stop, and would turn a finished
+    run's exit 0 into death by signal, with a KeyboardInterrupt traceback from the shutdown."""
+    for stop in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(stop, signal.SIG_IGN)
