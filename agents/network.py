@@ -12,6 +12,10 @@ Torsos by observation (SPEC section 3, the paper's Fig. 6 and Lemma 2):
 * ``vector`` (beyond the paper): the pixels or grid torso on the pictures alone; each stacked
   frame's status entries (one-hot, :mod:`envs.observe`) are concatenated to the flattened
   convolutional features before the fc layer, the same information as the map, not drawn.
+* grid, partial views (``observation_radius`` R > 0, beyond the paper), input (N, S, C, K, K):
+  the grid torso applied robot by robot, batched (the robots' windows as a batch of B x N),
+  the robot's one-hot index joined to its convolutional features at the fc layer; head i is
+  one shared 5-way head on robot i's features, and the critic reads the mean of the team's.
 
 ``memory='lstm'`` (beyond the paper): an LSTM of 256 after the fc layer, the heads reading
 its output, so that a robot can remember what the 4-frame stack forgets (that it picked a
@@ -75,12 +79,18 @@ class ActorCritic(nn.Module):
         self.status_inputs = status_inputs
         self.memory = memory
         self.grid = observation == "grid"
-        extra = status_inputs * obs_shape[0]  # the entries of every stacked frame
+        self.per_robot = self.grid and len(obs_shape) == 5
+        """Each robot acts from its own window (input (N, S, C, K, K)), the torso applied robot by robot."""
+        if self.per_robot and memory != "none":
+            raise ValueError(f"memory {memory!r} is not available with partial views (observation_radius) yet")
+        self.stack = obs_shape[1] if self.per_robot else obs_shape[0]
+        extra = status_inputs * self.stack  # the entries of every stacked frame
         if observation == "grid":
-            stack, planes, h, w = obs_shape
+            stack, planes, h, w = obs_shape[-4:]
             planes -= 1 if status_inputs else 0  # the status plane is no picture
+            extra += n_robots if self.per_robot else 0  # the robot's index, one-hot
             self.torso = nn.Sequential(
-                nn.Flatten(1, 2),
+                nn.Flatten(1, 3) if self.per_robot else nn.Flatten(1, 2),
                 nn.Conv2d(stack * planes, 32, 3, padding=1),
                 nn.ReLU(),
                 nn.Conv2d(32, 64, 3, padding=1),
@@ -108,7 +118,8 @@ class ActorCritic(nn.Module):
         self.channels_last = observation != "grid" and CHANNELS_LAST
         self.core = nn.LSTM(FEATURES, FEATURES) if memory == "lstm" else None
         self.critic = nn.Linear(FEATURES, 1)
-        self.actors = nn.Linear(FEATURES, n_robots * N_ACTIONS)  # N heads of 5 logits, one matmul
+        # N heads of 5 logits, one matmul; one shared head applied to each robot's own features
+        self.actors = nn.Linear(FEATURES, N_ACTIONS if self.per_robot else n_robots * N_ACTIONS)
 
     @property
     def recurrent(self) -> bool:
@@ -189,12 +200,20 @@ class ActorCritic(nn.Module):
         return self._heads(torch.cat(outputs).flatten(0, 1))
 
     def _features(self, obs: torch.Tensor) -> torch.Tensor:
+        """The fc layer's output: (B, 256), or (B x N, 256) robot-major within a game with partial views."""
         x = obs if obs.is_floating_point() else self.prepare(obs, self.input_dtype(obs.device))
+        if self.per_robot:  # (B, N x S x C, K, K) -> a batch of B x N windows
+            x = x.unflatten(1, (self.n_robots, -1)).flatten(0, 1)
+        beside = []
         if self.status_inputs:
-            frames, status = self._split(x)
-            convolved = self.torso[1:-2](frames)  # the convolutions and the flatten
-            return self.torso[-2:](torch.cat([convolved, status.to(convolved.dtype)], dim=1))
-        return self.torso[1:](x)
+            x, status = self._split(x)
+            beside.append(status)
+        if self.per_robot:
+            beside.append(torch.eye(self.n_robots, device=x.device).repeat(x.shape[0] // self.n_robots, 1))
+        if not beside:
+            return self.torso[1:](x)
+        convolved = self.torso[1:-2](x)  # the convolutions and the flatten
+        return self.torso[-2:](torch.cat([convolved, *(b.to(convolved.dtype) for b in beside)], dim=1))
 
     def _remember(self, features: torch.Tensor, state: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The LSTM over a sequence (L, B, 256) in its weights' dtype: its outputs in the features' dtype, the
@@ -205,13 +224,15 @@ class ActorCritic(nn.Module):
 
     def _heads(self, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         logits = self.actors(features).view(-1, self.n_robots, N_ACTIONS)
+        if self.per_robot:  # the team's value from the mean of its robots' features
+            features = features.view(-1, self.n_robots, FEATURES).mean(dim=1)
         return logits, self.critic(features).squeeze(-1)
 
     def _split(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """A prepared ``vector`` input as (the pictures, the status entries (B, stack x status_inputs))."""
         k = self.status_inputs
         if self.grid:  # (B, S x (C + 1), H, W): each frame's last plane holds its entries
-            planes = x.unflatten(1, (self.obs_shape[0], -1))
+            planes = x.unflatten(1, (self.stack, -1))
             return planes[:, :, :-1].flatten(1, 2), planes[:, :, -1].flatten(2)[..., :k].flatten(1)
         return x[..., :-1, :], x[..., -1, :k].flatten(1)  # (B, S, F + 1, F): each frame's last row
 

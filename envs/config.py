@@ -59,6 +59,10 @@ class GameConfig:
     """Side of the square grey frame the network sees."""
     frame_stack: int = 4
     """How many of the latest pictures are stacked into one observation."""
+    observation_radius: int = 0
+    """Beyond the paper: each robot sees only the tiles within this many rows and columns of itself, egocentric
+    and padded with wall beyond the factory, one view per robot (grid observation); the map, when on, is the one
+    thing every robot sees whole. 0: every robot sees the whole factory (the paper)."""
 
     def __post_init__(self) -> None:
         boxes = self.boxes
@@ -109,6 +113,16 @@ class GameConfig:
     def status_vector_size(self) -> int:
         """One-hot entries of the ``vector`` channel a frame: one of STATUS_CODES per mapped robot (0 otherwise)."""
         return self.n_mapped * len(STATUS_CODES) if self.comm_map == "vector" else 0
+
+    @property
+    def partial_view(self) -> bool:
+        """Whether each robot sees its own window of the factory (``observation_radius`` > 0), not the whole."""
+        return self.observation_radius > 0
+
+    @property
+    def view_side(self) -> int:
+        """Tiles on a side of a robot's window: 2R + 1, the robot at its centre."""
+        return 2 * self.observation_radius + 1
 
     @property
     def agent_names(self) -> tuple[str, ...]:
@@ -173,6 +187,20 @@ def _validate(cfg: GameConfig) -> None:
         fail("frame_size", cfg.frame_size, f"comm_map 'vector' needs a row of {needs}")
     if cfg.observation == "grid" and cfg.status_vector_size > cfg.width * cfg.height:  # the status plane
         fail("comm_map", cfg.comm_map, f"{cfg.status_vector_size} one-hot entries do not fit a grid plane")
+    if cfg.observation_radius < 0:
+        fail("observation_radius", cfg.observation_radius, "must be >= 0 (0: every robot sees the whole factory)")
+    if cfg.partial_view and cfg.observation != "grid":
+        fail(
+            "observation_radius",
+            cfg.observation_radius,
+            "a robot's own view is drawn in grid planes: observation 'grid'",
+        )
+    if cfg.partial_view and cfg.status_vector_size > cfg.view_side**2:
+        fail(
+            "observation_radius",
+            cfg.observation_radius,
+            f"comm_map 'vector' needs a view of {cfg.status_vector_size} cells for its one-hot entries",
+        )
 
 
 def check_error_rate(name: str, value: float) -> None:

@@ -10,6 +10,7 @@ pixels, holder     (S, F, F)             grid plus a band of slots below it (Lem
 pixels, separate   (1 + M, S, F, F)      grid picture, then one map picture per robot
 pixels, vector     (S, F + 1, F)         grid picture, then a status row (below)
 grid (any map)     (S, C, H, W)          one plane per object kind, map as extra planes
+grid, radius R     (N, S, C + 1, K, K)   each robot's own window, K = 2R + 1 (below)
 =================  ====================  ===============================================
 
 ``vector`` draws no map: a frame's last row carries the mapped robots' status as one-hot
@@ -17,6 +18,12 @@ entries (robot-major, :data:`envs.config.STATUS_CODES` order, 255 for on so that
 network's 1/255 scaling makes them 1), the rest of the row 0; in grid mode the same entries
 (1 for on) fill the first cells of one extra plane. The network reads that row as numbers
 beside its convolutional features, never as part of the picture (:mod:`agents.network`).
+
+``observation_radius`` R > 0 (beyond the paper, LBF's ``sight``): robot i's view is the
+K x K window of the planes centred on it, padded beyond the factory, with one more plane that
+is 1 on the padding (the wall); robot i sees the others' own planes where they are in its
+window, so it knows whom it sees. The map's planes (and the vector entries) are whole in
+every view: the one thing a robot learns of a robot out of its sight.
 
 All are ``uint8``; at reset the stack is filled with the first picture.
 """
@@ -46,12 +53,15 @@ def grid_planes(cfg: GameConfig) -> int:
     """Planes of the symbolic observation: bottles, boxes, one per robot, two per mapped robot."""
     mapped = cfg.n_mapped if cfg.draws_status else 0
     status = cfg.n_robots * 2 if cfg.status_on_robots else 0
-    return 2 + cfg.n_robots + 2 * mapped + status + (1 if cfg.comm_map == "vector" else 0)
+    wall = 1 if cfg.partial_view else 0
+    return 2 + cfg.n_robots + 2 * mapped + status + wall + (1 if cfg.comm_map == "vector" else 0)
 
 
 def observation_shape(cfg: GameConfig) -> tuple[int, ...]:
     """The shape of one game's observation for this config (see the module table)."""
     s, f = cfg.frame_stack, cfg.frame_size
+    if cfg.observation == "grid" and cfg.partial_view:
+        return (cfg.n_robots, s, grid_planes(cfg), cfg.view_side, cfg.view_side)
     if cfg.observation == "grid":
         return (s, grid_planes(cfg), cfg.height, cfg.width)
     if cfg.comm_map == "separate":
@@ -121,8 +131,8 @@ class Observer:
         ``fresh_only``: leave the stacks of games not reset since the last call untouched.
         """
         picture = self._picture(engine, status)
-        separate = self.cfg.observation == "pixels" and self.cfg.comm_map == "separate"
-        stack = np.moveaxis(self.stack, 2, 1) if separate else self.stack  # (G, S, ...) view
+        views = self.cfg.partial_view or (self.cfg.observation == "pixels" and self.cfg.comm_map == "separate")
+        stack = np.moveaxis(self.stack, 2, 1) if views else self.stack  # (G, S, ...) view
         if not fresh_only:
             stack[:, :-1] = stack[:, 1:].copy()
             stack[:, -1] = picture
@@ -135,7 +145,8 @@ class Observer:
     def _picture(self, engine: MilkFactoryEngine, status: np.ndarray) -> np.ndarray:
         cfg = self.cfg
         if cfg.observation == "grid":
-            return self._planes(engine, status)
+            planes = self._planes(engine, status)
+            return self._views(planes, engine, status) if cfg.partial_view else planes
         frames = self.renderer.update(self.layout.codes(engine, status))
         if cfg.comm_map == "vector":
             row = np.zeros((frames.shape[0], 1, cfg.frame_size), dtype=np.uint8)
@@ -171,6 +182,30 @@ class Observer:
                 planes[games, plane + 1, at[0], at[1]] = status[:, robot] == FAILED
                 plane += 2
         if cfg.comm_map == "vector":
+            plane += 1 if cfg.partial_view else 0  # the wall plane, filled by _views
             cells = np.arange(cfg.status_vector_size)
             planes[:, plane, cells // cfg.width, cells % cfg.width] = status_one_hot(cfg, status)
         return planes
+
+    def _views(self, planes: np.ndarray, engine: MilkFactoryEngine, status: np.ndarray) -> np.ndarray:
+        """(G, N, C, K, K): each robot's window of the whole-factory ``planes``, the map's planes whole in each."""
+        cfg, r, k = self.cfg, self.cfg.observation_radius, self.cfg.view_side
+        g, c = planes.shape[:2]
+        wall = c - 1 - (1 if cfg.comm_map == "vector" else 0)
+        padded = np.zeros((g, cfg.height + 2 * r, cfg.width + 2 * r, c), dtype=np.uint8)  # channels last to gather
+        padded[..., wall] = 1
+        padded[:, r : r + cfg.height, r : r + cfg.width] = np.moveaxis(planes, 1, -1)
+        offsets = np.arange(k)
+        rows = engine.pos[:, :, 0, None] + offsets  # (G, N, K): the padded rows of each window (robot at r)
+        cols = engine.pos[:, :, 1, None] + offsets
+        games = np.arange(g)[:, None, None, None]
+        views = padded[games, rows[..., :, None], cols[..., None, :]]  # (G, N, K, K, C)
+        views = np.ascontiguousarray(np.moveaxis(views, -1, 2))
+        whole = [2 + cfg.n_robots + i for i in range(2 * cfg.n_mapped if cfg.draws_status else 0)]
+        if whole:  # the map's planes are constant over the factory: the same over every window, padding too
+            views[:, :, whole] = planes[:, None, whole, :1, :1]
+        if cfg.comm_map == "vector":
+            cells = np.arange(cfg.status_vector_size)
+            views[:, :, -1] = 0
+            views[:, :, -1, cells // k, cells % k] = status_one_hot(cfg, status)[:, None]
+        return views

@@ -3,13 +3,15 @@
 =================  =================================================================
 Agents             ``pickup_0`` .. ``pickup_{P-1}``, ``mechanic_0`` .. ``mechanic_{M-1}``
 Action shape       ``Discrete(5)`` per agent (0 left, 1 right, 2 up, 3 down, 4 act)
-Observation shape  the shared picture of ``MilkFactory-v0``, the same for every agent
+Observation shape  the shared picture of ``MilkFactory-v0``, the same for every agent; with
+                   ``observation_radius`` R > 0, agent i's own window, ``obs[i]`` of it
 Rewards            each robot's own (+10 per pick, drop or repair)
 Episode end        every agent truncated after ``max_steps``; no termination
 =================  =================================================================
 
 All robots see the same global picture (with the communication map): actor head i of
-the shared network is what tells robot i apart, as in the paper.
+the shared network is what tells robot i apart, as in the paper. With a partial view each
+agent observes only its own window (and the map, whole); ``state()`` is every window.
 """
 
 from __future__ import annotations
@@ -36,7 +38,9 @@ class MilkFactoryParallelEnv(ParallelEnv):
         self.possible_agents = list(self.config.agent_names)
         self.agents: list[str] = []
         # PettingZoo wants the same space object on every call: built once per agent here.
-        self.observation_spaces = {a: self._env.observation_space for a in self.possible_agents}
+        whole = self._env.observation_space
+        own = spaces.Box(0, int(whole.high.max()), shape=whole.shape[1:], dtype=whole.dtype)
+        self.observation_spaces = {a: own if self.config.partial_view else whole for a in self.possible_agents}
         self.action_spaces = {a: spaces.Discrete(N_ACTIONS) for a in self.possible_agents}
 
     def observation_space(self, agent: str) -> spaces.Box:
@@ -48,7 +52,7 @@ class MilkFactoryParallelEnv(ParallelEnv):
     def reset(self, seed: int | None = None, options: dict[str, Any] | None = None):
         obs, info = self._env.reset(seed=seed, options=options)
         self.agents = self.possible_agents[:]
-        return {a: obs for a in self.agents}, self._per_agent(info)
+        return self._observations(obs, self.agents), self._per_agent(info)
 
     def step(self, actions: dict[str, int]):
         missing = [a for a in self.agents if a not in actions]
@@ -58,13 +62,19 @@ class MilkFactoryParallelEnv(ParallelEnv):
         obs, _, _, truncated, info = self._env.step(joint)
         agents = self.agents
         rewards = {a: float(info["agent_rewards"][i]) for i, a in enumerate(self.possible_agents) if a in agents}
-        observations = {a: obs for a in agents}
+        observations = self._observations(obs, agents)
         infos = {a: v for a, v in self._per_agent(info).items() if a in agents}
         terminations = {a: False for a in agents}
         truncations = {a: truncated for a in agents}
         if truncated:
             self.agents = []
         return observations, rewards, terminations, truncations, infos
+
+    def _observations(self, obs: np.ndarray, agents: list[str]) -> dict[str, np.ndarray]:
+        """The shared picture for every agent, or (partial views) each agent's own window."""
+        if not self.config.partial_view:
+            return {a: obs for a in agents}
+        return {a: obs[i] for i, a in enumerate(self.possible_agents) if a in agents}
 
     def _per_agent(self, info: dict[str, Any]) -> dict[str, dict[str, Any]]:
         """Each agent's info holds its own status and reward, and the shared true state."""
@@ -81,7 +91,7 @@ class MilkFactoryParallelEnv(ParallelEnv):
         self._env.close()
 
     def state(self) -> np.ndarray:
-        """The global picture (what every agent sees)."""
+        """The global picture (what every agent sees); with partial views, every agent's window."""
         return self._env.game.observer.stack[0].copy()
 
 

@@ -233,3 +233,21 @@ def test_the_vector_channel_joins_at_the_fc_layer_and_skips_the_convolutions(obs
         assert torch.equal(status_x + status_y, torch.ones_like(status_x))  # 0/1 entries after the scaling
         assert model.torso[1:-2](frames_x).shape == (2, convolved_size)
         assert not torch.equal(model(obs)[0], model(other)[0])
+
+
+def test_with_partial_views_each_robot_acts_from_its_own_window_and_index_and_the_critic_sees_the_team():
+    game = make_config("three-agent", observation="grid", observation_radius=1)
+    model = make_model(game)
+    assert model.per_robot and model.actors.out_features == N_ACTIONS  # one head shared by the robots
+    obs = random_obs(observation_shape(game), 2, high=2)
+    logits, value = model(obs)
+    assert logits.shape == (2, 3, N_ACTIONS) and value.shape == (2,)
+    changed = obs.clone()
+    changed[:, 2] = 1 - changed[:, 2]  # robot 2's window only
+    other_logits, other_value = model(changed)
+    assert torch.equal(other_logits[:, :2], logits[:, :2]) and not torch.equal(other_logits[:, 2], logits[:, 2])
+    assert not torch.equal(other_value, value)
+    same = obs.clone()
+    same[:, 1] = same[:, 0]  # robots 0 and 1 see the same window: their index tells them apart
+    both, _ = model(same)
+    assert not torch.equal(both[:, 0], both[:, 1])

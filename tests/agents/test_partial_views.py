@@ -1,0 +1,59 @@
+"""Learning from partial views (observation_radius): the per-robot network trains, learns a tiny game, runs under
+`vmap train`, and the one combination not built yet (memory) is refused in one line."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+import torch
+from conftest import read_record, run_cli, run_dirs
+from helpers import TINY
+
+from agents.config import LearnerConfig
+from agents.evaluate import evaluate, model_policy, random_policy, scripted_policy
+from agents.sync import SyncTrainer
+
+
+@pytest.fixture
+def one_thread():
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+@pytest.mark.slow
+@pytest.mark.usefixtures("one_thread")
+def test_a_learner_with_a_partial_view_solves_a_tiny_game():
+    """test_training's tiny-game settings, each robot seeing 3 x 3 around itself. Measured on the AMD EPYC (fp32,
+    one thread, beside two training runs): 156.0 per 50-step episode in 13 s (155.5 seeing the whole game)."""
+    game = TINY.replace(observation_radius=1)
+    steps = 2000
+    ceiling = evaluate(game, scripted_policy, steps=steps).mean
+    chance = evaluate(game, lambda env: random_policy(env, 0), steps=steps).mean
+    cfg = LearnerConfig(total_steps=40_000, num_envs=16, lr=5e-3, seed=1, precision="fp32")
+    trainer = SyncTrainer(game, cfg)
+    assert trainer.model.per_robot
+    started = time.perf_counter()
+    trainer.train(cfg.total_steps)
+    seconds = time.perf_counter() - started
+    learned = evaluate(game, lambda env: model_policy(trainer.model, trainer.device, False, 0), steps=steps).mean
+    trainer.close()
+    print(f"tiny game, radius 1: scripted {ceiling}, random {chance}, learned {learned} in {seconds:.1f} s")
+    assert learned > 0.6 * ceiling, (learned, ceiling, chance)
+
+
+def test_vmap_train_takes_a_radius_and_refuses_memory_beside_it(tmp_path):
+    runs_dir = tmp_path / "runs"
+    budget = ("--steps", "160", "--checkpoints", "1", "--eval-steps", "200", "--num-envs", "4", "--quiet")
+    view = ("--preset", "three-agent", "--observation", "grid", "--observation-radius", "2")
+    trained = run_cli("train", *view, *budget, "--runs-dir", runs_dir)
+    assert trained.exit_code == 0, trained.output + trained.stderr
+    (run,) = run_dirs(runs_dir)
+    record = read_record(run)
+    assert record["config"]["game"]["observation_radius"] == 2 and record["status"] == "finished"
+    refused = run_cli("train", *view, "--memory", "lstm", *budget, "--runs-dir", tmp_path / "other")
+    assert refused.exit_code == 2
+    assert "invalid memory='lstm': is not available with partial views" in refused.output
+    assert not (tmp_path / "other").exists() or not run_dirs(tmp_path / "other")
