@@ -57,3 +57,12 @@ def test_vmap_train_takes_a_radius_and_refuses_memory_beside_it(tmp_path):
     assert refused.exit_code == 2
     assert "invalid memory='lstm': is not available with partial views" in refused.output
     assert not (tmp_path / "other").exists() or not run_dirs(tmp_path / "other")
+
+
+def test_a_record_from_before_partial_views_reads_as_seeing_the_whole_factory():
+    from vmap_cli.store.config import Config, resolve
+    from vmap_cli.store.record import with_added_settings
+
+    data = resolve(cli_values={"run": {"algo": "vma3c"}}).to_dict()
+    del data["game"]["observation_radius"]
+    assert Config.from_dict(with_added_settings(data)).game.observation_radius == 0

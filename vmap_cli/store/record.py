@@ -26,6 +26,8 @@ RECORD_VERSION = 2
 """Version of the run.json layout, stored in it as ``record_version``."""
 ADDED_RUN_SETTINGS = {"keep_checkpoints": "all"}
 """Run settings added to version 2 records since it was first written: what a record without them did."""
+ADDED_GAME_SETTINGS = {"observation_radius": 0}
+"""Game settings added to version 2 records since: what a record without them did (every robot saw the whole)."""
 ADDED_LEARNER_SETTINGS = {
     "er_schedule": [],
     "pipeline": "off",
@@ -194,6 +196,8 @@ def with_added_settings(config: Any) -> Any:
     """A record written before a setting existed did what its value for them says (every checkpoint kept, ...)."""
     if isinstance(config, dict) and isinstance(config.get("run"), dict):
         config = {**config, "run": {**ADDED_RUN_SETTINGS, **config["run"]}}
+    if isinstance(config, dict) and isinstance(config.get("game"), dict):
+        config = {**config, "game": {**ADDED_GAME_SETTINGS, **config["game"]}}
     if isinstance(config, dict) and isinstance(config.get("learner"), dict):
         config = {**config, "learner": {**ADDED_LEARNER_SETTINGS, **config["learner"]}}
     return config
