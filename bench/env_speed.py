@@ -7,6 +7,7 @@ step of N games counts N), observations included, with random actions drawn in a
 
     python bench/env_speed.py                       # two-agent, holder, 16 and 256 games
     python bench/env_speed.py --preset three-agent --comm-map separate --seconds 10
+    python bench/env_speed.py --preset ten-agent --observation grid --observation-radius 2   # partial views
 """
 
 from __future__ import annotations
@@ -56,7 +57,13 @@ def time_single(env, actions: np.ndarray, seconds: float) -> float:
 
 def measure(size: int, args: argparse.Namespace) -> tuple[list[float], list[float]]:
     """Interleaved rounds: (vector rates, single rates), one of each per round."""
-    kwargs = dict(preset=args.preset, comm_map=args.comm_map, error_rate=args.error_rate)
+    kwargs = dict(
+        preset=args.preset,
+        comm_map=args.comm_map,
+        error_rate=args.error_rate,
+        observation=args.observation,
+        observation_radius=args.observation_radius,
+    )
     vec = envs.make_vec(size, copy=False, autoreset_mode="same_step", **kwargs)
     single = gymnasium.make("MilkFactory-v0", **kwargs)
     vec.reset(seed=0)
@@ -87,15 +94,18 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=6, help="interleaved rounds per size (medians are reported)")
     parser.add_argument("--sizes", type=int, nargs="+", default=[16, 256], help="games per vector env")
     parser.add_argument("--error-rate", type=float, default=0.01)
+    parser.add_argument("--observation", default="pixels", choices=envs.OBSERVATIONS)
+    parser.add_argument("--observation-radius", type=int, default=0, help="each robot's window (grid); 0: the whole")
     args = parser.parse_args()
     if args.seconds <= 0 or args.rounds < 1 or min(args.sizes) < 1:
         parser.error("--seconds must be > 0, --rounds >= 1 and every size >= 1")
 
     print(
         f"Milk Factory env speed: preset {args.preset}, comm_map {args.comm_map}, ER {args.error_rate}, "
+        f"{args.observation} observation, radius {args.observation_radius or 'whole'}, "
         f"{args.rounds} interleaved rounds of {args.seconds / (2 * args.rounds):.2f} s per env and size"
     )
-    print("steps/s = games advanced one step per second, pixel observations included; median (min-max)")
+    print("steps/s = games advanced one step per second, observations included; median (min-max)")
     print()
     header = f"{'games':>6} | {'vector steps/s':>28} | {'single env steps/s':>26} | {'vector/single':>13}"
     print(header)
