@@ -20,7 +20,7 @@ import torch
 from agents.config import LearnerConfig
 from agents.curriculum import error_rate_at
 from agents.loss import a3c_loss, n_step_returns
-from agents.network import ActorCritic, input_shape, make_acting_model
+from agents.network import ActorCritic, forget, input_shape, make_acting_model
 from agents.optim import RMSpropTF
 from agents.precision import autocast, compute_dtype, resolve_precision
 from agents.rollout import Rollout
@@ -190,7 +190,7 @@ class ActorLearner:
                 ro.bootstrap[t, games] = state_value(model, final, remembered)
                 self.episode_rewards.extend(float(v) for v in info["final_info"]["score"][games.numpy()])
             if memory is not None:  # a new episode starts with an empty memory
-                self.memory = memory * ~ro.ended[t].view(1, -1, 1)
+                self.memory = forget(memory, ro.ended[t])
         if inputs is not None:
             ro.prepared = inputs.flatten(0, 1)
 

@@ -81,8 +81,6 @@ class ActorCritic(nn.Module):
         self.grid = observation == "grid"
         self.per_robot = self.grid and len(obs_shape) == 5
         """Each robot acts from its own window (input (N, S, C, K, K)), the torso applied robot by robot."""
-        if self.per_robot and memory != "none":
-            raise ValueError(f"memory {memory!r} is not available with partial views (observation_radius) yet")
         self.stack = obs_shape[1] if self.per_robot else obs_shape[0]
         extra = status_inputs * self.stack  # the entries of every stacked frame
         if observation == "grid":
@@ -156,10 +154,12 @@ class ActorCritic(nn.Module):
         return self._heads(self._features(obs))
 
     def initial_state(self, batch: int, device: torch.device | str = "cpu") -> torch.Tensor | None:
-        """``batch`` games' memory at an episode's start: zeros (2, batch, 256), the LSTM's (h, c); None without."""
+        """``batch`` games' memory at an episode's start: zeros (2, batch, 256), the LSTM's (h, c), or with partial
+        views (2, batch, N, 256), one state a robot; None without memory."""
         if not self.recurrent:
             return None
-        return torch.zeros((2, batch, FEATURES), device=device)
+        robots = (self.n_robots,) if self.per_robot else ()
+        return torch.zeros((2, batch, *robots, FEATURES), device=device)
 
     def step(
         self, obs: torch.Tensor, state: torch.Tensor | None
@@ -188,14 +188,14 @@ class ActorCritic(nn.Module):
         """
         if not self.recurrent:
             return self(obs)
-        features = self._features(obs).unflatten(0, ended.shape)
+        features = self._features(obs).unflatten(0, (ended.shape[0], -1))  # (T, B or B x N, 256)
         cuts = (torch.nonzero(ended.any(dim=1)).flatten() + 1).tolist()
         outputs, start = [], 0
         for stop in [*cuts, ended.shape[0]]:
             if stop > start:
                 output, state = self._remember(features[start:stop], state)
                 outputs.append(output)
-                state = state * ~ended[stop - 1].view(1, -1, 1)
+                state = forget(state, ended[stop - 1])
             start = stop
         return self._heads(torch.cat(outputs).flatten(0, 1))
 
@@ -219,8 +219,11 @@ class ActorCritic(nn.Module):
         """The LSTM over a sequence (L, B, 256) in its weights' dtype: its outputs in the features' dtype, the
         last (h, c) in fp32."""
         dtype = self.core.weight_ih_l0.dtype
+        games = state.shape[1]
+        state = state.flatten(1, -2)  # with partial views each robot's state is one sequence of the batch
         output, (h, c) = self.core(features.to(dtype), (state[:1].to(dtype), state[1:].to(dtype)))
-        return output.to(features.dtype), torch.cat([h, c]).float()
+        remembered = torch.cat([h, c]).float()
+        return output.to(features.dtype), remembered.unflatten(1, (games, -1)) if self.per_robot else remembered
 
     def _heads(self, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         logits = self.actors(features).view(-1, self.n_robots, N_ACTIONS)
@@ -235,6 +238,11 @@ class ActorCritic(nn.Module):
             planes = x.unflatten(1, (self.stack, -1))
             return planes[:, :, :-1].flatten(1, 2), planes[:, :, -1].flatten(2)[..., :k].flatten(1)
         return x[..., :-1, :], x[..., -1, :k].flatten(1)  # (B, S, F + 1, F): each frame's last row
+
+
+def forget(state: torch.Tensor, ended: torch.Tensor) -> torch.Tensor:
+    """A recurrent state (2, B, ...) with the games where ``ended`` (B,) restarted from an empty memory."""
+    return state * ~ended.view(1, -1, *[1] * (state.dim() - 2))
 
 
 def input_shape(obs_shape: tuple[int, ...]) -> tuple[int, int, int]:

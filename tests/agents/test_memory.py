@@ -26,6 +26,8 @@ from envs.validation import ConfigError
 torch.set_num_threads(1)
 GAME = make_config("two-agent", comm_map="holder", error_rate=0.05, max_steps=12)
 """Episodes of 12 steps, so that a rollout of a few steps crosses episode ends."""
+PARTIAL = make_config("three-agent", observation="grid", observation_radius=1, error_rate=0.05, max_steps=12)
+"""Each robot its own window, and its own memory."""
 CPU = torch.device("cpu")
 
 
@@ -60,6 +62,27 @@ def test_the_unrolled_pass_equals_playing_step_by_step_with_the_state_reset_wher
     # after game 0's end its outputs are those of an empty memory, whatever came before
     fresh_logits, _, _ = model.step(obs[2, :1], model.initial_state(1))
     assert torch.allclose(logits.view(5, 3, 2, 5)[2, 0], fresh_logits[0], atol=1e-6)
+
+
+def test_with_partial_views_each_robot_has_its_own_state_and_the_unrolled_pass_equals_step_by_step_play():
+    torch.manual_seed(2)
+    game = PARTIAL
+    model = make_model(game, memory="lstm")
+    actor = ActorLearner(game, LearnerConfig(precision="fp32", memory="lstm", t_max=8, num_envs=2), 2, 0, CPU)
+    actor.acting.load_state_dict(model.state_dict())
+    actor.collect(actor.acting, actor.rollout)
+    ro = actor.rollout
+    assert actor.memory.shape == (2, 2, 3, 256) and ro.ended.any()
+    assert not torch.equal(actor.memory[:, :, 0], actor.memory[:, :, 1])  # one state a robot
+    logits, values = model.unroll(ro.obs.flatten(0, 1), ro.initial_memory, ro.ended)
+    state, stepped = ro.initial_memory, []
+    for t in range(8):
+        step_logits, step_values, state = model.step(ro.obs[t], state)
+        stepped.append((step_logits, step_values))
+        state = torch.where(ro.ended[t].view(1, -1, 1, 1), torch.zeros_like(state), state)
+    assert torch.allclose(logits, torch.cat([lg for lg, _ in stepped]), atol=1e-6)
+    assert torch.allclose(values, torch.cat([v for _, v in stepped]), atol=1e-6)
+    assert torch.allclose(state, actor.memory, atol=1e-6)
 
 
 def test_the_memory_changes_what_the_network_does_and_carries_gradients_back_through_time():
@@ -185,10 +208,10 @@ def test_ppos_first_recurrent_minibatch_has_the_ratio_of_the_policy_that_played(
     trainer.close()
 
 
-def short_lstm(learner: str, seed: int, steps: int, precision: str = "fp32") -> SyncTrainer:
+def short_lstm(learner: str, seed: int, steps: int, precision: str = "fp32", game=GAME) -> SyncTrainer:
     changes = {"ppo_minibatches": 2} if learner == "ppo" else {}
     cfg = lstm_config(learner, total_steps=1024, num_envs=2, t_max=16, seed=seed, precision=precision, **changes)
-    trainer = SyncTrainer(GAME, cfg)
+    trainer = SyncTrainer(game, cfg)
     trainer.train(steps)
     return trainer
 
@@ -204,16 +227,17 @@ def test_recurrent_runs_are_bit_identical_with_the_same_seed(learner):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("learner", ["a2c", "ppo"])
-def test_a_resumed_recurrent_run_equals_an_uninterrupted_one(tmp_path, learner):
-    a = short_lstm(learner, 11, 192)
-    b = short_lstm(learner, 11, 96)
+@pytest.mark.parametrize(("learner", "game"), [("a2c", GAME), ("ppo", GAME), ("ppo", PARTIAL)])
+def test_a_resumed_recurrent_run_equals_an_uninterrupted_one(tmp_path, learner, game):
+    a = short_lstm(learner, 11, 192, game=game)
+    b = short_lstm(learner, 11, 96, game=game)
     path = save_checkpoint(tmp_path / "b.pt", b.state_dict())
     b.close()
     torch.manual_seed(12345)
-    c = short_lstm(learner, 11, 0)
+    c = short_lstm(learner, 11, 0, game=game)
     state = load_checkpoint(path)
-    assert state["memory"].shape == (2, 2, 256) and state["memory"].abs().sum() > 0
+    robots = (3,) if game.partial_view else ()
+    assert state["memory"].shape == (2, 2, *robots, 256) and state["memory"].abs().sum() > 0
     c.load_state_dict(state)
     c.train(192)
     sa, sc = a.model.state_dict(), c.model.state_dict()
@@ -222,7 +246,7 @@ def test_a_resumed_recurrent_run_equals_an_uninterrupted_one(tmp_path, learner):
     assert torch.equal(a.actor.memory, c.actor.memory)
     del state["memory"]
     with pytest.raises(CheckpointError, match="no memory state"):
-        short_lstm(learner, 11, 0).load_state_dict(state)
+        short_lstm(learner, 11, 0, game=game).load_state_dict(state)
 
 
 def test_an_evaluation_carries_the_memory_through_its_episodes_and_a_checkpoint_loads_as_recurrent(tmp_path):

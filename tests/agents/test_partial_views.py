@@ -1,5 +1,5 @@
 """Learning from partial views (observation_radius): the per-robot network trains, learns a tiny game, runs under
-`vmap train`, and the one combination not built yet (memory) is refused in one line."""
+`vmap train` with and without memory, and records from before it read as whole views."""
 
 from __future__ import annotations
 
@@ -44,19 +44,16 @@ def test_a_learner_with_a_partial_view_solves_a_tiny_game():
     assert learned > 0.6 * ceiling, (learned, ceiling, chance)
 
 
-def test_vmap_train_takes_a_radius_and_refuses_memory_beside_it(tmp_path):
+def test_vmap_train_takes_a_radius_with_and_without_memory(tmp_path):
     runs_dir = tmp_path / "runs"
     budget = ("--steps", "160", "--checkpoints", "1", "--eval-steps", "200", "--num-envs", "4", "--quiet")
     view = ("--preset", "three-agent", "--observation", "grid", "--observation-radius", "2")
-    trained = run_cli("train", *view, *budget, "--runs-dir", runs_dir)
-    assert trained.exit_code == 0, trained.output + trained.stderr
-    (run,) = run_dirs(runs_dir)
-    record = read_record(run)
-    assert record["config"]["game"]["observation_radius"] == 2 and record["status"] == "finished"
-    refused = run_cli("train", *view, "--memory", "lstm", *budget, "--runs-dir", tmp_path / "other")
-    assert refused.exit_code == 2
-    assert "invalid memory='lstm': is not available with partial views" in refused.output
-    assert not (tmp_path / "other").exists() or not run_dirs(tmp_path / "other")
+    for memory in ("none", "lstm"):
+        trained = run_cli("train", *view, "--memory", memory, *budget, "--runs-dir", runs_dir)
+        assert trained.exit_code == 0, trained.output + trained.stderr
+    records = [read_record(run) for run in run_dirs(runs_dir)]
+    assert sorted(r["config"]["learner"]["memory"] for r in records) == ["lstm", "none"]
+    assert all(r["config"]["game"]["observation_radius"] == 2 and r["status"] == "finished" for r in records)
 
 
 def test_a_record_from_before_partial_views_reads_as_seeing_the_whole_factory():

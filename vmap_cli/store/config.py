@@ -396,6 +396,4 @@ def resolve(
     if "er_schedule" in learner_values:
         learner_values["er_schedule"] = close_schedule(learner_values["er_schedule"], game.error_rate)
     learner = LearnerConfig(**learner_values)
-    if learner.memory != "none" and game.partial_view:
-        fail("memory", learner.memory, "is not available with partial views (observation_radius) yet: use none")
     return Config(run, game, learner)
