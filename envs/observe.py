@@ -195,12 +195,9 @@ class Observer:
         padded = np.zeros((g, cfg.height + 2 * r, cfg.width + 2 * r, c), dtype=np.uint8)  # channels last to gather
         padded[..., wall] = 1
         padded[:, r : r + cfg.height, r : r + cfg.width] = np.moveaxis(planes, 1, -1)
-        offsets = np.arange(k)
-        rows = engine.pos[:, :, 0, None] + offsets  # (G, N, K): the padded rows of each window (robot at r)
-        cols = engine.pos[:, :, 1, None] + offsets
-        games = np.arange(g)[:, None, None, None]
-        views = padded[games, rows[..., :, None], cols[..., None, :]]  # (G, N, K, K, C)
-        views = np.ascontiguousarray(np.moveaxis(views, -1, 2))
+        windows = np.lib.stride_tricks.sliding_window_view(padded, (k, k), axis=(1, 2))  # (G, H, W, C, K, K)
+        # the window whose top-left corner is a robot's position in the padded planes has the robot at its centre
+        views = windows[np.arange(g)[:, None], engine.pos[:, :, 0], engine.pos[:, :, 1]]  # (G, N, C, K, K)
         whole = [2 + cfg.n_robots + i for i in range(2 * cfg.n_mapped if cfg.draws_status else 0)]
         if whole:  # the map's planes are constant over the factory: the same over every window, padding too
             views[:, :, whole] = planes[:, None, whole, :1, :1]
