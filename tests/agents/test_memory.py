@@ -326,3 +326,19 @@ def test_the_report_names_a_recurrent_method_apart():
 
     config = resolve(cli_values={"run": {"algo": "vma3c"}, "learner": {"memory": "lstm"}})
     assert method_of(RunResult(row={"id": "x"}, config=config)) == "VMA3C memory=lstm"
+
+
+@pytest.mark.parametrize(
+    ("args", "named"),
+    [
+        (("--pipeline", "on"), "invalid pipeline='on': memory lstm plays, then learns"),
+        (("--mode", "async"), "invalid mode='async': memory lstm learns in sync mode"),
+        (("--algo", "ppo", "--num-envs", "2"), "invalid ppo_minibatches=4: with memory a minibatch is whole games"),
+    ],
+)
+def test_vmap_train_refuses_what_memory_cannot_do_in_one_line_and_writes_nothing(tmp_path, args, named):
+    from conftest import run_cli
+
+    refused = run_cli("train", "--memory", "lstm", *args, "--steps", "160", "--runs-dir", tmp_path / "runs")
+    assert refused.exit_code == 2 and named in refused.output and len(refused.output.strip().splitlines()) == 1
+    assert not (tmp_path / "runs").exists() or not any((tmp_path / "runs").glob("2*"))
