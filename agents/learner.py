@@ -184,11 +184,12 @@ class ActorLearner:
             ro.rewards[t].copy_(torch.from_numpy(reward.astype(np.float32)))
             ro.ended[t] = torch.from_numpy(terminated | truncated)
             if truncated.any():  # a time limit is not a terminal state: continue from V(final obs)
-                games = torch.from_numpy(np.flatnonzero(truncated))
-                final = torch.from_numpy(np.stack(info["final_obs"][games.numpy()])).to(self.device)
-                remembered = None if memory is None else memory[:, games.to(self.device)]
-                ro.bootstrap[t, games] = state_value(model, final, remembered)
-                self.episode_rewards.extend(float(v) for v in info["final_info"]["score"][games.numpy()])
+                games = np.flatnonzero(truncated)
+                index = torch.from_numpy(games).to(self.device)
+                final = torch.from_numpy(np.stack(info["final_obs"][games])).to(self.device)
+                remembered = None if memory is None else memory[:, index]
+                ro.bootstrap[t, index] = state_value(model, final, remembered)
+                self.episode_rewards.extend(float(v) for v in info["final_info"]["score"][games])
             if memory is not None:  # a new episode starts with an empty memory
                 self.memory = forget(memory, ro.ended[t])
         if inputs is not None:
