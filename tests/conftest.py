@@ -158,3 +158,12 @@ def after_every_update(monkeypatch: pytest.MonkeyPatch, hook: Callable[[int], No
         return real(*args, progress=on_update, **kwargs)
 
     monkeypatch.setattr(train_module, "run_training", run_training)
+
+
+@pytest.fixture
+def one_thread():
+    """One torch thread, as every training run of a sweep has: two threads beside other work spin-wait."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)

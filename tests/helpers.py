@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import numpy as np
@@ -9,7 +10,10 @@ import torch
 from mcap.records import Metadata
 from mcap.stream_reader import StreamReader
 
-from envs.config import make_config
+from agents.config import LearnerConfig
+from agents.evaluate import evaluate, model_policy, random_policy, scripted_policy
+from agents.sync import SyncTrainer
+from envs.config import GameConfig, make_config
 from envs.engine import ACT, DOWN, LEFT, RIGHT, UP, MilkFactoryEngine
 
 __all__ = [
@@ -19,6 +23,7 @@ __all__ = [
     "RIGHT",
     "UP",
     "assert_same_tree",
+    "learn_tiny_game",
     "make_engine",
     "positions",
     "resume_steps",
@@ -109,3 +114,21 @@ TINY = make_config(
     comm_map="holder",
 )
 """One pick-up robot, one bottle, one box on a 3x3 grid, 50-step episodes, symbolic observations."""
+
+
+def learn_tiny_game(game: GameConfig, cfg: LearnerConfig, label: str) -> tuple[float, float, float]:
+    """Train ``cfg`` for its budget on a tiny ``game``: (learned, scripted, random) means over 2,000 steps.
+
+    The learning tests of every learner, memory and view share it; each asserts its own bar.
+    """
+    steps = 2000
+    ceiling = evaluate(game, scripted_policy, steps=steps).mean
+    chance = evaluate(game, lambda env: random_policy(env, 0), steps=steps).mean
+    trainer = SyncTrainer(game, cfg)
+    started = time.perf_counter()
+    trainer.train(cfg.total_steps)
+    seconds = time.perf_counter() - started
+    learned = evaluate(game, lambda env: model_policy(trainer.model, trainer.device, False, 0), steps=steps).mean
+    trainer.close()
+    print(f"tiny game, {label}: scripted {ceiling}, random {chance}, learned {learned} in {seconds:.1f} s")
+    return learned, ceiling, chance

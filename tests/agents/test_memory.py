@@ -3,16 +3,14 @@ evaluations, determinism, resume equal to uninterrupted (A2C and PPO), a tiny-ga
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 import torch
-from helpers import TINY, assert_same_tree
+from helpers import TINY, assert_same_tree, learn_tiny_game
 
 from agents.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from agents.config import PPO_DEFAULTS, LearnerConfig
-from agents.evaluate import evaluate, model_policy, random_policy, scripted_policy
+from agents.evaluate import evaluate, model_policy
 from agents.learner import ActorLearner
 from agents.loss import a3c_loss, n_step_returns
 from agents.network import make_acting_model, make_model
@@ -41,6 +39,18 @@ def observations(steps: int, games: int, seed: int = 0) -> torch.Tensor:
     return torch.from_numpy(np.stack(frames))
 
 
+def play_step_by_step(model, obs: torch.Tensor, state: torch.Tensor, ended: torch.Tensor):
+    """``model.step`` over (T, B, ...) frames, the state zeroed after a step where a game's episode ended (by hand,
+    not with the network's own ``forget``): the outputs (T*B, N, 5) and (T*B,), and the last state."""
+    stepped = []
+    for t in range(obs.shape[0]):
+        logits, values, state = model.step(obs[t], state)
+        stepped.append((logits, values))
+        done = ended[t].view(1, -1, *[1] * (state.dim() - 2))
+        state = torch.where(done, torch.zeros_like(state), state)
+    return torch.cat([lg for lg, _ in stepped]), torch.cat([v for _, v in stepped]), state
+
+
 # -- the network ---------------------------------------------------------------------------------
 
 
@@ -52,13 +62,9 @@ def test_the_unrolled_pass_equals_playing_step_by_step_with_the_state_reset_wher
     ended[1, 0] = ended[3, 2] = True
     start = torch.randn(2, 3, 256)
     logits, values = model.unroll(obs.flatten(0, 1), start, ended)
-    state, stepped = start, []
-    for t in range(5):
-        step_logits, step_values, state = model.step(obs[t], state)
-        stepped.append((step_logits, step_values))
-        state = torch.where(ended[t].view(1, -1, 1), torch.zeros_like(state), state)
-    assert torch.allclose(logits, torch.cat([lg for lg, _ in stepped]), atol=1e-6)
-    assert torch.allclose(values, torch.cat([v for _, v in stepped]), atol=1e-6)
+    step_logits, step_values, _ = play_step_by_step(model, obs, start, ended)
+    assert torch.allclose(logits, step_logits, atol=1e-6)
+    assert torch.allclose(values, step_values, atol=1e-6)
     # after game 0's end its outputs are those of an empty memory, whatever came before
     fresh_logits, _, _ = model.step(obs[2, :1], model.initial_state(1))
     assert torch.allclose(logits.view(5, 3, 2, 5)[2, 0], fresh_logits[0], atol=1e-6)
@@ -75,13 +81,9 @@ def test_with_partial_views_each_robot_has_its_own_state_and_the_unrolled_pass_e
     assert actor.memory.shape == (2, 2, 3, 256) and ro.ended.any()
     assert not torch.equal(actor.memory[:, :, 0], actor.memory[:, :, 1])  # one state a robot
     logits, values = model.unroll(ro.obs.flatten(0, 1), ro.initial_memory, ro.ended)
-    state, stepped = ro.initial_memory, []
-    for t in range(8):
-        step_logits, step_values, state = model.step(ro.obs[t], state)
-        stepped.append((step_logits, step_values))
-        state = torch.where(ro.ended[t].view(1, -1, 1, 1), torch.zeros_like(state), state)
-    assert torch.allclose(logits, torch.cat([lg for lg, _ in stepped]), atol=1e-6)
-    assert torch.allclose(values, torch.cat([v for _, v in stepped]), atol=1e-6)
+    step_logits, step_values, state = play_step_by_step(model, ro.obs, ro.initial_memory, ro.ended)
+    assert torch.allclose(logits, step_logits, atol=1e-6)
+    assert torch.allclose(values, step_values, atol=1e-6)
     assert torch.allclose(state, actor.memory, atol=1e-6)
 
 
@@ -145,10 +147,7 @@ def test_a_rollout_starts_from_the_games_memory_and_leaves_the_state_play_reache
     ro = actor.rollout
     assert ro.ended.any(), "8 steps of 12-step episodes from staggered starts: some end"
     # replaying the rollout's frames from its initial memory reaches the memory the games hold now
-    state = ro.initial_memory
-    for t in range(cfg.t_max):
-        _, _, state = actor.acting.step(ro.obs[t], state)
-        state = state * ~ro.ended[t].view(1, -1, 1)
+    _, _, state = play_step_by_step(actor.acting, ro.obs, ro.initial_memory, ro.ended)
     assert torch.allclose(state, actor.memory, atol=1e-6)
 
 
@@ -160,15 +159,12 @@ def test_the_a2c_loss_of_a_recurrent_rollout_is_the_loss_of_its_outputs_played_s
     actor.collect(actor.acting, actor.rollout)
     last = actor.value(model, actor.obs_tensor(), actor.memory)
     loss, _ = actor.loss(model, actor.rollout, lambda: last)
-    ro, state, outputs = actor.rollout, actor.rollout.initial_memory, []
-    for t in range(cfg.t_max):
-        logits, values, state = model.step(ro.obs[t], state)
-        outputs.append((logits, values))
-        state = state * ~ro.ended[t].view(1, -1, 1)
+    ro = actor.rollout
+    logits, values, _ = play_step_by_step(model, ro.obs, ro.initial_memory, ro.ended)
     returns = n_step_returns(ro.rewards, ro.ended, ro.bootstrap, last, cfg.gamma).flatten()
     expected, _ = a3c_loss(
-        torch.cat([lg for lg, _ in outputs]),
-        torch.cat([v for _, v in outputs]),
+        logits,
+        values,
         ro.actions.flatten(0, 1),
         returns,
         cfg.value_alpha,
@@ -176,8 +172,8 @@ def test_the_a2c_loss_of_a_recurrent_rollout_is_the_loss_of_its_outputs_played_s
         cfg.loss_reduction,
     )
     assert torch.allclose(loss, expected, rtol=1e-5)
-    _, _, after = model.step(actor.obs_tensor(), actor.memory)
-    assert torch.allclose(last, model.step(actor.obs_tensor(), actor.memory)[1]) and after is not None
+    _, value, after = model.step(actor.obs_tensor(), actor.memory)
+    assert torch.allclose(last, value) and after is not None
 
 
 def test_ppos_recurrent_minibatches_are_whole_games_in_time_order_covering_the_rollout_once_an_epoch():
@@ -290,14 +286,6 @@ def test_a_record_from_before_memory_reads_as_a_run_without_it():
     assert Config.from_dict(with_added_settings(data)).learner.memory == "none"
 
 
-@pytest.fixture
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 @pytest.mark.slow
 @pytest.mark.usefixtures("one_thread")
 def test_a_recurrent_ppo_learner_solves_a_tiny_game():
@@ -305,17 +293,8 @@ def test_a_recurrent_ppo_learner_solves_a_tiny_game():
     beside two training runs): 140.5 per 50-step episode in 27 s (154.8 without memory); scripted 195, random ~14.
     A2C with an LSTM at test_training's tiny-game settings learns far slower: 32.8 after 40k steps (155.5 without),
     46.5 after 80k at lr 2e-3 (docs/learners.md)."""
-    steps = 2000
-    ceiling = evaluate(TINY, scripted_policy, steps=steps).mean
-    chance = evaluate(TINY, lambda env: random_policy(env, 0), steps=steps).mean
     cfg = lstm_config("ppo", total_steps=20_480, num_envs=16, t_max=32, lr=1e-3, seed=1)
-    trainer = SyncTrainer(TINY, cfg)
-    started = time.perf_counter()
-    trainer.train(cfg.total_steps)
-    seconds = time.perf_counter() - started
-    learned = evaluate(TINY, lambda env: model_policy(trainer.model, trainer.device, False, 0), steps=steps).mean
-    trainer.close()
-    print(f"tiny game, PPO + LSTM: scripted {ceiling}, random {chance}, learned {learned} in {seconds:.1f} s")
+    learned, ceiling, chance = learn_tiny_game(TINY, cfg, "PPO + LSTM")
     assert learned > 0.6 * ceiling, (learned, ceiling, chance)
 
 

@@ -3,24 +3,12 @@
 
 from __future__ import annotations
 
-import time
-
 import pytest
-import torch
 from conftest import read_record, run_cli, run_dirs
-from helpers import TINY
+from helpers import TINY, learn_tiny_game
 
 from agents.config import LearnerConfig
-from agents.evaluate import evaluate, model_policy, random_policy, scripted_policy
-from agents.sync import SyncTrainer
-
-
-@pytest.fixture
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+from agents.network import make_model
 
 
 @pytest.mark.slow
@@ -29,18 +17,9 @@ def test_a_learner_with_a_partial_view_solves_a_tiny_game():
     """test_training's tiny-game settings, each robot seeing 3 x 3 around itself. Measured on the AMD EPYC (fp32,
     one thread, beside two training runs): 156.0 per 50-step episode in 13 s (155.5 seeing the whole game)."""
     game = TINY.replace(observation_radius=1)
-    steps = 2000
-    ceiling = evaluate(game, scripted_policy, steps=steps).mean
-    chance = evaluate(game, lambda env: random_policy(env, 0), steps=steps).mean
     cfg = LearnerConfig(total_steps=40_000, num_envs=16, lr=5e-3, seed=1, precision="fp32")
-    trainer = SyncTrainer(game, cfg)
-    assert trainer.model.per_robot
-    started = time.perf_counter()
-    trainer.train(cfg.total_steps)
-    seconds = time.perf_counter() - started
-    learned = evaluate(game, lambda env: model_policy(trainer.model, trainer.device, False, 0), steps=steps).mean
-    trainer.close()
-    print(f"tiny game, radius 1: scripted {ceiling}, random {chance}, learned {learned} in {seconds:.1f} s")
+    assert make_model(game).per_robot
+    learned, ceiling, chance = learn_tiny_game(game, cfg, "radius 1")
     assert learned > 0.6 * ceiling, (learned, ceiling, chance)
 
 

@@ -3,16 +3,14 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
 import torch
-from helpers import TINY, assert_same_tree
+from helpers import TINY, assert_same_tree, learn_tiny_game
 
 from agents.checkpoint import load_checkpoint, save_checkpoint
 from agents.config import PPO_DEFAULTS, LearnerConfig
-from agents.evaluate import evaluate, model_policy, random_policy, scripted_policy
 from agents.loss import n_step_returns
 from agents.ppo import PPOLearner, gae, joint_log_prob, ppo_loss
 from agents.sync import SyncTrainer
@@ -154,31 +152,13 @@ def test_a_resumed_ppo_run_equals_an_uninterrupted_one(tmp_path):
     assert np.array_equal(a.actor.env.current_obs(), c.actor.env.current_obs())
 
 
-@pytest.fixture
-def one_thread():
-    """One torch thread, as every training run of a sweep has: two threads beside other work spin-wait."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 @pytest.mark.slow
 @pytest.mark.usefixtures("one_thread")
 def test_ppo_solves_a_tiny_game():
     """Measured on the AMD EPYC (fp32, one thread, beside two training runs): seeds 1-3 learn 154.8, 160.8 and
     153.2 per 50-step episode in 21-28 s; scripted 195, random ~14."""
-    steps = 2000
-    ceiling = evaluate(TINY, scripted_policy, steps=steps).mean
-    chance = evaluate(TINY, lambda env: random_policy(env, 0), steps=steps).mean
     cfg = ppo_config(total_steps=20_480, num_envs=16, t_max=32, lr=1e-3, seed=1, precision="fp32")
-    trainer = SyncTrainer(TINY, cfg)
-    started = time.perf_counter()
-    trainer.train(cfg.total_steps)
-    seconds = time.perf_counter() - started
-    learned = evaluate(TINY, lambda env: model_policy(trainer.model, trainer.device, False, 0), steps=steps).mean
-    trainer.close()
-    print(f"tiny game, PPO: scripted {ceiling}, random {chance}, learned {learned} in {seconds:.1f} s")
+    learned, ceiling, chance = learn_tiny_game(TINY, cfg, "PPO")
     assert learned > 0.6 * ceiling, (learned, ceiling, chance)
 
 

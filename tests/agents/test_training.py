@@ -9,14 +9,13 @@ import signal
 import subprocess
 import sys
 import textwrap
-import time
 from functools import partial
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
-from helpers import TINY, assert_same_tree
+from helpers import TINY, assert_same_tree, learn_tiny_game
 from torch import nn
 
 from agents.config import LearnerConfig
@@ -206,18 +205,9 @@ def test_sync_trainer_runs_to_the_budget_and_reports_metrics():
 
 def test_a_learner_solves_a_tiny_game():
     """Measured (seeds 1-10, 40k steps, lr 5e-3, fp32): 134-160 per 50-step episode; scripted 195, random ~14."""
-    steps = 2000  # 40 episodes
-    ceiling = evaluate(TINY, scripted_policy, steps=steps).mean
-    chance = evaluate(TINY, lambda env: random_policy(env, 0), steps=steps).mean
-    assert ceiling >= 150 and chance < 40
     cfg = LearnerConfig(total_steps=40_000, num_envs=16, lr=5e-3, seed=1, precision="fp32")  # whatever the CPU
-    trainer = SyncTrainer(TINY, cfg)
-    started = time.perf_counter()
-    trainer.train(cfg.total_steps)
-    seconds = time.perf_counter() - started
-    learned = evaluate(TINY, lambda env: model_policy(trainer.model, trainer.device, False, 0), steps=steps).mean
-    trainer.close()
-    print(f"tiny game: scripted {ceiling}, random {chance}, learned {learned} in {seconds:.1f} s")
+    learned, ceiling, chance = learn_tiny_game(TINY, cfg, "A2C")
+    assert ceiling >= 150 and chance < 40
     assert learned > 0.6 * ceiling, (learned, ceiling, chance)
     assert learned > 4 * chance
 

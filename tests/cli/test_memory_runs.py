@@ -4,12 +4,11 @@ memory travels in the checkpoint), `vmap eval --checkpoint` plays it, and the re
 from __future__ import annotations
 
 import json
-import signal
 from pathlib import Path
 
 import pytest
-from conftest import read_record, run_cli, run_dirs, spawn_vmap, wait_for
-from test_ppo_runs import outcome
+from conftest import read_record, run_cli, run_dirs
+from test_ppo_runs import outcome, stopped_by_ctrl_c
 
 from agents.checkpoint import load_checkpoint
 
@@ -31,14 +30,8 @@ def test_an_interrupted_recurrent_run_resumed_equals_the_whole_run_and_evaluates
     assert record["config"]["learner"]["memory"] == "lstm" and record["config"]["learner"]["pipeline"] == "off"
 
     runs_dir = tmp_path / "stopped"
-    proc = spawn_vmap("train", *BUDGET, "--runs-dir", runs_dir, log=tmp_path / "train.out")
-    wait_for(lambda: any(read_record(d)["checkpoints"] for d in run_dirs(runs_dir)), 120, "a checkpoint", proc)
-    proc.send_signal(signal.SIGINT)
-    assert proc.wait(timeout=120) == 130
-    (run_dir,) = run_dirs(runs_dir)
-    stopped = read_record(run_dir)
-    assert stopped["status"] == "interrupted"
-    latest = max(stopped["checkpoints"], key=lambda c: c["step"])
+    run_dir = stopped_by_ctrl_c(BUDGET, runs_dir, tmp_path / "train.out")
+    latest = max(read_record(run_dir)["checkpoints"], key=lambda c: c["step"])
     assert load_checkpoint(run_dir / latest["path"])["memory"].shape == (2, 8, 256)
     resumed = run_cli("train", "--resume", run_dir.name, "--runs-dir", runs_dir, "--quiet")
     assert resumed.exit_code == 0, resumed.output + resumed.stderr

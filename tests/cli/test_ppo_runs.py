@@ -32,6 +32,17 @@ def outcome(run_dir: Path) -> tuple[list, dict]:
     return [(e["step"], e["episode_rewards"]) for e in record["evaluations"]], weights
 
 
+def stopped_by_ctrl_c(args: tuple[str, ...], runs_dir: Path, log: Path) -> Path:
+    """`vmap train ARGS` as a process, stopped by SIGINT once it has a checkpoint: its run folder, interrupted."""
+    proc = spawn_vmap("train", *args, "--runs-dir", runs_dir, log=log)
+    wait_for(lambda: any(read_record(d)["checkpoints"] for d in run_dirs(runs_dir)), 120, "a checkpoint", proc)
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(timeout=120) == 130
+    (run_dir,) = run_dirs(runs_dir)
+    assert read_record(run_dir)["status"] == "interrupted"
+    return run_dir
+
+
 def test_an_interrupted_ppo_run_resumed_equals_the_whole_run(tmp_path: Path) -> None:
     whole = run_cli("train", *BUDGET, "--runs-dir", tmp_path / "whole")
     assert whole.exit_code == 0, whole.output + whole.stderr
@@ -39,12 +50,7 @@ def test_an_interrupted_ppo_run_resumed_equals_the_whole_run(tmp_path: Path) -> 
     assert read_record(whole_dir)["config"]["learner"]["learner"] == "ppo"
 
     runs_dir = tmp_path / "stopped"
-    proc = spawn_vmap("train", *BUDGET, "--runs-dir", runs_dir, log=tmp_path / "train.out")
-    wait_for(lambda: any(read_record(d)["checkpoints"] for d in run_dirs(runs_dir)), 120, "a checkpoint", proc)
-    proc.send_signal(signal.SIGINT)
-    assert proc.wait(timeout=120) == 130
-    (run_dir,) = run_dirs(runs_dir)
-    assert read_record(run_dir)["status"] == "interrupted"
+    run_dir = stopped_by_ctrl_c(BUDGET, runs_dir, tmp_path / "train.out")
     resumed = run_cli("train", "--resume", run_dir.name, "--runs-dir", runs_dir, "--quiet")
     assert resumed.exit_code == 0, resumed.output + resumed.stderr
 
