@@ -21,34 +21,23 @@ from __future__ import annotations
 import errno
 import hashlib
 import io
-import os
-import tempfile
-from collections.abc import Callable
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import Any
 
 import numpy as np
 import torch
 
+from agents.atomic import atomic_write
+from agents.checkpoint_format import KINDS, MIGRATE, CheckpointError, OutdatedCheckpoint
+
 FORMAT_VERSION = 2
 """2: the payload sealed with its SHA-256 (1, vmap 0.1's: the payload alone, read only by the migration)."""
-MIGRATE = "written by vmap 0.1: run `vmap runs migrate`"
-"""What a refusal of vmap 0.1's files says: the one command that rewrites them."""
 REQUIRED_KEYS = ("model", "optimizer", "step", "updates", "config")
 """What every full checkpoint holds; a sync runner's also holds ``env`` and ``rng.actions``."""
 MODEL_KEYS = ("model", "step", "updates", "config")
 """What a model-only checkpoint holds: enough to evaluate it, not to resume from it."""
-KINDS = ("full", "model")
 ZIP_MAGIC = b"PK\x03\x04"
 """How every file ``torch.save`` writes begins (a zip archive), so every vmap checkpoint."""
-
-
-class CheckpointError(ValueError):
-    """A checkpoint that is missing, corrupt, or does not match the config it is used with."""
-
-
-class OutdatedCheckpoint(CheckpointError):
-    """A checkpoint of vmap 0.1 (format 1): ``vmap runs migrate`` seals it; nothing else reads it."""
 
 
 def _to_safe(tree: Any) -> Any:
@@ -71,26 +60,6 @@ def _from_safe(tree: Any) -> Any:
     if isinstance(tree, list):
         return [_from_safe(v) for v in tree]
     return tree
-
-
-def atomic_write(path: str | Path, write: Callable[[BinaryIO], None]) -> Path:
-    """Call ``write`` on a temporary file beside ``path``, sync it, then rename it over ``path``.
-
-    Readers see the old file or the new one, never half of one, whatever kills the process.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
 
 
 def save_checkpoint(path: str | Path, payload: dict[str, Any]) -> Path:

@@ -17,6 +17,8 @@ OPTIMIZERS = ("rmsprop", "rmsprop-tf", "adam")
 LEARNERS = ("a2c", "ppo")
 MEMORIES = ("none", "lstm")
 """What the network remembers between steps: nothing (the paper: the 4-frame stack alone) or an LSTM state."""
+POLICIES = ("model", "scripted", "random")
+"""What an evaluation plays: a checkpoint's network, the scripted ceiling or uniform random actions."""
 SEED_LIMIT = 2**32
 """Seeds are below this: numpy's and torch's generators both take them."""
 REDUCTIONS = ("sum", "mean")

@@ -25,7 +25,6 @@ from envs.validation import fail
 from envs.vector import MilkFactoryVectorEnv
 
 Policy = Callable[[np.ndarray, dict[str, Any]], np.ndarray]
-POLICIES = ("model", "scripted", "random")
 
 
 @dataclass

@@ -19,6 +19,7 @@ import torch
 
 from agents.config import LearnerConfig
 from agents.curriculum import error_rate_at
+from agents.errors import TrainingDiverged
 from agents.loss import a3c_loss, n_step_returns
 from agents.network import ActorCritic, forget, input_shape, make_acting_model
 from agents.optim import RMSpropTF
@@ -28,10 +29,6 @@ from envs.config import GameConfig
 from envs.engine import N_ACTIONS
 from envs.observe import observation_shape
 from envs.vector import MilkFactoryVectorEnv
-
-
-class TrainingDiverged(RuntimeError):
-    """The network's outputs or gradients stopped being finite numbers (a learning rate far too high)."""
 
 
 def make_optimizer(params: Any, cfg: LearnerConfig) -> torch.optim.Optimizer:

@@ -30,6 +30,8 @@ All are ``uint8``; at reset the stack is filled with the first picture.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from gymnasium import spaces
 
@@ -49,12 +51,35 @@ from envs.render import (
 )
 
 
+@dataclass(frozen=True)
+class PlaneLayout:
+    """Where each kind of plane sits in a symbolic observation, after the bottles, the boxes and one plane a robot."""
+
+    map: slice
+    """Two planes a mapped robot (busy, failed), each constant over the factory."""
+    on_robots: slice
+    """Two planes a robot (busy, failed), set on its own tile (``status_on_robots``)."""
+    wall: int | None
+    """The padding beyond the factory, in a partial view."""
+    vector: int | None
+    """The mapped robots' one-hot statuses in its first cells (``comm_map="vector"``)."""
+
+
+def plane_layout(cfg: GameConfig) -> PlaneLayout:
+    """The planes of ``cfg``'s observation, in the order :func:`grid_planes` counts them."""
+    start = 2 + cfg.n_robots
+    mapped = 2 * cfg.n_mapped if cfg.draws_status else 0
+    on_robots = 2 * cfg.n_robots if cfg.status_on_robots else 0
+    after = start + mapped + on_robots
+    wall = after if cfg.partial_view else None
+    vector = after + (wall is not None) if cfg.comm_map == "vector" else None
+    return PlaneLayout(slice(start, start + mapped), slice(start + mapped, after), wall, vector)
+
+
 def grid_planes(cfg: GameConfig) -> int:
     """Planes of the symbolic observation: bottles, boxes, one per robot, two per mapped robot."""
-    mapped = cfg.n_mapped if cfg.draws_status else 0
-    status = cfg.n_robots * 2 if cfg.status_on_robots else 0
-    wall = 1 if cfg.partial_view else 0
-    return 2 + cfg.n_robots + 2 * mapped + status + wall + (1 if cfg.comm_map == "vector" else 0)
+    layout = plane_layout(cfg)
+    return layout.on_robots.stop + (layout.wall is not None) + (layout.vector is not None)
 
 
 def observation_shape(cfg: GameConfig) -> tuple[int, ...]:
@@ -91,6 +116,7 @@ class Observer:
         self.cfg = cfg
         self.num_games = num_games
         self.stack = np.zeros((num_games, *observation_shape(cfg)), dtype=np.uint8)
+        self.layout_of_planes = plane_layout(cfg)
         self._fresh = np.ones(num_games, dtype=bool)
         if cfg.observation == "pixels":
             self.layout = TileLayout(cfg, band_rows=cfg.band_rows)
@@ -169,40 +195,32 @@ class Observer:
             planes[:, 1, row, col] = 1
         for robot in range(cfg.n_robots):
             planes[games, 2 + robot, engine.pos[:, robot, 0], engine.pos[:, robot, 1]] = 1
-        plane = 2 + cfg.n_robots
-        if cfg.draws_status:
-            for robot in range(cfg.n_mapped):
-                planes[:, plane] = (status[:, robot] == BUSY)[:, None, None]
-                planes[:, plane + 1] = (status[:, robot] == FAILED)[:, None, None]
-                plane += 2
-        if cfg.status_on_robots:
-            for robot in range(cfg.n_robots):
-                at = engine.pos[:, robot, 0], engine.pos[:, robot, 1]
-                planes[games, plane, at[0], at[1]] = status[:, robot] == BUSY
-                planes[games, plane + 1, at[0], at[1]] = status[:, robot] == FAILED
-                plane += 2
-        if cfg.comm_map == "vector":
-            plane += 1 if cfg.partial_view else 0  # the wall plane, filled by _views
+        layout = self.layout_of_planes
+        for robot, plane in enumerate(range(layout.map.start, layout.map.stop, 2)):
+            planes[:, plane] = (status[:, robot] == BUSY)[:, None, None]
+            planes[:, plane + 1] = (status[:, robot] == FAILED)[:, None, None]
+        for robot, plane in enumerate(range(layout.on_robots.start, layout.on_robots.stop, 2)):
+            at = engine.pos[:, robot, 0], engine.pos[:, robot, 1]
+            planes[games, plane, at[0], at[1]] = status[:, robot] == BUSY
+            planes[games, plane + 1, at[0], at[1]] = status[:, robot] == FAILED
+        if layout.vector is not None and not cfg.partial_view:  # a partial view's entries are its window's own
             cells = np.arange(cfg.status_vector_size)
-            planes[:, plane, cells // cfg.width, cells % cfg.width] = status_one_hot(cfg, status)
+            planes[:, layout.vector, cells // cfg.width, cells % cfg.width] = status_one_hot(cfg, status)
         return planes
 
     def _views(self, planes: np.ndarray, engine: MilkFactoryEngine, status: np.ndarray) -> np.ndarray:
         """(G, N, C, K, K): each robot's window of the whole-factory ``planes``, the map's planes whole in each."""
-        cfg, r, k = self.cfg, self.cfg.observation_radius, self.cfg.view_side
+        cfg, r, k, layout = self.cfg, self.cfg.observation_radius, self.cfg.view_side, self.layout_of_planes
         g, c = planes.shape[:2]
-        wall = c - 1 - (1 if cfg.comm_map == "vector" else 0)
         padded = np.zeros((g, cfg.height + 2 * r, cfg.width + 2 * r, c), dtype=np.uint8)  # channels last to gather
-        padded[..., wall] = 1
+        padded[..., layout.wall] = 1
         padded[:, r : r + cfg.height, r : r + cfg.width] = np.moveaxis(planes, 1, -1)
         windows = np.lib.stride_tricks.sliding_window_view(padded, (k, k), axis=(1, 2))  # (G, H, W, C, K, K)
         # the window whose top-left corner is a robot's position in the padded planes has the robot at its centre
         views = windows[np.arange(g)[:, None], engine.pos[:, :, 0], engine.pos[:, :, 1]]  # (G, N, C, K, K)
-        whole = [2 + cfg.n_robots + i for i in range(2 * cfg.n_mapped if cfg.draws_status else 0)]
-        if whole:  # the map's planes are constant over the factory: the same over every window, padding too
-            views[:, :, whole] = planes[:, None, whole, :1, :1]
-        if cfg.comm_map == "vector":
+        # the map's planes are constant over the factory: the same over every window, padding too
+        views[:, :, layout.map] = planes[:, None, layout.map, :1, :1]
+        if layout.vector is not None:
             cells = np.arange(cfg.status_vector_size)
-            views[:, :, -1] = 0
-            views[:, :, -1, cells // k, cells % k] = status_one_hot(cfg, status)[:, None]
+            views[:, :, layout.vector, cells // k, cells % k] = status_one_hot(cfg, status)[:, None]
         return views

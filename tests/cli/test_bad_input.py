@@ -51,11 +51,16 @@ def _accept(*args, **kwargs):
     raise Accepted
 
 
+def command_params(name: str) -> list[click.Parameter]:
+    """The options of command ``name`` (the group imports a command when asked for it)."""
+    return cli.get_command(click.Context(cli), name).params
+
+
 def drawn_cases() -> list:
     rng = random.Random(20261214)
     cases = []
     for name in BASE:
-        for param in cli.commands[name].params:
+        for param in command_params(name):
             if not isinstance(param, click.Option) or param.is_flag or param.name in NOT_DRAWN:
                 continue
             if param.secondary_opts:  # --x/--no-x switches take no value
@@ -84,7 +89,7 @@ def test_a_bad_value_is_refused_in_one_line_or_accepted(tmp_path: Path, monkeypa
 def test_the_draws_cover_every_option_of_every_command():
     drawn = {(case.values[0], case.values[1]) for case in drawn_cases()}
     for name in BASE:
-        options = [p for p in cli.commands[name].params if isinstance(p, click.Option) and not p.is_flag]
+        options = [p for p in command_params(name) if isinstance(p, click.Option) and not p.is_flag]
         expected = {p.opts[0] for p in options if p.name not in NOT_DRAWN and not p.secondary_opts}
         assert {flag for command, flag in drawn if command == name} == expected, name
     assert len(drawn_cases()) > 200

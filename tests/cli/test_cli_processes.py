@@ -301,7 +301,7 @@ def watching(name, *args, **kwargs):
         print("at torch import:", os.environ.get("OMP_WAIT_POLICY"), file=sys.stderr)
     return real_import(name, *args, **kwargs)
 builtins.__import__ = watching
-sys.argv = ["vmap", "--version"]
+sys.argv = ["vmap", "train", "--help"]
 from vmap_cli.cli.entry import main
 main()
 """

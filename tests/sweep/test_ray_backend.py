@@ -132,12 +132,14 @@ def checkpointed(process: psutil.Process) -> bool:
     return any(r["pid"] == process.pid and r["checkpoints"] for r in records)
 
 
-@pytest.mark.parametrize("storage", ["shared", "ship"])
-def test_sigterm_on_the_driver_stops_every_run_with_a_checkpoint(tmp_path: Path, storage: str) -> None:
+def test_sigterm_on_the_driver_stops_every_run_with_a_checkpoint(tmp_path: Path) -> None:
     """The runs of a stopped Ray sweep checkpoint and end within seconds, marked interrupted, and resume.
 
     They used to train on (a Ray worker blocks SIGINT, and its children inherited the mask) until
-    Ray's shutdown SIGKILLed them, leaving their records running, then failed."""
+    Ray's shutdown SIGKILLed them, leaving their records running, then failed. On ``ship`` storage:
+    what ``shared`` does (the stop reaches the runs through the same Ray worker), and the interrupted
+    runs shipped back from the nodes' folders besides."""
+    storage = "ship"
     name = f"stopped-{storage}-{tmp_path.name}"
     runs_dir = tmp_path / "runs"
     budget = ("--steps", "8000", "--checkpoints", "8", "--eval-steps", "200", "--num-envs", "4")

@@ -90,7 +90,7 @@ def plan(registry: Registry, records: Sequence[RunRecord], last: int, device: st
             raise RegistryError(f"run {record.id} has no evaluated checkpoint to replay")
         config = record.config
         files = [(step, _checkpoint(registry, record, step, len(steps))) for step in steps]
-        needed = evaluation_bytes(config.game, config.run.eval_steps)
+        needed = evaluation_bytes(config.game, config.run.eval_steps, config.learner.memory)
         check_memory(f"the evaluation of run {record.id}", needed, "eval_steps")
         planned.append(Planned(source, files, resolve_device(device or config.learner.device), damage))
     return planned

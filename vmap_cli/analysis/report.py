@@ -17,6 +17,8 @@ from typing import Any
 import numpy as np
 
 from agents.curriculum import schedule_text
+from vmap_cli.analysis.questions import question_rows, questions_markdown
+from vmap_cli.analysis.scaling import scaling_markdown, scaling_rows
 from vmap_cli.analysis.stats import (
     FINAL_LAST,
     final_performance,
@@ -151,6 +153,7 @@ class MethodCell:
             "final": final.to_json() if final else None,
             "last": seed_interval(lasts).to_json() if lasts else None,
             "robots": dict(zip(agents, (float(v) for v in np.atleast_1d(robot_finals)), strict=False)),
+            "n_robots": len(agents),
             "stuck": {"seeds": int(stuck), "of": len(robots_per_seed)},
             "ceiling": ceiling,
             "random": float(np.mean(randoms)) if randoms else None,
@@ -260,6 +263,8 @@ def build_report(results: list[RunResult]) -> dict[str, Any]:
         experiments.append(experiment)
     report = {"runs": len(results), "summary": summary_rows(experiments), "aggregate": aggregate_rows(experiments)}
     report["experiments"] = experiments
+    report["questions"] = question_rows(experiments)
+    report["scaling"] = scaling_rows(experiments)
     report["claims_by_budget"] = by_budget(experiments)
     report["seeds_run_twice"] = seeds_run_twice(results)
     return plain(report)  # JSON-ready: a run with no evaluation yet gives NaN somewhere, which JSON has no word for
@@ -362,6 +367,8 @@ def to_markdown(
     lines += aggregate_markdown(report.get("aggregate", []))
     lines += [f"![{Path(path).stem}]({path})\n" for path in figures.get("summary", []) if path.endswith(".png")]
     lines += by_budget_markdown(report.get("claims_by_budget", []))
+    lines += questions_markdown(report.get("questions", []), _machines, figures.get("questions", []))
+    lines += scaling_markdown(report.get("scaling", []), _machines, figures.get("scaling", []))
     lines += [STATISTICS_NOTE, ""]
     for exp in report["experiments"]:
         lines += experiment_markdown(exp)

@@ -11,7 +11,10 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from vmap_cli.analysis.plot import COLOURS, draw_seed_curve, millions_axis, save_figure
+from vmap_cli.analysis.questions import figure_stem
 from vmap_cli.analysis.report import ExperimentKey, MethodCell
+from vmap_cli.analysis.scaling import REACH as SCALING_REACH
+from vmap_cli.analysis.scaling import figure_stem as scaling_stem
 from vmap_cli.store.results import RunResult
 
 MAX_PANELS = 5
@@ -187,40 +190,90 @@ def draw_distributions(name: str, cell: MethodCell, out: Path) -> list[Path]:
 
 
 SUMMARY_STYLES = {"1 M": "o", "4 M": "s"}
-"""Marker by budget; colour by precision (at most a few series a panel)."""
+"""Marker by budget; colour by precision or shared settings (at most a few series a panel)."""
 
 
 def draw_summary(rows: list[dict[str, Any]], out: Path) -> list[Path]:
     """VMA3C - A3C against ER, one panel per preset, a series per budget and precision: only the ERs run."""
+    return draw_differences(rows, out, "summary-difference-vs-er", "VMA3C - A3C, final performance", "precision")
+
+
+def draw_questions(rows: list[dict[str, Any]], out: Path) -> list[Path]:
+    """One figure per question of :mod:`vmap_cli.analysis.questions`: its a - b against ER, as the summary's."""
+    paths = []
+    for text in dict.fromkeys(r["question"] for r in rows):
+        mine = [r for r in rows if r["question"] == text]
+        paths += draw_differences(mine, out, figure_stem(text), f"{mine[0]['a']} - {mine[0]['b']}", "settings")
+    return paths
+
+
+def draw_differences(rows: list[dict[str, Any]], out: Path, stem: str, ylabel: str, series: str) -> list[Path]:
+    """A difference of final performances against ER, one panel per preset, a series per budget and value of
+    ``series`` (the rows' precision, or the settings both methods share)."""
     presets = sorted({r["preset"] for r in rows})
     if not presets:
         return []
     fig, axes = plt.subplots(1, len(presets), figsize=(5.5 * len(presets), 4), squeeze=False)
-    precisions = sorted({r["precision"] for r in rows})
-    colours = dict(zip(precisions, ("tab:blue", "tab:orange", "tab:green", "tab:purple"), strict=False))
+    values = sorted({r[series] for r in rows})
+    palette = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:olive")
+    colours = {value: palette[i % len(palette)] for i, value in enumerate(values)}
     for ax, preset in zip(axes[0], presets, strict=True):
         mine = [r for r in rows if r["preset"] == preset]
-        for budget, precision in sorted({(f"{r['total_steps'] / 1e6:g} M", r["precision"]) for r in mine}):
-            series = sorted(
-                (r for r in mine if f"{r['total_steps'] / 1e6:g} M" == budget and r["precision"] == precision),
+        for budget, value in sorted({(f"{r['total_steps'] / 1e6:g} M", r[series]) for r in mine}):
+            points = sorted(
+                (r for r in mine if f"{r['total_steps'] / 1e6:g} M" == budget and r[series] == value),
                 key=lambda r: r["error_rate"],
             )
-            ers = [r["error_rate"] for r in series]
-            gaps = [r["difference"] for r in series]
+            ers = [r["error_rate"] for r in points]
+            gaps = [r["difference"] for r in points]
             means = [g["mean"] for g in gaps]
             below = [g["mean"] - g["low"] if g["low"] is not None else 0.0 for g in gaps]
             above = [g["high"] - g["mean"] if g["high"] is not None else 0.0 for g in gaps]
             ax.errorbar(
                 ers, means, yerr=[below, above], fmt=SUMMARY_STYLES.get(budget, "^"), capsize=3, linestyle="none",
-                color=colours[precision], label=f"{budget}, {precision}",
+                color=colours[value], label=f"{budget}, {value}",
             )  # fmt: skip
         ax.axhline(0.0, color="grey", linewidth=0.8)
         ax.set_title(preset)
         ax.set_xlabel("error rate")
-        ax.set_ylabel("VMA3C - A3C, final performance")
+        ax.set_ylabel(ylabel)
         ax.set_xticks(sorted({r["error_rate"] for r in mine}))
         ax.legend(fontsize=8)
-    return save_figure(fig, out, "summary-difference-vs-er")
+    return save_figure(fig, out, stem)
+
+
+def draw_scaling(rows: list[dict[str, Any]], out: Path) -> list[Path]:
+    """Per ER and budget: final performance over the ceiling, and the median steps to 90 % of it, against the
+    number of robots, a line per method (colour by algorithm, line style by variant)."""
+    paths = []
+    for er, budget in dict.fromkeys((r["error_rate"], r["total_steps"]) for r in rows):
+        mine = [r for r in rows if (r["error_rate"], r["total_steps"]) == (er, budget)]
+        methods = sorted({r["method"] for r in mine})
+        fig, (share, reach) = plt.subplots(1, 2, figsize=(11, 4), layout="constrained")
+        variants = [m for m in methods if " " in m]
+        for method in methods:
+            points = sorted((r for r in mine if r["method"] == method), key=lambda r: r["robots"])
+            colour, _ = method_style(method, methods)  # both of a panel: the plain method solid, each variant its own
+            style = "-" if method not in variants else VARIANT_STYLES[1:][variants.index(method) % 3]
+            robots = [r["robots"] for r in points]
+            y, low, high = (np.array(v) for v in zip(*(_bracket(r["fraction"]) for r in points), strict=True))
+            share.errorbar(robots, y, yerr=[y - low, high - y], fmt="o", capsize=3, color=colour, markersize=4)
+            share.plot(robots, y, color=colour, linestyle=style, label=method)
+            reached = [(r["robots"], r["median_steps_to_reach"]) for r in points if r["median_steps_to_reach"]]
+            if reached:
+                reach.plot(*zip(*reached, strict=True), marker="o", color=colour, linestyle=style, label=method)
+        share.axhline(1.0, color="grey", linestyle="--", linewidth=1, label="scripted ceiling")
+        share.set_ylabel("final performance / scripted ceiling")
+        reach.set_ylabel(f"median steps to {float(SCALING_REACH):.0%} of the ceiling")
+        reach.yaxis.set_major_formatter(plt.matplotlib.ticker.FuncFormatter(lambda v, _: f"{v / 1e6:g} M"))
+        for ax in (share, reach):
+            ax.set_xlabel("robots")
+            ax.set_xticks(sorted({r["robots"] for r in mine}))
+            if ax.get_legend_handles_labels()[0]:  # no method reached 90 %: an empty panel, no legend
+                ax.legend(fontsize=7, loc="best")
+        fig.suptitle(f"ER {er:g}, {budget / 1e6:g} M steps", fontsize=9)
+        paths += save_figure(fig, out, scaling_stem(er, budget))
+    return paths
 
 
 def draw_figures(
@@ -228,6 +281,8 @@ def draw_figures(
 ) -> dict[str, list[str]]:
     """Every figure of every experiment; returns experiment name -> its files."""
     figures: dict[str, list[str]] = {"summary": [str(p) for p in draw_summary(report.get("summary", []), out)]}
+    figures["questions"] = [str(p) for p in draw_questions(report.get("questions", []), out)]
+    figures["scaling"] = [str(p) for p in draw_scaling(report.get("scaling", []), out)]
     for exp, cells in zip(report["experiments"], experiments.values(), strict=True):
         name = exp["name"]
         paths = draw_curves(name, cells, out)

@@ -213,6 +213,12 @@ def interval_text(data: dict[str, Any] | None, digits: int = 1) -> str:
     return f"{data['mean']:.{digits}f} [{data['low']:.{digits}f}, {data['high']:.{digits}f}]"
 
 
+def difference_text(data: dict[str, Any]) -> str:
+    """A difference as reports print it: ``+204.7 [-0.6, +311.8]``, or ``+3.0`` where it has no bracket."""
+    bracket = f" [{data['low']:+.1f}, {data['high']:+.1f}]" if data["low"] is not None else ""
+    return f"{data['mean']:+.1f}{bracket}"
+
+
 @dataclass(frozen=True)
 class SeedCurve:
     """Per checkpoint, the mean over seeds with its interval, at the steps every seed reached."""

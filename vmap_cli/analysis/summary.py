@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from vmap_cli.analysis.stats import RANGE, difference, interval_text, iqm, stratified_iqm_difference
+from vmap_cli.analysis.stats import RANGE, difference, difference_text, interval_text, iqm, stratified_iqm_difference
 from vmap_cli.analysis.verdicts import precision_of
 
 HELPS, HURTS, UNCLEAR = "map helps", "map hurts", "no difference shown"
@@ -22,7 +22,8 @@ MIN_SEEDS = 2
 """Seeds a side before a row says anything: one seed's bracket is the other side's seed range alone."""
 
 
-def _finals(cell: dict[str, Any]) -> list[float]:
+def finals_of(cell: dict[str, Any]) -> list[float]:
+    """A cell's seeds' final performances, those that have one."""
     return [v for v in cell.get("finals", []) if v is not None]
 
 
@@ -33,7 +34,7 @@ def _paper_pairs(exp: dict[str, Any]) -> dict[tuple[str | None, float], tuple[di
     pairs = {}
     for (algo, precision, er), vma3c in paper.items():
         a3c = paper.get(("a3c", precision, er))
-        if algo == "vma3c" and a3c is not None and _finals(vma3c) and _finals(a3c):
+        if algo == "vma3c" and a3c is not None and finals_of(vma3c) and finals_of(a3c):
             pairs[(precision, er)] = (a3c, vma3c)
     return dict(sorted(pairs.items(), key=lambda kv: (str(kv[0][0]), kv[0][1])))
 
@@ -43,8 +44,8 @@ def summary_rows(experiments: list[dict[str, Any]]) -> list[dict[str, Any]]:
     rows = []
     for exp in experiments:
         for (precision, er), (a3c, vma3c) in _paper_pairs(exp).items():
-            gap = difference(_finals(vma3c), _finals(a3c))
-            if min(len(_finals(vma3c)), len(_finals(a3c))) < MIN_SEEDS:
+            gap = difference(finals_of(vma3c), finals_of(a3c))
+            if min(len(finals_of(vma3c)), len(finals_of(a3c))) < MIN_SEEDS:
                 says = FEW
             elif gap.low is None:
                 says = UNCLEAR
@@ -59,7 +60,7 @@ def summary_rows(experiments: list[dict[str, Any]]) -> list[dict[str, Any]]:
                     "a3c": a3c["final"],
                     "vma3c": vma3c["final"],
                     "difference": gap.to_json(),
-                    "seeds": {"a3c": len(_finals(a3c)), "vma3c": len(_finals(vma3c))},
+                    "seeds": {"a3c": len(finals_of(a3c)), "vma3c": len(finals_of(vma3c))},
                     "machines": {"a3c": a3c["machines"], "vma3c": vma3c["machines"]},
                     "says": says,
                 }
@@ -83,8 +84,8 @@ def aggregate_rows(experiments: list[dict[str, Any]]) -> list[dict[str, Any]]:
         for precision, cells in by_precision.items():
             if len(cells) < 2:
                 continue
-            a3c = [[v / c["ceiling"] for v in _finals(c)] for _, c, _ in cells]
-            vma3c = [[v / c["ceiling"] for v in _finals(c)] for _, _, c in cells]
+            a3c = [[v / c["ceiling"] for v in finals_of(c)] for _, c, _ in cells]
+            vma3c = [[v / c["ceiling"] for v in finals_of(c)] for _, _, c in cells]
             gap = stratified_iqm_difference(vma3c, a3c)
             says = HELPS if gap.low > 0 else HURTS if gap.high < 0 else UNCLEAR
             rows.append(
@@ -121,6 +122,13 @@ def aggregate_markdown(rows: list[dict[str, Any]]) -> list[str]:
     return [*lines, ""]
 
 
+def sides_machines(machines_text, a: dict[str, int], b: dict[str, int], a_name: str, b_name: str) -> str:
+    """Where two compared cells' seeds ran: one text where they share machines, else each side's, named."""
+    if a == b:
+        return machines_text(a)
+    return f"{a_name} {machines_text(a)}; {b_name} {machines_text(b)}"
+
+
 def summary_markdown(rows: list[dict[str, Any]], machines_text) -> list[str]:
     """The summary table as markdown lines (``machines_text`` renders a cell's machine counts)."""
     if not rows:
@@ -129,13 +137,8 @@ def summary_markdown(rows: list[dict[str, Any]], machines_text) -> list[str]:
     lines = ["## Summary: does the map help?", "", SUMMARY_NOTE, ""]
     lines += ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
     for r in rows:
-        gap = r["difference"]
-        gap_text = f"{gap['mean']:+.1f}" + (
-            f" [{gap['low']:+.1f}, {gap['high']:+.1f}]" if gap["low"] is not None else ""
-        )
-        machines = machines_text(r["machines"]["a3c"])
-        if r["machines"]["vma3c"] != r["machines"]["a3c"]:
-            machines = f"A3C {machines}; VMA3C {machines_text(r['machines']['vma3c'])}"
+        gap_text = difference_text(r["difference"])
+        machines = sides_machines(machines_text, r["machines"]["a3c"], r["machines"]["vma3c"], "A3C", "VMA3C")
         row = [r["preset"], f"{r['total_steps'] / 1e6:g} M", f"{r['error_rate']:g}", r["precision"]]
         row += [
             interval_text(r["a3c"]),

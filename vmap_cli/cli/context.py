@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from agents.checkpoint import CheckpointError
+from agents.checkpoint_format import CheckpointError
 from envs.validation import fail
 from vmap_cli.store.registry import Registry
 

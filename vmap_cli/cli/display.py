@@ -5,14 +5,16 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
 
-from agents.evaluate import EvalResult
 from envs.config import GameConfig
 from vmap_cli.store.logformat import plain
 from vmap_cli.store.record import RunRow
+
+if TYPE_CHECKING:  # the progress bar's type only: a table of runs does not load torch
+    from agents.evaluate import EvalResult
 
 
 def echo_json(data: Any) -> None:

@@ -10,22 +10,16 @@ what the machine refuses (a full disk, a folder one may not write) is one line a
 
 from __future__ import annotations
 
+import importlib
 import json
 import sqlite3
 from typing import Any, NoReturn
 
 import click
 
-from agents.checkpoint import CheckpointError
-from agents.learner import TrainingDiverged
+from agents.checkpoint_format import CheckpointError
+from agents.errors import TrainingDiverged
 from envs.validation import ConfigError
-from vmap_cli.cli.commands.evaluate import evaluate_command
-from vmap_cli.cli.commands.export import export
-from vmap_cli.cli.commands.plot import plot
-from vmap_cli.cli.commands.report import report
-from vmap_cli.cli.commands.runs import runs
-from vmap_cli.cli.commands.sweep import sweep
-from vmap_cli.cli.commands.train import train
 from vmap_cli.experiment.signals import sigterm_interrupts
 from vmap_cli.store.logformat import LogError
 from vmap_cli.store.record import RegistryError
@@ -42,8 +36,40 @@ def exit_with_usage_error(exc: click.UsageError) -> NoReturn:
     raise click.exceptions.Exit(exc.exit_code)
 
 
+COMMANDS = {
+    "train": "vmap_cli.cli.commands.train:train",
+    "eval": "vmap_cli.cli.commands.evaluate:evaluate_command",
+    "sweep": "vmap_cli.cli.commands.sweep:sweep",
+    "plot": "vmap_cli.cli.commands.plot:plot",
+    "export": "vmap_cli.cli.commands.export:export",
+    "report": "vmap_cli.cli.commands.report:report",
+    "runs": "vmap_cli.cli.commands.runs:runs",
+}
+"""Each command and where it lives: imported only when it runs (or ``--help`` lists it), so
+``vmap runs list`` or ``vmap --version`` does not wait seconds for torch and scipy to load
+(click's "lazily loading subcommands" pattern)."""
+
+
 class VmapGroup(click.Group):
-    """Turns the errors a user can cause into one line and exit status 2 (the machine's: exit status 1)."""
+    """Loads a command when it is named; turns the errors a user can cause into one line and exit
+    status 2 (the machine's: exit status 1)."""
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return list(COMMANDS)
+
+    def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
+        if cmd_name not in COMMANDS:
+            return None
+        module, name = COMMANDS[cmd_name].split(":")
+        return getattr(importlib.import_module(module), name)
+
+    def resolve_command(
+        self, ctx: click.Context, args: list[str]
+    ) -> tuple[str | None, click.Command | None, list[str]]:
+        try:
+            return super().resolve_command(ctx, args)
+        except click.exceptions.NoSuchCommand as exc:  # click's "Did you mean" looks among loaded commands only
+            raise click.exceptions.NoSuchCommand(exc.command_name, possibilities=COMMANDS, ctx=ctx) from None
 
     def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
         try:
@@ -97,7 +123,3 @@ def cli() -> None:
       vmap report results/e3 --out docs/e3
       vmap runs list --algo vma3c
     """
-
-
-for _command in (train, evaluate_command, sweep, plot, export, report, runs):
-    cli.add_command(_command)

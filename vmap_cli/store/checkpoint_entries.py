@@ -11,7 +11,7 @@ import re
 from pathlib import Path
 from typing import Any
 
-from agents.checkpoint import KINDS as CHECKPOINT_KINDS
+from agents.checkpoint_format import KINDS as CHECKPOINT_KINDS
 from vmap_cli.store.files import sha256_file
 from vmap_cli.store.record import RegistryError, RunRecord
 

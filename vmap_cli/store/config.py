@@ -28,9 +28,8 @@ from typing import Any
 
 import tomli_w
 
-from agents.config import PPO_DEFAULTS, SEED_LIMIT, LearnerConfig, check_device_name
+from agents.config import POLICIES, PPO_DEFAULTS, SEED_LIMIT, LearnerConfig, check_device_name
 from agents.curriculum import close_schedule, schedule_text
-from agents.evaluate import POLICIES
 from envs.config import PRESETS, GameConfig, check_error_rate, make_config
 from envs.validation import ConfigError, check_names, check_types, fail
 

@@ -8,7 +8,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from agents.checkpoint import atomic_write
+from agents.atomic import atomic_write
 
 
 def utc_now() -> datetime:

@@ -14,8 +14,8 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from agents.checkpoint import KINDS as CHECKPOINT_KINDS
-from agents.checkpoint import MIGRATE
+from agents.checkpoint_format import KINDS as CHECKPOINT_KINDS
+from agents.checkpoint_format import MIGRATE
 from envs.validation import ConfigError
 from vmap_cli.store.config import Config
 from vmap_cli.store.schedule import checkpoint_steps, unevaluated_checkpoints

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from agents.checkpoint import atomic_write
+from agents.atomic import atomic_write
 from envs.validation import ConfigError
 from vmap_cli.store.config import Config, check_out_folder, entry_kind, read_toml, resolve
 from vmap_cli.store.record import RegistryError, with_added_settings

@@ -265,7 +265,8 @@ def with_exported(cells: Sequence[SweepCell], exported: Sequence[RunResult]) -> 
             finished.setdefault(_comparable(result.config), result.id)
     out = []
     for cell in cells:
-        found = finished.get(_comparable(cell.job.config)) if cell.job.config is not None else None
+        # nothing exported: no config resolved for this machine (which loads torch: a --status stays light)
+        found = finished.get(_comparable(cell.job.config)) if finished and cell.job.config is not None else None
         out.append(dataclasses.replace(cell, exported=found))
     return out
 
@@ -289,8 +290,11 @@ def with_sweep_defaults(train_values: dict[str, dict[str, Any]]) -> dict[str, di
     }
 
 
-def expand(cfg: SweepConfig, train_values: dict[str, dict[str, Any]]) -> list[Job]:
-    """Every cell of the grid as ``vmap train`` arguments, each cell's config validated now, before any run."""
+def expand(cfg: SweepConfig, train_values: dict[str, dict[str, Any]], memory: bool = True) -> list[Job]:
+    """Every cell of the grid as ``vmap train`` arguments, each cell's config validated now, before any run.
+
+    ``memory``: check each cell against this machine's memory too (which loads torch to count the network);
+    a sweep's ``--status`` shows cells without running any, so it leaves that out."""
     train_values = with_sweep_defaults(train_values)
     extra = tuple(to_args(train_values))
     jobs = []
@@ -300,7 +304,8 @@ def expand(cfg: SweepConfig, train_values: dict[str, dict[str, Any]]) -> list[Jo
         config = resolve(
             cli_values={s: {**train_values.get(s, {}), **cell.get(s, {})} for s in ("run", "game", "learner")}
         )
-        check_run(config, copies=min(cfg.workers, cfg.size))
+        if memory:
+            check_run(config, copies=min(cfg.workers, cfg.size))
         args = ("--preset", preset, "--algo", algo, "--error-rate", repr(er), "--seed", str(seed), *extra)
         jobs.append(Job(preset, algo, er, seed, args, config))
     return jobs

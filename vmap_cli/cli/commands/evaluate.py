@@ -66,7 +66,7 @@ def evaluate_command(
         path, name = find_checkpoint(str(cfg.checkpoint), runs_dir)
         policy = load_policy(path, device)
         game = policy.game.replace(**overrides)
-        check_memory("the evaluation", evaluation_bytes(game, cfg.steps), "--steps")
+        check_memory("the evaluation", evaluation_bytes(game, cfg.steps, policy.model.memory), "--steps")
         result = evaluate(
             game, lambda env: model_policy(policy.model, device, cfg.greedy, cfg.seed), cfg.steps, cfg.seed, record
         )
@@ -74,7 +74,7 @@ def evaluate_command(
     else:
         preset = cfg.preset or "two-agent"
         game = make_config(preset, **overrides)
-        check_memory("the evaluation", evaluation_bytes(game, cfg.steps), "--steps")
+        check_memory("the evaluation", evaluation_bytes(game, cfg.steps, memory=None), "--steps")
         make = scripted_policy if cfg.policy == "scripted" else (lambda env: random_policy(env, cfg.seed))
         result = evaluate(game, make, cfg.steps, cfg.seed, record)
         label = f"{cfg.policy} policy, {preset}"

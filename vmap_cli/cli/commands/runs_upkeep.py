@@ -10,7 +10,7 @@ from pathlib import Path
 
 import click
 
-from agents.checkpoint import MIGRATE
+from agents.checkpoint_format import MIGRATE
 from envs.validation import fail
 from vmap_cli.cli.context import find_checkpoint, open_registry
 from vmap_cli.cli.options import runs_dir_option

@@ -111,7 +111,7 @@ def sweep(
     elif show_status or cfg.er is None:
         where = Path(runs_dir).absolute()
         fail("--name", cfg.name, f"no sweep of that name in {where} (vmap runs list shows the sweeps' runs)")
-    jobs = expand(cfg, train_values)  # every cell's config validated before anything is made
+    jobs = expand(cfg, train_values, memory=not show_status)  # every cell's config validated before anything is made
     if registry is None:
         registry = open_registry(runs_dir, create=True, index=cell_index is None)
     if cell_index is not None and not 0 <= cell_index < len(jobs):

@@ -1,0 +1,86 @@
+"""The beyond-the-paper questions: each a contrast of two methods at one ER, precision and experiment."""
+
+from __future__ import annotations
+
+from vmap_cli.analysis.questions import QUESTIONS, figure_stem, parse_method, question_rows, questions_markdown
+from vmap_cli.analysis.stats import seed_interval
+
+
+def cell(method: str, er: float, finals: list[float], machine: str = "amd-epyc-avx2") -> dict:
+    return {
+        "method": method,
+        "error_rate": er,
+        "finals": finals,
+        "final": seed_interval(finals).to_json(),
+        "machines": {machine: len(finals)},
+    }
+
+
+def experiment(*cells: dict, preset: str = "two-agent", steps: int = 1_000_000) -> dict:
+    return {"preset": preset, "total_steps": steps, "cells": list(cells)}
+
+
+def test_a_method_is_its_algorithm_and_the_settings_it_changes() -> None:
+    assert parse_method("VMAPPO precision=fp32 comm_map=vector") == ("VMAPPO", {"precision=fp32", "comm_map=vector"})
+    assert parse_method("A3C") == ("A3C", frozenset())
+
+
+def test_a_question_is_answered_where_both_methods_have_seeds_at_one_er_with_the_same_other_settings() -> None:
+    exp = experiment(
+        cell("VMAPPO precision=fp32", 0.01, [450.0, 460.0, 455.0]),
+        cell("PPO precision=fp32", 0.01, [100.0, 120.0, 110.0]),
+        cell("VMAPPO precision=fp32", 0.05, [300.0, 100.0]),
+        cell("PPO precision=fp32", 0.05, [200.0, 210.0]),
+        cell("PPO", 0.05, [200.0, 210.0]),  # another precision: no twin of the fp32 VMAPPO
+        cell("VMAPPO precision=fp32 memory=lstm", 0.05, [400.0, 420.0]),
+        cell("PPO precision=fp32 memory=lstm", 0.05, [100.0, 110.0]),
+        cell("A3C memory=lstm precision=fp32", 0.01, [90.0]),
+        cell("A3C precision=fp32", 0.01, [95.0, 99.0]),
+    )
+    rows = question_rows([exp])
+    found = {(r["question"], r["error_rate"], r["settings"]): r for r in rows}
+    assert set(found) == {
+        ("Does the map help PPO?", 0.01, "precision=fp32"),
+        ("Does the map help PPO?", 0.05, "precision=fp32"),
+        ("Does the map help PPO?", 0.05, "memory=lstm precision=fp32"),
+        ("PPO against A3C, without the map", 0.01, "precision=fp32"),
+        ("Memory against nothing", 0.01, "precision=fp32"),
+    }
+    helps = found[("Does the map help PPO?", 0.01, "precision=fp32")]
+    assert helps["difference"]["mean"] == 345.0 and (helps["difference"]["low"], helps["difference"]["high"]) == (
+        330.0,
+        360.0,
+    )  # the seed pairings' range below 5 seeds
+    assert helps["says"] == "VMAPPO higher" and helps["seeds"] == {"a": 3, "b": 3}
+    assert found[("Does the map help PPO?", 0.05, "precision=fp32")]["says"] == "no difference shown"  # [-110, +100]
+    assert found[("PPO against A3C, without the map", 0.01, "precision=fp32")]["says"] == "PPO higher"
+    assert found[("Memory against nothing", 0.01, "precision=fp32")]["says"] == "too few seeds to say"
+
+
+def test_the_markdown_has_a_table_a_question_and_its_figure() -> None:
+    exp = experiment(cell("VMA3C comm_map=vector", 0.05, [400.0, 410.0]), cell("VMA3C", 0.05, [100.0, 103.0]))
+    rows = question_rows([exp])
+    assert [r["question"] for r in rows] == ["The statuses as numbers against the picture"]
+    stem = figure_stem(rows[0]["question"])
+    text = "\n".join(questions_markdown(rows, str, [f"figures/{stem}.png", f"figures/{stem}.svg"]))
+    assert "### The statuses as numbers against the picture: VMA3C comm_map=vector (a) against VMA3C (b)" in text
+    assert "| two-agent | 1 M | 0.05 | defaults |" in text and "+303.5 [+297.0, +310.0]" in text
+    assert f"![{stem}](figures/{stem}.png)" in text and ".svg" not in text
+    assert questions_markdown([], str, []) == []
+
+
+def test_one_seed_a_side_is_a_point_in_the_table_and_the_figure(tmp_path) -> None:
+    from vmap_cli.analysis.report_figures import draw_questions
+
+    exp = experiment(cell("A3C memory=lstm", 0.01, [90.0]), cell("A3C", 0.01, [95.0]))
+    (row,) = question_rows([exp])
+    assert row["difference"]["low"] is None and row["says"] == "too few seeds to say"
+    text = "\n".join(questions_markdown([row], str, []))
+    assert "| 90.0 (1 seed) | 95.0 (1 seed) | -5.0 | 1 / 1 |" in text
+    stem = figure_stem(row["question"])
+    assert sorted(p.name for p in draw_questions([row], tmp_path)) == [f"{stem}.png", f"{stem}.svg"]
+
+
+def test_every_question_names_two_different_methods_and_has_its_own_figure() -> None:
+    assert all(q.a != q.b for q in QUESTIONS)
+    assert len({figure_stem(q.text) for q in QUESTIONS}) == len(QUESTIONS)

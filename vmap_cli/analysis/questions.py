@@ -1,0 +1,133 @@
+"""Beyond the paper: the questions a reader asks next, each a contrast between two methods of one experiment.
+
+Does the map help PPO as it helps A3C? Is the *visual* map needed, or only the information it
+carries (``--comm-map vector``)? Is the map more than a substitute for memory (``--memory lstm``),
+and do the two add up? Each question names two methods as :func:`vmap_cli.analysis.report.method_of`
+names them; a cell of the first with more settings (``precision=fp32``, ``observation=grid``, a
+memory) meets the cell of the second with the same extra settings at its ER: a row, with the
+difference of their final performances bracketed as the summary's is
+(:func:`vmap_cli.analysis.stats.difference`) and what the bracket says.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from vmap_cli.analysis.stats import RANGE, difference, difference_text, interval_text
+from vmap_cli.analysis.summary import MIN_SEEDS, finals_of, sides_machines
+
+
+@dataclass(frozen=True)
+class Question:
+    topic: str
+    text: str
+    a: str
+    b: str
+    """The two methods compared, ``a - b``, named as the report names them (precision left out)."""
+
+
+QUESTIONS = (
+    Question("the map with PPO", "Does the map help PPO?", "VMAPPO", "PPO"),
+    Question("the map with PPO", "PPO against A3C, with the map", "VMAPPO", "VMA3C"),
+    Question("the map with PPO", "PPO against A3C, without the map", "PPO", "A3C"),
+    Question("a non-visual channel", "The statuses as numbers against the picture", "VMA3C comm_map=vector", "VMA3C"),
+    Question("a non-visual channel", "The statuses as numbers against no map", "VMA3C comm_map=vector", "A3C"),
+    Question("a non-visual channel", "A blank band against the map", "VMA3C comm_map=blank", "VMA3C"),
+    Question("a non-visual channel", "Statuses on the robots against the map", "A3C status_on_robots=True", "VMA3C"),
+    Question("memory", "Memory against the map", "A3C memory=lstm", "VMA3C"),
+    Question("memory", "Memory against nothing", "A3C memory=lstm", "A3C"),
+    Question("memory", "Memory on top of the map", "VMA3C memory=lstm", "VMA3C"),
+)
+
+
+def figure_stem(text: str) -> str:
+    """The file name (no suffix) of a question's figure: ``question-does-the-map-help-ppo``."""
+    return "question-" + re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-")
+
+
+def parse_method(method: str) -> tuple[str, frozenset[str]]:
+    """``"VMAPPO precision=fp32 comm_map=vector"`` -> ``("VMAPPO", {"precision=fp32", "comm_map=vector"})``."""
+    algo, *settings = method.split()
+    return algo, frozenset(settings)
+
+
+def _says(gap: Any, seeds: int, question: Question) -> str:
+    if seeds < MIN_SEEDS:
+        return "too few seeds to say"
+    if gap.low is None or gap.low <= 0 <= gap.high:
+        return "no difference shown"
+    return f"{question.a} higher" if gap.low > 0 else f"{question.b} higher"
+
+
+def question_rows(experiments: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Every question's rows, in question order, then experiment, precision and ER."""
+    rows = []
+    for question in QUESTIONS:
+        (a_algo, a_settings), (b_algo, b_settings) = parse_method(question.a), parse_method(question.b)
+        for exp in experiments:
+            cells = {(*parse_method(c["method"]), c["error_rate"]): c for c in exp["cells"] if finals_of(c)}
+            found = []
+            for (algo, settings, er), a in cells.items():
+                shared = settings - a_settings
+                b = cells.get((b_algo, b_settings | shared, er))
+                if algo == a_algo and a_settings <= settings and b is not None:
+                    found.append((" ".join(sorted(shared)) or "defaults", er, a, b))
+            for shared, er, a, b in sorted(found, key=lambda f: f[:2]):
+                gap = difference(finals_of(a), finals_of(b))
+                seeds = {"a": len(finals_of(a)), "b": len(finals_of(b))}
+                rows.append(
+                    {
+                        "topic": question.topic,
+                        "question": question.text,
+                        "a": question.a,
+                        "b": question.b,
+                        "preset": exp["preset"],
+                        "total_steps": exp["total_steps"],
+                        "error_rate": er,
+                        "settings": shared,
+                        "a_final": a["final"],
+                        "b_final": b["final"],
+                        "difference": gap.to_json(),
+                        "seeds": seeds,
+                        "machines": {"a": a["machines"], "b": b["machines"]},
+                        "says": _says(gap, min(seeds.values()), question),
+                    }
+                )
+    return rows
+
+
+QUESTIONS_NOTE = (
+    "Each row: two methods at one ER of one experiment, with the same other settings (*settings of both*), "
+    "final performance as mean over seeds [seed range below 5 seeds, 95 % bootstrap interval from 5]; "
+    "*a - b* the difference of the means, in brackets "
+    f"the lowest and highest difference over every pairing of their seeds ({RANGE}s, below 5 seeds a side) or a "
+    f"95 % bootstrap interval (from 5). *says*: which is higher where the bracket excludes 0; below {MIN_SEEDS} "
+    "seeds a side it says nothing."
+)
+
+
+def questions_markdown(rows: list[dict[str, Any]], machines_text, figures: list[str]) -> list[str]:
+    """One table per question that has rows, then its figure (``machines_text`` renders a cell's machine counts;
+    ``figures``: the report's figure paths, found by :func:`figure_stem`)."""
+    if not rows:
+        return []
+    lines = ["## Beyond the paper: learners, channels and memory", "", QUESTIONS_NOTE, ""]
+    head = ["preset", "budget", "ER", "settings of both", "a", "b", "a - b", "seeds", "machines", "says"]
+    for text in dict.fromkeys(r["question"] for r in rows):
+        mine = [r for r in rows if r["question"] == text]
+        lines += [f"### {text}: {mine[0]['a']} (a) against {mine[0]['b']} (b)", ""]
+        lines += ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+        for r in mine:
+            gap_text = difference_text(r["difference"])
+            machines = sides_machines(machines_text, r["machines"]["a"], r["machines"]["b"], "a", "b")
+            row = [r["preset"], f"{r['total_steps'] / 1e6:g} M", f"{r['error_rate']:g}", r["settings"]]
+            row += [interval_text(r["a_final"]), interval_text(r["b_final"]), gap_text]
+            row += [f"{r['seeds']['a']} / {r['seeds']['b']}", machines, r["says"]]
+            lines.append("| " + " | ".join(row) + " |")
+        lines.append("")
+        drawn = [p for p in figures if Path(p).stem == figure_stem(text) and p.endswith(".png")]
+        lines += [f"![{figure_stem(text)}]({p})\n" for p in drawn]
+    return lines
