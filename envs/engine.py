@@ -4,8 +4,8 @@ This is the one place where the game's rules live. The Gymnasium env is a batch 
 the PettingZoo env wraps that, and the vector env is a batch of many: all three call
 :meth:`MilkFactoryEngine.step`, so they cannot drift apart.
 
-The hot path loops over robots (a handful), never over games: every rule is a numpy
-operation on arrays whose first axis is the game.
+The state is numpy arrays whose first axis is the game; the step is one compiled (numba)
+function that walks the games and, in each, the robots in order (:func:`_advance`).
 
 Randomness: each game owns one ``numpy.random.Generator`` (Gymnasium's ``np_random``),
 used for the start positions. Failures come from a second generator that is seeded
@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from envs.compiled import compiled
 from envs.config import GameConfig
 
 LEFT, RIGHT, UP, DOWN, ACT = range(5)
@@ -103,75 +104,24 @@ class MilkFactoryEngine:
         streams included.
         """
         c = self.config
-        actions = np.asarray(actions, dtype=np.int64).reshape(self.num_games, c.n_robots)
+        actions = np.ascontiguousarray(actions, dtype=np.int64).reshape(self.num_games, c.n_robots)
+        active = np.ones(self.num_games, dtype=bool) if active is None else np.ascontiguousarray(active, dtype=bool)
         rewards = np.zeros((self.num_games, c.n_robots), dtype=np.float32)
-        everyone = np.ones(self.num_games, dtype=bool)
-        active = everyone if active is None else np.asarray(active, dtype=bool)
-        for robot in range(c.n_robots):
-            action = actions[:, robot]
-            working = active & ~self.failed[:, robot] if robot < c.n_pickup else active
-            self._move(robot, working & (action != ACT), action)
-            acting = working & (action == ACT)
-            if acting.any():
-                if robot < c.n_pickup:
-                    rewards[:, robot] += self._pick_or_drop(robot, acting)
-                else:
-                    rewards[:, robot] += self._repair(robot, acting)
-        self._advance_bottles(active)
-        self.failed |= (self._failure_uniforms(active) < self.error_rate) & active[:, None]
-        self.t += active
-        self.score += rewards.sum(axis=1)
+        _advance(
+            self.pos,
+            self.carrying,
+            self.failed,
+            self.bottles,
+            self.t,
+            self.score,
+            actions,
+            active,
+            self._failure_uniforms(active) < self.error_rate,
+            self.is_box,
+            c.milk_period,
+            rewards,
+        )
         return rewards, (self.t >= c.max_steps) & active
-
-    def _move(self, robot: int, moving: np.ndarray, action: np.ndarray) -> None:
-        """Moves into an edge, into the belt row or onto another robot's tile do nothing."""
-        if not moving.any():
-            return
-        c = self.config
-        target = self.pos[:, robot] + ACTION_DELTAS[action]
-        row, col = target[:, 0], target[:, 1]
-        ok = moving & (row >= 1) & (row < c.height) & (col >= 0) & (col < c.width)
-        taken = ((self.pos[:, :, 0] == row[:, None]) & (self.pos[:, :, 1] == col[:, None])).any(axis=1)
-        ok &= ~taken
-        self.pos[ok, robot] = target[ok]
-
-    def _pick_or_drop(self, robot: int, acting: np.ndarray) -> np.ndarray:
-        """Pick from row 1 directly below a bottle (empty-handed), or drop on a box (carrying)."""
-        row, col = self.pos[:, robot, 0], self.pos[:, robot, 1]
-        carrying = self.carrying[:, robot]
-        drop = acting & carrying & self.is_box[row, col]
-        below = (self.bottles == col[:, None]) & (row == 1)[:, None]
-        pick = acting & ~carrying & below.any(axis=1)
-        if pick.any():
-            first = below.argmax(axis=1)  # the lowest-index bottle in that column
-            self.bottles[pick, first[pick]] = -1
-        self.carrying[:, robot] = (carrying | pick) & ~drop
-        return REWARD * (pick | drop)
-
-    def _repair(self, robot: int, acting: np.ndarray) -> np.ndarray:
-        """A mechanic repairs one 4-adjacent failed pick-up robot per act, the lowest index first."""
-        c = self.config
-        me = self.pos[:, robot]
-        pickups = self.pos[:, : c.n_pickup]
-        adjacent = np.abs(pickups - me[:, None, :]).sum(axis=2) == 1
-        candidates = adjacent & self.failed & acting[:, None]
-        repaired = candidates.any(axis=1)
-        if repaired.any():
-            first = candidates.argmax(axis=1)
-            self.failed[repaired, first[repaired]] = False
-        return REWARD * repaired
-
-    def _advance_bottles(self, active: np.ndarray) -> None:
-        """After every step whose number is a multiple of milk_period, all bottles move right.
-
-        Column ``width`` (past the edge) and -1 (picked) both come back at column 0.
-        """
-        c = self.config
-        advancing = active & ((self.t + 1) % c.milk_period == 0)
-        if not advancing.any():
-            return
-        cols = self.bottles[advancing]
-        self.bottles[advancing] = np.where((cols == c.width) | (cols == -1), 0, cols + 1)
 
     def _failure_uniforms(self, active: np.ndarray) -> np.ndarray:
         """One uniform per pick-up robot per game, from each game's failure stream, in blocks.
@@ -241,3 +191,78 @@ def _generator(state: dict[str, Any] | None) -> np.random.Generator | None:
     bit_generator = getattr(np.random, state["bit_generator"])()
     bit_generator.state = state
     return np.random.Generator(bit_generator)
+
+
+@compiled
+def _advance(
+    pos: np.ndarray,
+    carrying: np.ndarray,
+    failed: np.ndarray,
+    bottles: np.ndarray,
+    t: np.ndarray,
+    score: np.ndarray,
+    actions: np.ndarray,
+    active: np.ndarray,
+    fails: np.ndarray,
+    is_box: np.ndarray,
+    milk_period: int,
+    rewards: np.ndarray,
+) -> None:
+    """One step of every active game, in place: the rules of SPEC section 1, a game at a time.
+
+    Compiled (numba) because the rules are a loop over robots, each seeing the moves before
+    it: as numpy operations over the games that is some 15 small array calls a robot, which at
+    the paper's 16 games cost more than the rules themselves. ``fails`` (G, P) says which
+    pick-up robots' failure uniform fell under the ER this step.
+    """
+    n_games, n_robots = actions.shape
+    n_pickup = carrying.shape[1]
+    height, width = is_box.shape
+    for g in range(n_games):
+        if not active[g]:
+            continue
+        for robot in range(n_robots):
+            if robot < n_pickup and failed[g, robot]:
+                continue
+            action = actions[g, robot]
+            row, col = pos[g, robot, 0], pos[g, robot, 1]
+            if action != ACT:  # moves into an edge, into the belt row or onto another robot do nothing
+                row += ACTION_DELTAS[action, 0]
+                col += ACTION_DELTAS[action, 1]
+                if row < 1 or row >= height or col < 0 or col >= width:
+                    continue
+                free = True
+                for other in range(n_robots):
+                    free = free and not (pos[g, other, 0] == row and pos[g, other, 1] == col)
+                if free:
+                    pos[g, robot, 0], pos[g, robot, 1] = row, col
+            elif robot < n_pickup:  # drop on a box when carrying, else pick the lowest-index bottle above
+                if carrying[g, robot]:
+                    if is_box[row, col]:
+                        carrying[g, robot] = False
+                        rewards[g, robot] += REWARD
+                elif row == 1:
+                    for bottle in range(bottles.shape[1]):
+                        if bottles[g, bottle] == col:
+                            bottles[g, bottle] = -1
+                            carrying[g, robot] = True
+                            rewards[g, robot] += REWARD
+                            break
+            else:  # a mechanic repairs one 4-adjacent failed pick-up robot, the lowest index first
+                for other in range(n_pickup):
+                    if failed[g, other] and abs(pos[g, other, 0] - row) + abs(pos[g, other, 1] - col) == 1:
+                        failed[g, other] = False
+                        rewards[g, robot] += REWARD
+                        break
+        if (t[g] + 1) % milk_period == 0:  # all bottles move right; past the edge or picked: back at column 0
+            for bottle in range(bottles.shape[1]):
+                col = bottles[g, bottle]
+                bottles[g, bottle] = 0 if col == width or col == -1 else col + 1
+        for robot in range(n_pickup):
+            if fails[g, robot]:
+                failed[g, robot] = True
+        t[g] += 1
+        team = np.float32(0.0)
+        for robot in range(n_robots):
+            team += rewards[g, robot]
+        score[g] += team

@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 from gymnasium import spaces
 
+from envs.compiled import compiled
 from envs.config import STATUS_CODES, GameConfig
 from envs.engine import BUSY, FAILED, MilkFactoryEngine
 from envs.render import (
@@ -116,8 +117,13 @@ class Observer:
         self.cfg = cfg
         self.num_games = num_games
         self.stack = np.zeros((num_games, *observation_shape(cfg)), dtype=np.uint8)
+        views = cfg.partial_view or (cfg.observation == "pixels" and cfg.comm_map == "separate")
+        self._stack_first = np.moveaxis(self.stack, 2, 1) if views else self.stack
+        """``stack`` with the frames' axis second (G, S, ...): a view, where the views of each game come first."""
         self.layout_of_planes = plane_layout(cfg)
         self._fresh = np.ones(num_games, dtype=bool)
+        self._boxes = np.array(cfg.boxes, dtype=np.int64).reshape(-1, 2)
+        self._n_planes = grid_planes(cfg)
         if cfg.observation == "pixels":
             self.layout = TileLayout(cfg, band_rows=cfg.band_rows)
             self.renderer = MosaicRenderer(
@@ -157,8 +163,7 @@ class Observer:
         ``fresh_only``: leave the stacks of games not reset since the last call untouched.
         """
         picture = self._picture(engine, status)
-        views = self.cfg.partial_view or (self.cfg.observation == "pixels" and self.cfg.comm_map == "separate")
-        stack = np.moveaxis(self.stack, 2, 1) if views else self.stack  # (G, S, ...) view
+        stack = self._stack_first
         if not fresh_only:
             stack[:, :-1] = stack[:, 1:].copy()
             stack[:, -1] = picture
@@ -184,25 +189,10 @@ class Observer:
         return np.concatenate([frames[:, None], maps], axis=1)
 
     def _planes(self, engine: MilkFactoryEngine, status: np.ndarray) -> np.ndarray:
-        cfg, g = self.cfg, engine.num_games
-        planes = np.zeros((g, grid_planes(cfg), cfg.height, cfg.width), dtype=np.uint8)
-        games = np.arange(g)
-        for bottle in range(cfg.n_bottles):
-            col = engine.bottles[:, bottle]
-            on_belt = (col >= 0) & (col < cfg.width)
-            planes[games[on_belt], 0, 0, col[on_belt]] = 1
-        for row, col in cfg.boxes:
-            planes[:, 1, row, col] = 1
-        for robot in range(cfg.n_robots):
-            planes[games, 2 + robot, engine.pos[:, robot, 0], engine.pos[:, robot, 1]] = 1
-        layout = self.layout_of_planes
-        for robot, plane in enumerate(range(layout.map.start, layout.map.stop, 2)):
-            planes[:, plane] = (status[:, robot] == BUSY)[:, None, None]
-            planes[:, plane + 1] = (status[:, robot] == FAILED)[:, None, None]
-        for robot, plane in enumerate(range(layout.on_robots.start, layout.on_robots.stop, 2)):
-            at = engine.pos[:, robot, 0], engine.pos[:, robot, 1]
-            planes[games, plane, at[0], at[1]] = status[:, robot] == BUSY
-            planes[games, plane + 1, at[0], at[1]] = status[:, robot] == FAILED
+        cfg, layout = self.cfg, self.layout_of_planes
+        planes = np.zeros((engine.num_games, self._n_planes, cfg.height, cfg.width), dtype=np.uint8)
+        spans = (layout.map.start, layout.map.stop), (layout.on_robots.start, layout.on_robots.stop)
+        _fill_planes(engine.bottles, self._boxes, engine.pos, status, *spans, planes)
         if layout.vector is not None and not cfg.partial_view:  # a partial view's entries are its window's own
             cells = np.arange(cfg.status_vector_size)
             planes[:, layout.vector, cells // cfg.width, cells % cfg.width] = status_one_hot(cfg, status)
@@ -211,16 +201,69 @@ class Observer:
     def _views(self, planes: np.ndarray, engine: MilkFactoryEngine, status: np.ndarray) -> np.ndarray:
         """(G, N, C, K, K): each robot's window of the whole-factory ``planes``, the map's planes whole in each."""
         cfg, r, k, layout = self.cfg, self.cfg.observation_radius, self.cfg.view_side, self.layout_of_planes
-        g, c = planes.shape[:2]
-        padded = np.zeros((g, cfg.height + 2 * r, cfg.width + 2 * r, c), dtype=np.uint8)  # channels last to gather
-        padded[..., layout.wall] = 1
-        padded[:, r : r + cfg.height, r : r + cfg.width] = np.moveaxis(planes, 1, -1)
-        windows = np.lib.stride_tricks.sliding_window_view(padded, (k, k), axis=(1, 2))  # (G, H, W, C, K, K)
-        # the window whose top-left corner is a robot's position in the padded planes has the robot at its centre
-        views = windows[np.arange(g)[:, None], engine.pos[:, :, 0], engine.pos[:, :, 1]]  # (G, N, C, K, K)
-        # the map's planes are constant over the factory: the same over every window, padding too
-        views[:, :, layout.map] = planes[:, None, layout.map, :1, :1]
+        views = np.empty((engine.num_games, cfg.n_robots, planes.shape[1], k, k), dtype=np.uint8)
+        _crop_views(planes, engine.pos, r, layout.wall, (layout.map.start, layout.map.stop), views)
         if layout.vector is not None:
             cells = np.arange(cfg.status_vector_size)
             views[:, :, layout.vector, cells // k, cells % k] = status_one_hot(cfg, status)[:, None]
         return views
+
+
+@compiled
+def _fill_planes(
+    bottles: np.ndarray,
+    boxes: np.ndarray,
+    pos: np.ndarray,
+    status: np.ndarray,
+    map_planes: tuple[int, int],
+    on_robots_planes: tuple[int, int],
+    planes: np.ndarray,
+) -> None:
+    """Set the ones of zeroed ``planes`` (G, C, H, W): the belt's bottles, the boxes, each robot, the
+    map's planes (constant) and the statuses on the robots' own tiles, where :func:`plane_layout` puts them
+    (``map_planes`` and ``on_robots_planes``: the (start, stop) of those planes, two a robot).
+
+    Compiled (numba) as the rules are (:func:`envs.engine._advance`): a few cells a robot each.
+    """
+    width = planes.shape[3]
+    for g in range(planes.shape[0]):
+        for bottle in range(bottles.shape[1]):
+            if 0 <= bottles[g, bottle] < width:
+                planes[g, 0, 0, bottles[g, bottle]] = 1
+        for box in range(boxes.shape[0]):
+            planes[g, 1, boxes[box, 0], boxes[box, 1]] = 1
+        for robot in range(pos.shape[1]):
+            planes[g, 2 + robot, pos[g, robot, 0], pos[g, robot, 1]] = 1
+        for robot in range((map_planes[1] - map_planes[0]) // 2):
+            planes[g, map_planes[0] + 2 * robot] = status[g, robot] == BUSY
+            planes[g, map_planes[0] + 2 * robot + 1] = status[g, robot] == FAILED
+        for robot in range((on_robots_planes[1] - on_robots_planes[0]) // 2):
+            row, col = pos[g, robot, 0], pos[g, robot, 1]
+            planes[g, on_robots_planes[0] + 2 * robot, row, col] = status[g, robot] == BUSY
+            planes[g, on_robots_planes[0] + 2 * robot + 1, row, col] = status[g, robot] == FAILED
+
+
+@compiled
+def _crop_views(
+    planes: np.ndarray, pos: np.ndarray, radius: int, wall: int, map_planes: tuple[int, int], views: np.ndarray
+) -> None:
+    """Fill ``views`` (G, N, C, K, K): each robot's window of ``planes`` (G, C, H, W), centred on it.
+
+    Beyond the factory the ``wall`` plane is 1 and every other plane 0; the map's planes
+    (``map_planes``: their (start, stop)) are constant over the factory, so the same over the
+    whole window, padding too.
+    """
+    height, width = planes.shape[2], planes.shape[3]
+    side = 2 * radius + 1
+    for g in range(views.shape[0]):
+        for robot in range(views.shape[1]):
+            top, left = pos[g, robot, 0] - radius, pos[g, robot, 1] - radius
+            for c in range(planes.shape[1]):
+                if map_planes[0] <= c < map_planes[1]:
+                    views[g, robot, c] = planes[g, c, 0, 0]
+                    continue
+                for y in range(side):
+                    for x in range(side):
+                        row, col = top + y, left + x
+                        inside = 0 <= row < height and 0 <= col < width
+                        views[g, robot, c, y, x] = planes[g, c, row, col] if inside else (c == wall)

@@ -6,7 +6,7 @@ a batch of games are computed with numpy from the engine state, and a frame is a
 of pre-drawn patches, one per tile. Each patch is drawn once with OpenCV at a 60 px master
 size (the authors' pygame tile) and shrunk with ``INTER_AREA`` to the tile's size in the
 84 x 84 frame, so a frame equals the grey picture resized to 84 x 84 tile by tile, without
-paying a resize per game per step. Only the tiles whose code changed are written.
+paying a resize per game per step. Only the tiles whose code changed are written (compiled loops, numba).
 
 Grey levels are chosen, not derived from the colours, so that every object keeps its own
 level after the resize: floor 30, belt 90, box 140 (ringed), bottle 235, robots spread
@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from envs.compiled import compiled
 from envs.config import GameConfig
 from envs.engine import BUSY, FAILED, MilkFactoryEngine
 
@@ -236,22 +237,40 @@ class TileLayout:
 
     def codes(self, engine: MilkFactoryEngine, status: np.ndarray) -> np.ndarray:
         """(G, tiles) codes from the engine state; the band (if any) from ``status``."""
-        cfg, g = self.cfg, engine.num_games
-        codes = np.broadcast_to(self.base, (g, self.n_tiles)).copy()
-        games = np.arange(g)
-        for bottle in range(cfg.n_bottles):
-            col = engine.bottles[:, bottle]
-            on_belt = (col >= 0) & (col < cfg.width)
-            codes[games[on_belt], col[on_belt]] = BELT_BOTTLE
+        cfg = self.cfg
+        codes = np.empty((engine.num_games, self.n_tiles), dtype=np.int64)
         look = status if cfg.status_on_robots else np.zeros_like(status)
-        tiles = engine.pos[:, :, 0] * cfg.width + engine.pos[:, :, 1]
-        for robot in range(cfg.n_robots):
-            tile = tiles[:, robot]
-            codes[games, tile] = robot_code(robot, look[:, robot], self.is_box[tile])
+        _grid_codes(self.base, self.is_box, engine.bottles, engine.pos, look, cfg.width, codes)
         if self.band_rows and cfg.comm_map != "blank":
             start = cfg.height * cfg.width
             codes[:, start : start + cfg.n_mapped] = slot_codes(cfg, status)
         return codes
+
+
+@compiled
+def _grid_codes(
+    base: np.ndarray,
+    is_box: np.ndarray,
+    bottles: np.ndarray,
+    pos: np.ndarray,
+    look: np.ndarray,
+    width: int,
+    codes: np.ndarray,
+) -> None:
+    """Fill ``codes`` (G, tiles): the layout's ``base``, the belt's bottles, each robot in its look.
+
+    Compiled for the same reason as the rules (:func:`envs.engine._advance`): a loop over
+    bottles and robots of a few tiles each, which as numpy calls costs more than it does.
+    """
+    for g in range(codes.shape[0]):
+        codes[g, :] = base
+        for bottle in range(bottles.shape[1]):
+            col = bottles[g, bottle]
+            if 0 <= col < width:
+                codes[g, col] = BELT_BOTTLE
+        for robot in range(pos.shape[1]):
+            tile = pos[g, robot, 0] * width + pos[g, robot, 1]
+            codes[g, tile] = ROBOT_BASE + (robot * 3 + look[g, robot]) * 2 + is_box[tile]
 
 
 def tile_edges(n: int, size: int) -> np.ndarray:
@@ -269,16 +288,22 @@ class MosaicRenderer:
         self.layout = layout
         ys, xs = tile_edges(layout.rows, height_px), tile_edges(cfg.width, width_px)
         masters = [draw_code(code, cfg, palette) for code in range(n_codes(cfg))]
-        patches: dict[tuple[int, int], np.ndarray] = {}
-        self.tiles: list[tuple[slice, slice, np.ndarray]] = []
-        for row in range(layout.rows):
-            for col in range(cfg.width):
-                h, w = int(ys[row + 1] - ys[row]), int(xs[col + 1] - xs[col])
-                if (h, w) not in patches:
-                    patches[(h, w)] = np.stack([shrink(m, h, w, channels) for m in masters])
-                self.tiles.append((slice(ys[row], ys[row + 1]), slice(xs[col], xs[col + 1]), patches[(h, w)]))
+        sizes = sorted(
+            {(int(ys[r + 1] - ys[r]), int(xs[c + 1] - xs[c])) for r in range(layout.rows) for c in range(cfg.width)}
+        )
+        # every code's patch at each tile size, padded to the largest: (sizes, codes, h, w, channels)
+        self._patches = np.zeros(
+            (len(sizes), len(masters), max(sizes)[0], max(w for _, w in sizes), channels), np.uint8
+        )
+        for i, (h, w) in enumerate(sizes):
+            for code, master in enumerate(masters):
+                self._patches[i, code, :h, :w] = shrink(master, h, w, channels).reshape(h, w, channels)
+        rows, cols = np.divmod(np.arange(layout.n_tiles), cfg.width)
+        self._bounds = np.stack([ys[rows], ys[rows + 1], xs[cols], xs[cols + 1]], axis=1)  # (tiles, 4) pixel edges
+        self._size_of_tile = np.array([sizes.index((int(y1 - y0), int(x1 - x0))) for y0, y1, x0, x1 in self._bounds])
         shape = (num_games, height_px, width_px) + ((channels,) if channels > 1 else ())
         self.pictures = np.zeros(shape, dtype=np.uint8)
+        self._channels_last = self.pictures.reshape(num_games, height_px, width_px, channels)  # a view
         self._drawn = np.full((num_games, layout.n_tiles), -1, dtype=np.int64)
 
     def forget(self, games: np.ndarray | list[int]) -> None:
@@ -287,13 +312,29 @@ class MosaicRenderer:
 
     def update(self, codes: np.ndarray) -> np.ndarray:
         """Redraw the tiles whose code changed; return the (G, h, w[, 3]) pictures."""
-        changed = codes != self._drawn
-        for tile in np.flatnonzero(changed.any(axis=0)):
-            games = np.flatnonzero(changed[:, tile])
-            ys, xs, patches = self.tiles[tile]
-            self.pictures[games, ys, xs] = patches[codes[games, tile]]
-        self._drawn = codes
+        _draw_changed(codes, self._drawn, self._channels_last, self._bounds, self._size_of_tile, self._patches)
         return self.pictures
+
+
+@compiled
+def _draw_changed(
+    codes: np.ndarray,
+    drawn: np.ndarray,
+    pictures: np.ndarray,
+    bounds: np.ndarray,
+    size_of_tile: np.ndarray,
+    patches: np.ndarray,
+) -> None:
+    """Copy the patch of each (game, tile) whose code differs from the one ``drawn``, and note it."""
+    for g in range(codes.shape[0]):
+        for tile in range(codes.shape[1]):
+            code = codes[g, tile]
+            if code == drawn[g, tile]:
+                continue
+            y0, y1, x0, x1 = bounds[tile, 0], bounds[tile, 1], bounds[tile, 2], bounds[tile, 3]
+            patch = patches[size_of_tile[tile], code]
+            pictures[g, y0:y1, x0:x1] = patch[: y1 - y0, : x1 - x0]
+            drawn[g, tile] = code
 
 
 def shrink(master: np.ndarray, h: int, w: int, channels: int) -> np.ndarray:
