@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from vmap_cli.analysis.markdown import table_head, table_row
 from vmap_cli.analysis.stats import RANGE, difference, difference_text, interval_text
 from vmap_cli.analysis.summary import MIN_SEEDS, finals_of, sides_machines
 
@@ -119,14 +120,14 @@ def questions_markdown(rows: list[dict[str, Any]], machines_text, figures: list[
     for text in dict.fromkeys(r["question"] for r in rows):
         mine = [r for r in rows if r["question"] == text]
         lines += [f"### {text}: {mine[0]['a']} (a) against {mine[0]['b']} (b)", ""]
-        lines += ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+        lines += table_head(head)
         for r in mine:
             gap_text = difference_text(r["difference"])
             machines = sides_machines(machines_text, r["machines"]["a"], r["machines"]["b"], "a", "b")
             row = [r["preset"], f"{r['total_steps'] / 1e6:g} M", f"{r['error_rate']:g}", r["settings"]]
             row += [interval_text(r["a_final"]), interval_text(r["b_final"]), gap_text]
             row += [f"{r['seeds']['a']} / {r['seeds']['b']}", machines, r["says"]]
-            lines.append("| " + " | ".join(row) + " |")
+            lines.append(table_row(row))
         lines.append("")
         drawn = [p for p in figures if Path(p).stem == figure_stem(text) and p.endswith(".png")]
         lines += [f"![{figure_stem(text)}]({p})\n" for p in drawn]

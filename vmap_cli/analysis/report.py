@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from agents.curriculum import schedule_text
+from vmap_cli.analysis.markdown import table_head, table_row
 from vmap_cli.analysis.questions import question_rows, questions_markdown
 from vmap_cli.analysis.scaling import scaling_markdown, scaling_rows
 from vmap_cli.analysis.stats import (
@@ -311,7 +312,7 @@ STATISTICS_NOTE = (
 def _cells_table(cells: list[dict[str, Any]], agents: list[str]) -> list[str]:
     head = ["method", "ER", "seeds", "final [range or CI]", "last [range or CI]", "IQM", *agents, "stuck"]
     head += ["% of ceiling", "scripted", "random", "reach 90 %", "machine", "paper"]
-    lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+    lines = table_head(head)
     for c in cells:
         iqm = c["final"]["iqm"] if c["final"] else None
         share = f"{100 * c['fraction_of_ceiling']:.0f} %" if c["fraction_of_ceiling"] is not None else "-"
@@ -320,7 +321,7 @@ def _cells_table(cells: list[dict[str, Any]], agents: list[str]) -> list[str]:
         row += [f"{c['stuck']['seeds']}/{c['stuck']['of']}"]
         row += [share, _num(c["ceiling"]), _num(c["random"]), _reach(c["steps_to"].get("0.9", {}))]
         row += [_machines(c["machines"]), c["paper"]]
-        lines.append("| " + " | ".join(row) + " |")
+        lines.append(table_row(row))
     return [*lines, ""]
 
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 import statistics
 from typing import Any
 
+from vmap_cli.analysis.markdown import table_head, table_row
 from vmap_cli.analysis.stats import interval_text, seed_interval
 
 REACH = "0.9"
@@ -71,14 +72,14 @@ def scaling_markdown(rows: list[dict[str, Any]], machines_text, figures: list[st
     head = ["method", "preset", "robots", "final / ceiling (%)", "seeds", f"reach {float(REACH):.0%}", "machines"]
     for er, budget in dict.fromkeys((r["error_rate"], r["total_steps"]) for r in rows):
         lines += [f"### ER {er:g}, {budget / 1e6:g} M steps", ""]
-        lines += ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+        lines += table_head(head)
         for r in (r for r in rows if (r["error_rate"], r["total_steps"]) == (er, budget)):
             fraction = {k: (100 * v if isinstance(v, float) else v) for k, v in r["fraction"].items()}
             median = r["median_steps_to_reach"]
             reach = f"{r['reached']} of {r['measured']}" + (f", median {median / 1e6:.2f} M" if median else "")
             reach = reach if r["measured"] else "-"
             row = [r["method"], r["preset"], str(r["robots"]), interval_text(fraction, 0), str(r["seeds"])]
-            lines.append("| " + " | ".join([*row, reach, machines_text(r["machines"])]) + " |")
+            lines.append(table_row([*row, reach, machines_text(r["machines"])]))
         lines.append("")
         lines += [
             f"![{figure_stem(er, budget)}]({p})\n" for p in figures if p.endswith(f"{figure_stem(er, budget)}.png")

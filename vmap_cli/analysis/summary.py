@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from vmap_cli.analysis.markdown import table_head, table_row
 from vmap_cli.analysis.stats import RANGE, difference, difference_text, interval_text, iqm, stratified_iqm_difference
 from vmap_cli.analysis.verdicts import precision_of
 
@@ -110,7 +111,7 @@ def aggregate_markdown(rows: list[dict[str, Any]]) -> list[str]:
         return []
     head = ["preset", "budget", "precision", "ERs", "A3C IQM", "VMA3C IQM", "VMA3C - A3C (points)", "runs", "says"]
     lines = ["### Across error rates", "", AGGREGATE_NOTE, ""]
-    lines += ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+    lines += table_head(head)
     for r in rows:
         gap = r["difference"]
         row = [r["preset"], f"{r['total_steps'] / 1e6:g} M", r["precision"]]
@@ -118,7 +119,7 @@ def aggregate_markdown(rows: list[dict[str, Any]]) -> list[str]:
         points = f"{100 * gap['mean']:+.0f} [{100 * gap['low']:+.0f}, {100 * gap['high']:+.0f}]"
         row += [f"{100 * r['vma3c_iqm']:.0f} %", points]
         row += [f"{r['seeds']['a3c']} / {r['seeds']['vma3c']}", r["says"]]
-        lines.append("| " + " | ".join(row) + " |")
+        lines.append(table_row(row))
     return [*lines, ""]
 
 
@@ -135,7 +136,7 @@ def summary_markdown(rows: list[dict[str, Any]], machines_text) -> list[str]:
         return []
     head = ["preset", "budget", "ER", "precision", "A3C", "VMA3C", "VMA3C - A3C", "seeds", "machines", "says"]
     lines = ["## Summary: does the map help?", "", SUMMARY_NOTE, ""]
-    lines += ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+    lines += table_head(head)
     for r in rows:
         gap_text = difference_text(r["difference"])
         machines = sides_machines(machines_text, r["machines"]["a3c"], r["machines"]["vma3c"], "A3C", "VMA3C")
@@ -147,7 +148,7 @@ def summary_markdown(rows: list[dict[str, Any]], machines_text) -> list[str]:
             f"{r['seeds']['a3c']} / {r['seeds']['vma3c']}",
         ]
         row += [machines, r["says"]]
-        lines.append("| " + " | ".join(row) + " |")
+        lines.append(table_row(row))
     return [*lines, ""]
 
 

@@ -23,6 +23,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from vmap_cli.analysis.markdown import table_head, table_row
+
 HIGH = 0.9
 """A mean final performance of at least this share of the scripted ceiling is "high" (about the optimum)."""
 POOR = 0.2
@@ -233,12 +235,11 @@ def by_budget_markdown(claims: list[dict[str, Any]]) -> list[str]:
         "Each claim judged at every training budget that ran its cells (the reasons, with their numbers, "
         "are in each experiment's section below); - : not run at that budget.",
         "",
-        "| " + " | ".join(head) + " |",
-        "|" + " --- |" * len(head),
+        *table_head(head),
     ]
     for c in claims:
         cells = [f"**{c['budgets'][str(b)]['verdict']}**" if str(b) in c["budgets"] else "-" for b in budgets]
-        lines.append("| " + " | ".join([c["experiment"], c["claim"], *cells]) + " |")
+        lines.append(table_row([c["experiment"], c["claim"], *cells]))
     return [*lines, ""]
 
 
