@@ -86,12 +86,16 @@ def _bracket(interval: dict[str, Any]) -> tuple[float, float, float]:
 
 
 def method_style(method: str, panel: list[str]) -> tuple[str, str]:
-    """Colour by algorithm (the paper's two colours), line style by the method's place among its panel's variants."""
+    """Colour by algorithm (the paper's two colours), line style by the method's place among its panel's variants.
+
+    A plain method (every setting at its default) is solid; where one shares the panel, the variants
+    take the other styles, so that none is drawn like it."""
     colour = COLOURS.get(method.split()[0].lower(), "tab:green")
     if " " not in method:
         return colour, "-"
     variants = [m for m in panel if " " in m]
-    return colour, VARIANT_STYLES[variants.index(method) % len(VARIANT_STYLES)]
+    styles = VARIANT_STYLES[1:] if len(variants) < len(panel) else VARIANT_STYLES
+    return colour, styles[variants.index(method) % len(styles)]
 
 
 def final_vs_er_panels(methods: list[str]) -> list[list[str]]:
@@ -250,11 +254,9 @@ def draw_scaling(rows: list[dict[str, Any]], out: Path) -> list[Path]:
         mine = [r for r in rows if (r["error_rate"], r["total_steps"]) == (er, budget)]
         methods = sorted({r["method"] for r in mine})
         fig, (share, reach) = plt.subplots(1, 2, figsize=(11, 4), layout="constrained")
-        variants = [m for m in methods if " " in m]
         for method in methods:
             points = sorted((r for r in mine if r["method"] == method), key=lambda r: r["robots"])
-            colour, _ = method_style(method, methods)  # both of a panel: the plain method solid, each variant its own
-            style = "-" if method not in variants else VARIANT_STYLES[1:][variants.index(method) % 3]
+            colour, style = method_style(method, methods)
             robots = [r["robots"] for r in points]
             y, low, high = (np.array(v) for v in zip(*(_bracket(r["fraction"]) for r in points), strict=True))
             share.errorbar(robots, y, yerr=[y - low, high - y], fmt="o", capsize=3, color=colour, markersize=4)
