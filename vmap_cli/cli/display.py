@@ -45,10 +45,12 @@ def print_cells(cells: Sequence[Any]) -> None:
     for column in ("preset", "algo", "ER", "seed", "state", "run", "steps", "best"):
         table.add_column(column, justify="right" if column in ("ER", "seed", "steps", "best") else "left")
     for cell in cells:
-        job, run = cell.job, cell.run
+        job = cell.job
+        # an exported cell shows the run that counts, in its results folder, not an interrupted one here
+        run = None if cell.state == "exported" else cell.run
         best = f"{run.best_mean:.1f}" if run is not None and run.best_mean is not None else "-"
         steps = f"{run.steps:,}" if run is not None else "-"
-        shown = run.id if run else (cell.exported or "-")  # an exported cell: the run id in its results folder
+        shown = run.id if run else (cell.exported or "-")
         row = (job.preset, job.algo, f"{job.error_rate:g}", str(job.seed), cell.state, shown)
         table.add_row(*row, steps, best)
     Console(width=160).print(table)
