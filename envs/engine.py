@@ -105,6 +105,8 @@ class MilkFactoryEngine:
         """
         c = self.config
         actions = np.ascontiguousarray(actions, dtype=np.int64).reshape(self.num_games, c.n_robots)
+        if actions.min() < 0 or actions.max() >= N_ACTIONS:  # the compiled step does not check its indices
+            raise ValueError(f"invalid actions {np.unique(actions).tolist()}: each must be in 0..{N_ACTIONS - 1}")
         active = np.ones(self.num_games, dtype=bool) if active is None else np.ascontiguousarray(active, dtype=bool)
         rewards = np.zeros((self.num_games, c.n_robots), dtype=np.float32)
         _advance(

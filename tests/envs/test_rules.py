@@ -483,3 +483,14 @@ def test_team_reward_is_the_sum_of_the_robots_rewards():
     assert info["agent_rewards"].tolist() == [10.0, 0.0, 10.0]
     assert reward == 20.0
     assert info["score"] == 20.0
+
+
+@pytest.mark.parametrize("bad", [-1, 5, 99])
+def test_the_engine_refuses_an_action_outside_0_to_4_and_changes_nothing(bad):
+    """The compiled step indexes its move table with the action unchecked: the engine checks first."""
+    engine = make_engine()
+    before = engine.state_dict()
+    with pytest.raises(ValueError, match=rf"invalid actions .*{bad}.*0\.\.4"):
+        step(engine, bad, ACT)
+    after = engine.state_dict()
+    assert all(np.array_equal(before[k], after[k]) for k in ("pos", "carrying", "failed", "bottles", "t", "score"))
