@@ -163,6 +163,13 @@ class MilkFactoryEngine:
             raise ValueError(
                 f"invalid engine state: pos shape {np.asarray(state['pos']).shape}, this engine has {self.pos.shape}"
             )
+        c, pos, bottles = self.config, np.asarray(state["pos"]), np.asarray(state["bottles"])
+        # the compiled loops index the factory with these unchecked: a state from elsewhere is refused, not trusted
+        rows, cols = pos[..., 0], pos[..., 1]
+        if not ((rows >= 1) & (rows < c.height) & (cols >= 0) & (cols < c.width)).all():
+            raise ValueError(f"invalid engine state: a robot off the {c.width} x {c.height} factory's floor")
+        if not ((bottles >= -1) & (bottles <= c.width)).all():
+            raise ValueError(f"invalid engine state: a bottle's column outside -1..{c.width}")
         for name in ("pos", "carrying", "failed", "bottles", "t", "score"):
             getattr(self, name)[...] = np.asarray(state[name])
         self._failure_buf[...] = np.asarray(state["failure_buf"])

@@ -494,3 +494,18 @@ def test_the_engine_refuses_an_action_outside_0_to_4_and_changes_nothing(bad):
         step(engine, bad, ACT)
     after = engine.state_dict()
     assert all(np.array_equal(before[k], after[k]) for k in ("pos", "carrying", "failed", "bottles", "t", "score"))
+
+
+@pytest.mark.parametrize(
+    ("name", "value", "says"),
+    [("pos", (0, 2), "off the 5 x 5 factory's floor"), ("pos", (1, 5), "off the"), ("bottles", 6, "outside -1..5")],
+)
+def test_the_engine_refuses_a_saved_state_off_its_factory(name, value, says):
+    """A state from another factory (or a damaged one) would send the compiled loops outside their arrays."""
+    engine, other = make_engine(), make_engine()
+    state = other.state_dict()
+    state[name][0, 0] = value
+    before = engine.state_dict()
+    with pytest.raises(ValueError, match=says):
+        engine.load_state_dict(state)
+    assert np.array_equal(engine.state_dict()["pos"], before["pos"])
