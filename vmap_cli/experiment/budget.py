@@ -27,6 +27,10 @@ FRAME_COPIES = 4
 RUNTIME_BYTES = 256 << 20
 """torch's own memory once a network has run forward and backward (its allocator, oneDNN's kernels and
 caches): 130-175 MiB of a short run's peak on the AMD EPYC, whatever the preset, beside the arrays below."""
+GAME_LOOPS_BYTES = 256 << 20
+"""numba and LLVM, which the game's compiled loops bring in at its first step (:mod:`envs.compiled`): 142 MiB
+to import numba, 165 MiB with the loops loaded from numba's cache and 210 MiB while compiling them (a fresh
+install), ten-agent on the AMD EPYC; any game that steps pays it, a scripted policy's too."""
 WEIGHT_COPIES = 5
 """The learning model, its gradients, two optimiser statistics (Adam's; RMSProp keeps one) and the acting copy."""
 
@@ -82,7 +86,7 @@ def games_bytes(game: GameConfig, games: int) -> int:
 
 def training_bytes(config: Config) -> int:
     """Games, the rollout (uint8), the learning batch's floats with every activation kept for the backward pass
-    and its gradient, the model, and torch's own.
+    and its gradient, the model, torch's own and numba's.
 
     The batch is the whole rollout (T_max x games): A2C learns from it at once; PPO learns from minibatches
     of it, but scores the whole rollout first, so the bound holds for both.
@@ -91,7 +95,8 @@ def training_bytes(config: Config) -> int:
     observations = learner.t_max * learner.num_envs
     _, activations = network_floats(game, learner.memory)
     batch = observations * (observation_bytes(game) + activations * FLOAT * 2)
-    return RUNTIME_BYTES + games_bytes(game, learner.num_envs) + batch + model_bytes(game, learner.memory)
+    held = games_bytes(game, learner.num_envs) + batch + model_bytes(game, learner.memory)
+    return RUNTIME_BYTES + GAME_LOOPS_BYTES + held
 
 
 def evaluation_bytes(game: GameConfig, steps: int, memory: str | None = "none") -> int:
@@ -101,10 +106,10 @@ def evaluation_bytes(game: GameConfig, steps: int, memory: str | None = "none") 
     """
     games = max(1, steps // game.max_steps)
     if memory is None:
-        return games_bytes(game, games)
+        return GAME_LOOPS_BYTES + games_bytes(game, games)
     weights, activations = network_floats(game, memory)
     network = (games * activations + weights) * FLOAT  # no gradient, no optimiser: the weights once
-    return RUNTIME_BYTES + games_bytes(game, games) + network
+    return RUNTIME_BYTES + GAME_LOOPS_BYTES + games_bytes(game, games) + network
 
 
 def check_memory(what: str, needed: int, sizes: str, copies: int = 1) -> None:
