@@ -30,11 +30,8 @@ MASTER = 60
 # Tile codes -------------------------------------------------------------------------------
 FLOOR, BOX, BELT, BELT_BOTTLE, SLOT_EMPTY, SLOT_BUSY, SLOT_FAILED, SLOT_REPAIR = range(8)
 ROBOT_BASE = 8
-
-
-def robot_code(robot: int | np.ndarray, status: int | np.ndarray, on_box: bool | np.ndarray) -> np.ndarray:
-    """Code of robot ``robot`` drawn in look ``status`` on a floor (0) or box (1) tile."""
-    return ROBOT_BASE + (np.asarray(robot) * 3 + np.asarray(status)) * 2 + np.asarray(on_box, dtype=np.int64)
+"""Robot ``r`` drawn in look ``status`` on a floor (0) or box (1) tile has code
+``ROBOT_BASE + (r * 3 + status) * 2 + on_box``: written by :func:`_grid_codes`, read by :func:`draw_code`."""
 
 
 @dataclass(frozen=True)
