@@ -84,3 +84,28 @@ def test_one_seed_a_side_is_a_point_in_the_table_and_the_figure(tmp_path) -> Non
 def test_every_question_names_two_different_methods_and_has_its_own_figure() -> None:
     assert all(q.a != q.b for q in QUESTIONS)
     assert len({figure_stem(q.text) for q in QUESTIONS}) == len(QUESTIONS)
+
+
+def test_every_question_compares_methods_that_can_be_trained_and_are_named_as_the_report_names_them() -> None:
+    """A question whose method no config can have (e.g. a blank band under VMA3C) never gets a row."""
+    import dataclasses
+
+    from agents.config import LearnerConfig
+    from envs.config import GameConfig
+    from vmap_cli.analysis.report import method_of
+    from vmap_cli.store.config import resolve
+    from vmap_cli.store.results import RunResult
+
+    sections = {
+        "game": {f.name for f in dataclasses.fields(GameConfig)},
+        "learner": {f.name for f in dataclasses.fields(LearnerConfig)},
+    }
+    for method in {m for q in QUESTIONS for m in (q.a, q.b)}:
+        algo, settings = parse_method(method)
+        values: dict = {"run": {"preset": "two-agent", "algo": algo.lower()}, "game": {}, "learner": {}}
+        for setting in settings:
+            key, text = setting.split("=")
+            section = next(name for name, keys in sections.items() if key in keys)
+            values[section][key] = {"True": True, "False": False}.get(text, text)
+        config = resolve(cli_values=values)
+        assert method_of(RunResult(row={"id": "x", "error_rate": "0.01"}, config=config)) == method

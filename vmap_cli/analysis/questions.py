@@ -36,7 +36,7 @@ QUESTIONS = (
     Question("the map with PPO", "PPO against A3C, without the map", "PPO", "A3C"),
     Question("a non-visual channel", "The statuses as numbers against the picture", "VMA3C comm_map=vector", "VMA3C"),
     Question("a non-visual channel", "The statuses as numbers against no map", "VMA3C comm_map=vector", "A3C"),
-    Question("a non-visual channel", "A blank band against the map", "VMA3C comm_map=blank", "VMA3C"),
+    Question("a non-visual channel", "A blank band against the map", "A3C comm_map=blank", "VMA3C"),
     Question("a non-visual channel", "Statuses on the robots against the map", "A3C status_on_robots=True", "VMA3C"),
     Question("memory", "Memory against the map", "A3C memory=lstm", "VMA3C"),
     Question("memory", "Memory against nothing", "A3C memory=lstm", "A3C"),

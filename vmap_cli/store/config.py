@@ -199,7 +199,11 @@ class Config:
             allowed = f"{algo.upper()} sees no map (none, or blank for the control; --algo {with_map[algo]} for a map)"
             fail(f"comm_map={self.game.comm_map!r} for algo", algo, allowed)
         if algo not in with_map and not self.game.shows_status:
-            fail(f"comm_map={self.game.comm_map!r} for algo", algo, f"{algo.upper()} needs a map (holder or separate)")
+            fail(
+                f"comm_map={self.game.comm_map!r} for algo",
+                algo,
+                f"{algo.upper()} needs a map (holder, separate or vector)",
+            )
         if self.learner.learner != ALGO_LEARNERS[algo]:
             named = [a for a, learner in ALGO_LEARNERS.items() if learner == self.learner.learner]
             fail(
