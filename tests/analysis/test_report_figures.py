@@ -47,3 +47,24 @@ def test_steps_to_threshold_panels_as_final_vs_er(drawn) -> None:
     (fig,) = drawn
     assert len(fig.axes) == 3
     assert all(len(ax.get_legend().get_texts()) <= 4 for ax in fig.axes)
+
+
+def test_the_curves_of_one_error_rate_keep_their_layout(tmp_path: Path) -> None:
+    """One 4-inch column is narrower than a legend of long method names: the constrained layout must not collapse."""
+    import warnings
+    from types import SimpleNamespace
+
+    from vmap_cli.analysis.report import MethodCell
+
+    run = SimpleNamespace(steps=[512, 1_024], means=[30.0, 20.0], row={"ceiling_mean": 510.0})
+    cells = [
+        MethodCell(method, method.split()[0].lower(), 0.05, [run])
+        for method in (
+            f"{algo} observation=grid t_max=32 num_envs=4 precision=fp32 ppo_minibatches=2"
+            for algo in ("PPO", "VMAPPO")
+        )
+    ]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        paths = report_figures.draw_curves("one-er", cells, tmp_path)
+    assert sorted(p.name for p in paths) == ["one-er-curves.png", "one-er-curves.svg"]

@@ -19,6 +19,8 @@ from vmap_cli.store.results import RunResult
 
 MAX_PANELS = 5
 """Distribution figures show at most this many seeds, one panel each."""
+MIN_CURVES_WIDTH = 7.0
+"""Inches: a legend of long method names is wider than one 4-inch column, which collapses a constrained layout."""
 
 
 def draw_curves(name: str, cells: list[MethodCell], out: Path) -> list[Path]:
@@ -29,8 +31,9 @@ def draw_curves(name: str, cells: list[MethodCell], out: Path) -> list[Path]:
     """
     ers = sorted({c.error_rate for c in cells})
     rows = final_vs_er_panels(sorted({c.method for c in cells}))
+    width = max(4 * len(ers), MIN_CURVES_WIDTH)
     fig, axes = plt.subplots(
-        len(rows), len(ers), figsize=(4 * len(ers), 3.4 * len(rows)), sharey=True, squeeze=False, layout="constrained"
+        len(rows), len(ers), figsize=(width, 3.4 * len(rows)), sharey=True, squeeze=False, layout="constrained"
     )
     for row, methods in zip(axes, rows, strict=True):
         for ax, er in zip(row, ers, strict=True):
