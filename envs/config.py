@@ -17,6 +17,8 @@ import numpy as np
 from envs.validation import check_choice, check_names, check_number, check_types, fail
 
 COMM_MAPS = ("none", "holder", "separate", "blank", "vector")
+STATUS_MAPS = ("holder", "separate", "vector")
+"""The map modes that carry the mapped robots' status (none and blank carry nothing)."""
 STATUS_CODES = ("idle", "busy", "failed", "repairing")
 """What the map says of a mapped robot, in the order of the vector channel's one-hot entries (the holder's icons:
 none, a bottle, a question mark, a wrench)."""
@@ -102,7 +104,7 @@ class GameConfig:
     @property
     def shows_status(self) -> bool:
         """Whether the map carries the mapped robots' status (holder, separate, vector), not nothing (none, blank)."""
-        return self.comm_map in ("holder", "separate", "vector")
+        return self.comm_map in STATUS_MAPS
 
     @property
     def draws_status(self) -> bool:
@@ -229,4 +231,4 @@ def make_config(preset: str | None = "two-agent", **overrides: Any) -> GameConfi
     return GameConfig(**values)
 
 
-__all__ = ["COMM_MAPS", "OBSERVATIONS", "GameConfig", "PRESETS", "make_config"]
+__all__ = ["COMM_MAPS", "OBSERVATIONS", "STATUS_MAPS", "GameConfig", "PRESETS", "make_config"]

@@ -90,16 +90,11 @@ def test_every_question_compares_methods_that_can_be_trained_and_are_named_as_th
     """A question whose method no config can have (e.g. a blank band under VMA3C) never gets a row."""
     import dataclasses
 
-    from agents.config import LearnerConfig
-    from envs.config import GameConfig
     from vmap_cli.analysis.report import method_of
-    from vmap_cli.store.config import resolve
+    from vmap_cli.store.config import SECTIONS, resolve
     from vmap_cli.store.results import RunResult
 
-    sections = {
-        "game": {f.name for f in dataclasses.fields(GameConfig)},
-        "learner": {f.name for f in dataclasses.fields(LearnerConfig)},
-    }
+    sections = {name: {f.name for f in dataclasses.fields(SECTIONS[name])} for name in ("game", "learner")}
     for method in {m for q in QUESTIONS for m in (q.a, q.b)}:
         algo, settings = parse_method(method)
         values: dict = {"run": {"preset": "two-agent", "algo": algo.lower()}, "game": {}, "learner": {}}

@@ -30,7 +30,7 @@ import tomli_w
 
 from agents.config import POLICIES, PPO_DEFAULTS, SEED_LIMIT, LearnerConfig, check_device_name
 from agents.curriculum import close_schedule, schedule_text
-from envs.config import PRESETS, GameConfig, check_error_rate, make_config
+from envs.config import PRESETS, STATUS_MAPS, GameConfig, check_error_rate, make_config
 from envs.validation import ConfigError, check_names, check_types, fail
 
 ALGOS = {"a3c": "none", "vma3c": "holder", "ppo": "none", "vmappo": "holder"}
@@ -199,11 +199,8 @@ class Config:
             allowed = f"{algo.upper()} sees no map (none, or blank for the control; --algo {with_map[algo]} for a map)"
             fail(f"comm_map={self.game.comm_map!r} for algo", algo, allowed)
         if algo not in with_map and not self.game.shows_status:
-            fail(
-                f"comm_map={self.game.comm_map!r} for algo",
-                algo,
-                f"{algo.upper()} needs a map (holder, separate or vector)",
-            )
+            maps = f"{', '.join(STATUS_MAPS[:-1])} or {STATUS_MAPS[-1]}"
+            fail(f"comm_map={self.game.comm_map!r} for algo", algo, f"{algo.upper()} needs a map ({maps})")
         if self.learner.learner != ALGO_LEARNERS[algo]:
             named = [a for a, learner in ALGO_LEARNERS.items() if learner == self.learner.learner]
             fail(
