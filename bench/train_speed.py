@@ -22,9 +22,12 @@ baseline and new (shared machines are noisy) and the medians are compared; ``--b
 the rounds with one CPU-bound process beside them. The last two lines are
 ``speedup over the fp32 baseline: X`` (end-to-end sync, new over baseline) and
 ``train/ceiling ratio: R`` (new end to end over the new ceiling), then ``PPO over A3C`` (sync training);
-``--memory`` adds ``--memory lstm`` rows and their ratios to A3C played then learned and to PPO.
+``--memory`` adds ``--memory lstm`` rows and their ratios to A3C played then learned and to PPO;
+``--channels`` adds the other communication channels (no map, ``separate``, ``vector``) with their
+ratios to the defaults' ``holder``.
 
-    python bench/train_speed.py [--rounds 3] [--updates 60] [--async] [--busy] [--memory] [--variants | --variant NAME]
+    python bench/train_speed.py [--rounds 3] [--updates 60] [--async] [--busy] [--memory] [--channels]
+                                [--variants | --variant NAME]
 """
 
 from __future__ import annotations
@@ -51,6 +54,7 @@ BASELINE = {
     "pipeline": "off",
     "learner": "a2c",
     "memory": "none",
+    "comm_map": "holder",
 }
 """v0.1: fp32, NCHW, acting with the learning model, a thread per core, OpenMP's default wait policy, play then
 learn. ``acting_copy``: False acts with the learning model itself, True with the run's acting copy (its precision's,
@@ -100,6 +104,15 @@ def memory_rows() -> dict[str, dict]:
     }
 
 
+CHANNELS = {"A3C, no map": "none", "VMA3C, separate": "separate", "VMA3C, vector": "vector"}
+"""--channels: each channel's row name and ``comm_map``, the defaults' learner and settings otherwise."""
+
+
+def channel_rows() -> dict[str, dict]:
+    """The defaults with each other channel in place of the holder map, compared with the defaults' row."""
+    return {name: {**new_defaults(), "comm_map": comm_map} for name, comm_map in CHANNELS.items()}
+
+
 # The child: one configuration, timing slices on request -----------------------------------------
 
 
@@ -118,7 +131,7 @@ def child(settings: dict) -> None:
     from envs.config import make_config
 
     torch.set_num_threads(resolve_threads(settings["threads"]))
-    game = make_config("two-agent")
+    game = make_config("two-agent", comm_map=settings["comm_map"])
     learner = PPO_DEFAULTS if settings["learner"] == "ppo" else {}
     memory = settings["memory"]
     cfg = LearnerConfig(
@@ -255,12 +268,18 @@ def main() -> None:
     parser.add_argument("--variants", action="store_true", help="also time the variants the defaults beat")
     parser.add_argument("--variant", action="append", default=[], choices=VARIANTS, help="also time this one")
     parser.add_argument("--memory", action="store_true", help="also time --memory lstm with A3C and PPO")
+    parser.add_argument("--channels", action="store_true", help="also time the other channels: none, separate, vector")
     args = parser.parse_args()
     named = {"fp32 baseline": BASELINE, "new defaults": new_defaults(), "PPO, new defaults": ppo_defaults()}
     if args.memory:
         named.update(memory_rows())
+    if args.channels:
+        named.update(channel_rows())
     named.update({name: settings for name, settings in VARIANTS.items() if args.variants or name in args.variant})
-    print(f"two-agent holder pixels, A3C 16 games x T_max 5; {os.cpu_count()} cores; slices of {args.updates} updates")
+    print(
+        f"two-agent pixels (the holder map unless named), A3C 16 games x T_max 5; {os.cpu_count()} cores; "
+        f"slices of {args.updates} updates"
+    )
     children = {name: Child(settings) for name, settings in named.items()}
     try:
         quiet = slices(children, args.rounds, args.updates, "quiet")
@@ -288,6 +307,8 @@ def main() -> None:
         print(f"A3C + LSTM over A3C (both play then learn), sync training steps/s: {lstm:.2f}")
         ppo = quiet["PPO, new defaults"]["train"]
         print(f"PPO + LSTM over PPO, sync training steps/s: {quiet['PPO + LSTM']['train'] / ppo:.2f}")
+    for name in CHANNELS if args.channels else ():
+        print(f"{name} over the holder map, sync training steps/s: {quiet[name]['train'] / new['train']:.2f}")
 
 
 if __name__ == "__main__":
