@@ -50,9 +50,10 @@ def saved(tmp_path_factory) -> Path:
 # -- resumption -------------------------------------------------------------------------------
 
 
-def test_resumed_training_equals_uninterrupted_training(tmp_path):
-    """Pixels, holder, ER 0.05 (the failure streams matter): 2k steps straight == 1k, checkpoint, new trainer, 1k."""
-    game = make_config("two-agent", comm_map="holder", error_rate=0.05)
+@pytest.mark.parametrize("comm_map", ["holder", "vector"])
+def test_resumed_training_equals_uninterrupted_training(tmp_path, comm_map):
+    """Pixels, ER 0.05 (the failure streams matter): 2k steps straight == 1k, checkpoint, new trainer, 1k."""
+    game = make_config("two-agent", comm_map=comm_map, error_rate=0.05)
     cfg = LearnerConfig(total_steps=2000, num_envs=4, t_max=5, seed=11)
     a = SyncTrainer(game, cfg)
     a.train(2000)

@@ -25,7 +25,7 @@ from agents.loss import a3c_loss, n_step_returns
 from agents.network import make_model
 from agents.precision import autocast
 from agents.sync import SyncTrainer
-from envs.config import make_config
+from envs.config import STATUS_CODES, make_config
 from envs.observe import observation_shape
 from envs.optimum import optimum
 
@@ -212,17 +212,28 @@ def test_a_learner_solves_a_tiny_game():
     assert learned > 4 * chance
 
 
-def short_run(seed: int, steps: int = 100, precision: str = "auto") -> SyncTrainer:
-    game = make_config("two-agent", comm_map="holder", error_rate=0.05)
+@pytest.mark.usefixtures("one_thread")
+def test_a_learner_reading_the_statuses_as_numbers_solves_a_tiny_game():
+    """The same settings with the pick-up robot's status as a one-hot vector beside the planes (``vector``). Measured
+    on the AMD EPYC (fp32, one thread, beside two training runs): 160.0 per 50-step episode in 33 s."""
+    cfg = LearnerConfig(total_steps=40_000, num_envs=16, lr=5e-3, seed=1, precision="fp32")
+    game = TINY.replace(comm_map="vector")
+    assert make_model(game).status_inputs == game.n_mapped * len(STATUS_CODES) == 4
+    learned, ceiling, chance = learn_tiny_game(game, cfg, "A2C, vector")
+    assert learned > 0.6 * ceiling, (learned, ceiling, chance)
+
+
+def short_run(seed: int, steps: int = 100, precision: str = "auto", comm_map: str = "holder") -> SyncTrainer:
+    game = make_config("two-agent", comm_map=comm_map, error_rate=0.05)
     cfg = LearnerConfig(total_steps=1000, num_envs=2, t_max=5, seed=seed, precision=precision)
     trainer = SyncTrainer(game, cfg)
     trainer.train(steps)
     return trainer
 
 
-@pytest.mark.parametrize("precision", ["fp32", "bf16"])
-def test_sync_runs_are_bit_identical_with_the_same_seed(precision):
-    a, b, c = short_run(7, precision=precision), short_run(7, precision=precision), short_run(8, precision=precision)
+@pytest.mark.parametrize(("precision", "comm_map"), [("fp32", "holder"), ("bf16", "holder"), ("fp32", "vector")])
+def test_sync_runs_are_bit_identical_with_the_same_seed(precision, comm_map):
+    a, b, c = (short_run(seed, precision=precision, comm_map=comm_map) for seed in (7, 7, 8))
     assert a.updates == b.updates == 10
     sa, sb, sc = a.model.state_dict(), b.model.state_dict(), c.model.state_dict()
     for k in sa:
