@@ -106,3 +106,19 @@ def test_continuing_a_sweep_where_no_registry_is_makes_nothing(tmp_path):
         result = run_cli("sweep", "--name", "e3", *extra, "--runs-dir", runs_dir)
         assert result.exit_code == 2 and "no sweep of that name" in result.stderr, result.output
     assert not runs_dir.exists()
+
+
+def test_a_sweep_from_a_first_seed_runs_those_seeds_and_keeps_its_start_when_continued(tmp_path):
+    base = ["sweep", "--name", "tune", "--runs-dir", str(tmp_path / "runs"), "--list", "--json"]
+    settings = ["--er", "0.05", "--algo", "vma3c", "--steps", "800", "--checkpoints", "1"]
+    made = run_cli(*base, *settings, "--seeds", "2", "--first-seed", "101")
+    assert made.exit_code == 0, made.output
+    assert [c["seed"] for c in json.loads(made.stdout)] == [101, 102]
+    grown = run_cli(*base, "--seeds", "3")  # more seeds continue from the recorded first one
+    assert [c["seed"] for c in json.loads(grown.stdout)] == [101, 102, 103]
+    narrower = run_cli(*base, "--seeds", "1")
+    assert "keeps seeds 102..103, which this command leaves out" in narrower.stderr
+    moved = run_cli(*base, "--first-seed", "5")
+    assert moved.exit_code == 2 and "invalid --first-seed 5: sweep tune starts at seed 101" in moved.stderr
+    beyond = run_cli("sweep", "--er", "0.01", "--seeds", "2", "--first-seed", str(2**32 - 1), "--list")
+    assert beyond.exit_code == 2 and "must be in 0..4294967294" in beyond.stderr

@@ -17,6 +17,7 @@ from decimal import Decimal, InvalidOperation
 from pathlib import Path
 from typing import Any
 
+from agents.config import SEED_LIMIT
 from envs.config import PRESETS, check_error_rate
 from envs.validation import check_number, check_types, fail
 from vmap_cli.experiment.budget import check_run
@@ -80,7 +81,9 @@ class SweepConfig:
     preset: str | None = None
     """Presets, comma-separated [two-agent, or a named sweep's, when not given]."""
     seeds: int = 1
-    """Seeds 1..N per combination."""
+    """Seeds per combination: 1..N, or from --first-seed on."""
+    first_seed: int = 1
+    """The first of the seeds (--first-seed 101 --seeds 3: 101..103), e.g. to tune apart from the reported seeds."""
     workers: int = 1
     """Runs in parallel."""
     backend: str = dataclasses.field(default="local", metadata={"choices": BACKENDS})
@@ -111,6 +114,8 @@ class SweepConfig:
         for name in ("seeds", "workers", "cpus_per_run"):
             if getattr(self, name) < 1:
                 fail(f"--{name}", getattr(self, name), "must be >= 1")
+        if not 0 <= self.first_seed <= SEED_LIMIT - self.seeds:
+            fail("--first-seed", self.first_seed, f"with --seeds {self.seeds}, must be in 0..{SEED_LIMIT - self.seeds}")
         for er in self.error_rates:
             check_error_rate("--er value", er)
         if self.size > MAX_RUNS:
@@ -129,12 +134,19 @@ class SweepConfig:
         return parse_choice_list(self.preset or "two-agent", tuple(PRESETS), "--preset")
 
     @property
+    def seed_list(self) -> list[int]:
+        """The seeds of every combination, in the order they run."""
+        return list(range(self.first_seed, self.first_seed + self.seeds))
+
+    @property
     def size(self) -> int:
         return len(self.presets) * len(self.algos) * len(self.error_rates) * self.seeds
 
     def spec(self, train_values: dict[str, dict[str, Any]]) -> dict[str, Any]:
         """What the sweep file records: the grid and the settings passed to every run."""
-        grid = {"er": self.error_rates, "algo": self.algos, "preset": self.presets, "seeds": self.seeds}
+        grid: dict[str, Any] = {"er": self.error_rates, "algo": self.algos, "preset": self.presets, "seeds": self.seeds}
+        if self.first_seed != 1:  # a sweep from seed 1 records what it did before --first-seed existed
+            grid["first_seed"] = self.first_seed
         return {**grid, "train": {s: v for s, v in train_values.items() if v}}
 
     def kept_beyond(self, recorded: dict[str, Any], seeds_given: bool) -> list[str]:
@@ -149,8 +161,10 @@ class SweepConfig:
         for axis, given, listed in (("algo", self.algo, self.algos), ("preset", self.preset, self.presets)):
             if given and (names := [n for n in recorded[axis] if n not in listed]):
                 kept.append(f"{axis} " + ",".join(names))
-        if seeds_given and self.seeds < (last := int(recorded["seeds"])):
-            kept.append(f"seed {last}" if self.seeds + 1 == last else f"seeds {self.seeds + 1}..{last}")
+        if seeds_given and self.seeds < (count := int(recorded["seeds"])):
+            first = recorded_first_seed(recorded)
+            start, last = first + self.seeds, first + count - 1
+            kept.append(f"seed {last}" if start == last else f"seeds {start}..{last}")
         return kept
 
     def grown(self, recorded: dict[str, Any]) -> SweepConfig:
@@ -161,8 +175,19 @@ class SweepConfig:
         algos = [*recorded["algo"], *(a for a in given_algos if a not in recorded["algo"])]
         presets = [*recorded["preset"], *(p for p in given_presets if p not in recorded["preset"])]
         seeds = max(int(recorded["seeds"]), self.seeds)
+        first = recorded_first_seed(recorded)
+        if self.first_seed not in (1, first):  # 1, the default: not given, the recorded one holds
+            why = f"sweep {self.name} starts at seed {first}: a new --name makes another"
+            fail("--first-seed", self.first_seed, why)
         er = ",".join(repr(e) for e in ers)
-        return dataclasses.replace(self, er=er, step=None, algo=",".join(algos), preset=",".join(presets), seeds=seeds)
+        return dataclasses.replace(
+            self, er=er, step=None, algo=",".join(algos), preset=",".join(presets), seeds=seeds, first_seed=first
+        )
+
+
+def recorded_first_seed(recorded: dict[str, Any]) -> int:
+    """A sweep file's first seed (1 where it names none: every sweep made before --first-seed)."""
+    return int(recorded.get("first_seed", 1))
 
 
 @dataclass(frozen=True)
@@ -299,7 +324,7 @@ def expand(cfg: SweepConfig, train_values: dict[str, dict[str, Any]], memory: bo
     extra = tuple(to_args(train_values))
     jobs = []
     # Seed-major: a sweep stopped half-way has the first seeds of every cell, not every seed of a few.
-    for seed, preset, algo, er in itertools.product(range(1, cfg.seeds + 1), cfg.presets, cfg.algos, cfg.error_rates):
+    for seed, preset, algo, er in itertools.product(cfg.seed_list, cfg.presets, cfg.algos, cfg.error_rates):
         cell = {"run": {"preset": preset, "algo": algo}, "game": {"error_rate": er}, "learner": {"seed": seed}}
         config = resolve(
             cli_values={s: {**train_values.get(s, {}), **cell.get(s, {})} for s in ("run", "game", "learner")}

@@ -73,7 +73,7 @@ def sweep(
 
     A sweep with --name continues when run again: finished cells are kept, interrupted or
     failed ones resume from their last checkpoint, missing ones run; more seeds or another
-    ER add only the new cells. Cells run seed-major: seed 1 of every cell first.
+    ER add only the new cells. Cells run seed-major: the first seed of every cell first.
 
     \b
     Examples:
@@ -83,6 +83,7 @@ def sweep(
       vmap sweep --name e3 --list              # array jobs: one line a cell; then, per task,
       vmap sweep --name e3 --index $SLURM_ARRAY_TASK_ID
       vmap sweep --name e3 --er 0.01..0.05 --seeds 3 --steps 1000000 --exported results/e3   # on a new machine
+      vmap sweep --name tune --er 0.05 --algo vmappo --seeds 2 --first-seed 101 --ppo-clip 0.2   # seeds 101, 102
     """
     train_values = take_config_values(kwargs)
     cfg = SweepConfig(**take_values(SweepConfig, kwargs))
