@@ -120,5 +120,7 @@ def test_a_sweep_from_a_first_seed_runs_those_seeds_and_keeps_its_start_when_con
     assert "keeps seeds 102..103, which this command leaves out" in narrower.stderr
     moved = run_cli(*base, "--first-seed", "5")
     assert moved.exit_code == 2 and "invalid --first-seed 5: sweep tune starts at seed 101" in moved.stderr
+    typed = run_cli(*base, "--first-seed", "1")  # typed, the default's value is refused as well
+    assert typed.exit_code == 2 and "invalid --first-seed 1: sweep tune starts at seed 101" in typed.stderr
     beyond = run_cli("sweep", "--er", "0.01", "--seeds", "2", "--first-seed", str(2**32 - 1), "--list")
     assert beyond.exit_code == 2 and "must be in 0..4294967294" in beyond.stderr

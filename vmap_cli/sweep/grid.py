@@ -167,8 +167,12 @@ class SweepConfig:
             kept.append(f"seed {last}" if start == last else f"seeds {start}..{last}")
         return kept
 
-    def grown(self, recorded: dict[str, Any]) -> SweepConfig:
-        """This grid joined with a recorded sweep's: a continued sweep only ever adds cells."""
+    def grown(self, recorded: dict[str, Any], first_seed_given: bool) -> SweepConfig:
+        """This grid joined with a recorded sweep's: a continued sweep only ever adds cells.
+
+        ``first_seed_given`` tells ``--first-seed 1`` typed from the default: both read 1, and only
+        the typed one, on a sweep recorded at another first seed, is refused.
+        """
         ers = sorted({*recorded["er"], *self.error_rates})
         given_algos = self.algos if self.algo else []  # not given: the recorded ones, not the defaults
         given_presets = self.presets if self.preset else []
@@ -176,7 +180,7 @@ class SweepConfig:
         presets = [*recorded["preset"], *(p for p in given_presets if p not in recorded["preset"])]
         seeds = max(int(recorded["seeds"]), self.seeds)
         first = recorded_first_seed(recorded)
-        if self.first_seed not in (1, first):  # 1, the default: not given, the recorded one holds
+        if first_seed_given and self.first_seed != first:
             why = f"sweep {self.name} starts at seed {first}: a new --name makes another"
             fail("--first-seed", self.first_seed, why)
         er = ",".join(repr(e) for e in ers)

@@ -24,15 +24,17 @@ from vmap_cli.sweep.ray_backend import RayBackend
 
 
 def continued(
-    cfg: SweepConfig, recorded: dict[str, Any], given: dict[str, dict[str, Any]], seeds_given: bool
+    cfg: SweepConfig, recorded: dict[str, Any], given: dict[str, dict[str, Any]], typed: frozenset[str]
 ) -> tuple[SweepConfig, dict[str, dict[str, Any]], list[str]]:
     """A continued sweep's grid (the recorded one grown by what is given), its settings, and what the command left out.
 
     A continued sweep only adds cells: axes the command does not name keep their recorded
     values, and the training settings must be the recorded ones (:func:`same_settings`).
+    ``typed`` names the grid options given on the command line (``seeds``, ``first_seed``), which
+    a default of the same value is not.
     """
     train_values = same_settings(cfg.name, recorded, given)
-    return cfg.grown(recorded), train_values, cfg.kept_beyond(recorded, seeds_given)
+    return cfg.grown(recorded, "first_seed" in typed), train_values, cfg.kept_beyond(recorded, "seeds" in typed)
 
 
 def same_settings(name: str, recorded: dict[str, Any], given: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:

@@ -101,8 +101,9 @@ def sweep(
     registry = open_registry(runs_dir, index=cell_index is None) if Path(runs_dir).exists() else None
     existing = registry.get_sweep(cfg.name) if registry and cfg.name and registry.is_sweep(cfg.name) else None
     if existing is not None:
-        seeds_given = click.get_current_context().get_parameter_source("seeds") == ParameterSource.COMMANDLINE
-        cfg, train_values, kept = continued(cfg, existing["spec"], train_values, seeds_given)
+        source = click.get_current_context().get_parameter_source
+        typed = frozenset(name for name in ("seeds", "first_seed") if source(name) == ParameterSource.COMMANDLINE)
+        cfg, train_values, kept = continued(cfg, existing["spec"], train_values, typed)
         if kept:
             click.echo(
                 f"sweep {cfg.name} keeps {'; '.join(kept)}, which this command leaves out: a continued sweep only "
