@@ -1,66 +1,117 @@
-"""The scaling study's rows and figure: a method's fraction of the ceiling and its steps to 90 %, by robots."""
+"""The scaling study's rows and figure: a method's fraction of the ceiling and its steps to 90 %, by robots.
+
+Built from RunResults through ``build_report``, as an exported results folder is, so that the
+rows are the report's own cells and not a hand-written copy of their keys.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from vmap_cli.analysis.report_figures import draw_scaling
-from vmap_cli.analysis.scaling import figure_stem, scaling_markdown, scaling_rows
+import pytest
+
+from vmap_cli.analysis.report import build_report
+from vmap_cli.analysis.report_figures import draw_scaling, scaling_label, scaling_styles
+from vmap_cli.analysis.scaling import figure_stem, median_steps_to_reach, scaling_markdown, view_of
+from vmap_cli.store.config import resolve
+from vmap_cli.store.results import RunResult
+
+ROBOTS = {"two-agent": 2, "four-agent": 4, "six-agent": 6}
+CEILING = {"two-agent": 500.0, "four-agent": 1000.0, "six-agent": 1500.0}
 
 
-def cell(method: str, robots: int, ceiling: float, finals: list[float], reached: dict) -> dict:
-    return {
-        "method": method,
-        "error_rate": 0.05,
-        "finals": finals,
-        "ceiling": ceiling,
-        "n_robots": robots,
-        "steps_to": {"0.9": reached, "0.95": {}},
-        "machines": {"amd-epyc-avx2": len(finals)},
-    }
+def run(preset: str, algo: str, seed: int, fraction: float, reach_at: int | None, **settings) -> RunResult:
+    """A finished grid run whose curve first passes 90 % of the ceiling at ``reach_at`` (never: None) and ends at
+    ``fraction`` of it (below 0.9: a seed that never reached it does not at the end).
+    ``settings``: ``steps``, ``checkpoints``, ``radius``, ``map_all``."""
+    steps, checkpoints = settings.get("steps", 1_000_000), settings.get("checkpoints", 40)
+    game = {"error_rate": 0.05, "observation": "grid", "map_all": settings.get("map_all", False)}
+    if "radius" in settings:
+        game["observation_radius"] = settings["radius"]
+    learner = {"precision": "fp32", "total_steps": steps, "checkpoints": checkpoints}
+    config = resolve(cli_values={"run": {"preset": preset, "algo": algo}, "game": game, "learner": learner})
+    ceiling = CEILING[preset]
+    every = steps // checkpoints
+    evaluations = []
+    for step in range(every, steps + 1, every):
+        reached = reach_at is not None and step >= reach_at
+        mean = max(fraction, 0.95) * ceiling if reached else 0.5 * ceiling
+        if step > steps - 5 * every:  # the last 5: the final performance
+            mean = fraction * ceiling
+        evaluations.append({"step": step, "mean": mean, "agent_means": []})
+    agents = " ".join([*(f"pickup_{k}" for k in range(ROBOTS[preset] - 1)), "mechanic_0"])
+    row = {"id": f"{preset}-{algo}-s{seed}-{steps}-{checkpoints}-{settings}", "seed": seed, "preset": preset}
+    row |= {"algo": algo, "agents": agents, "machine": "amd-epyc-avx2", "error_rate": 0.05, "total_steps": steps}
+    row |= {"ceiling_mean": ceiling, "random_mean": 10.0, "steps": steps, "status": "finished"}
+    return RunResult(row=row, config=config, evaluations=evaluations)
 
 
-def experiments() -> list[dict]:
-    sizes = {"two-agent": (2, 500.0), "four-agent": (4, 1000.0), "ten-agent": (10, 2000.0)}
+def study() -> list[RunResult]:
+    """VMA3C on three presets, six-agent at 2 M steps (its budget to flatten out), one of whose three seeds never
+    reaches 90 %; A3C never reaching; VMA3C with R = 1 on two presets (not a series); VMA3C under another
+    protocol on one preset (not a point of the paper-protocol series)."""
     found = []
-    for preset, (robots, ceiling) in sizes.items():
-        cells = [
-            cell("VMA3C", robots, ceiling, [0.9 * ceiling, 0.8 * ceiling], {1: 400_000, 2: None}),
-            cell("A3C", robots, ceiling, [0.2 * ceiling, 0.2 * ceiling], {1: None, 2: None}),
-        ]
-        if preset != "ten-agent":  # a series on two presets: not a study of scale
-            cells.append(cell("A3C memory=lstm", robots, ceiling, [0.5 * ceiling], {1: None}))
-        cells.append(cell("VMA3C (greedy)", robots, ceiling, [0.7 * ceiling], {}))  # a replay: no curve from 0
-        found.append({"preset": preset, "total_steps": 1_000_000, "checkpoints": 40, "eval_steps": 10_000})
-        found[-1]["cells"] = cells
-    # the same method on one preset under another protocol: not a point of the series above
-    other = {"preset": "ten-agent", "total_steps": 1_000_000, "checkpoints": 10, "eval_steps": 2_000}
-    other["cells"] = [cell("VMA3C", 10, 2000.0, [100.0], {1: None})]
-    return [*found, other]
+    for preset in ROBOTS:
+        budget = 2_000_000 if preset == "six-agent" else 1_000_000
+        firsts = (200_000, 400_000, None) if preset == "six-agent" else (200_000, 300_000, 400_000)
+        found += [run(preset, "vma3c", s, 0.89, at, steps=budget) for s, at in zip((1, 2, 3), firsts, strict=True)]
+        found += [run(preset, "a3c", s, 0.2, None, steps=budget) for s in (1, 2)]
+        if preset != "six-agent":
+            found.append(run(preset, "vma3c", 1, 0.3, None, radius=1))
+    found.append(run("six-agent", "vma3c", 1, 0.8, 500_000, checkpoints=10))
+    found.append(run("six-agent", "vma3c", 1, 0.6, None))  # six-agent also at 1 M: a row, not the figure's point
+    return found
 
 
-def test_a_series_on_three_presets_is_a_row_a_preset_in_robot_order() -> None:
-    rows = scaling_rows(experiments())
-    assert {r["method"] for r in rows} == {"A3C", "VMA3C", "VMA3C (greedy)"}
-    for method in ("A3C", "VMA3C"):
-        assert [r["robots"] for r in rows if r["method"] == method] == [2, 4, 10]  # one protocol's points alone
-    vma3c = [r for r in rows if r["method"] == "VMA3C"]
-    assert [round(r["fraction"]["mean"], 6) for r in vma3c] == [0.85, 0.85, 0.85]  # over each preset's ceiling
-    assert (vma3c[0]["fraction"]["low"], vma3c[0]["fraction"]["high"]) == (0.8, 0.9)
-    assert vma3c[0]["reached"] == 1 and vma3c[0]["median_steps_to_reach"] == 400_000
-    assert all(r["reached"] == 0 and r["median_steps_to_reach"] is None for r in rows if r["method"] == "A3C")
-    greedy = [r for r in rows if r["method"] == "VMA3C (greedy)"]
-    assert all(r["measured"] == 0 and r["fraction"]["low"] is None for r in greedy)  # one seed, no curve
+def test_the_median_seed_that_never_reached_is_not_reached() -> None:
+    assert median_steps_to_reach([200_000, 400_000, None]) == 400_000
+    assert median_steps_to_reach([200_000, None, None]) is None  # one lucky seed of three is no median
+    assert median_steps_to_reach([200_000, 400_000, 600_000, None]) == 500_000
+    assert median_steps_to_reach([200_000, None]) is None and median_steps_to_reach([]) is None
 
 
-def test_the_markdown_and_the_figure(tmp_path: Path) -> None:
-    rows = scaling_rows(experiments())
+def test_a_series_spans_budgets_and_keeps_protocols_apart() -> None:
+    rows = build_report(study())["scaling"]
+    vma3c = [r for r in rows if r["method"] == "VMA3C observation=grid precision=fp32"]
+    assert [(r["preset"], r["total_steps"], r["drawn"]) for r in vma3c] == [
+        ("two-agent", 1_000_000, True),
+        ("four-agent", 1_000_000, True),
+        ("six-agent", 1_000_000, False),
+        ("six-agent", 2_000_000, True),
+    ]
+    assert {r["checkpoints"] for r in rows} == {40}  # the 10-checkpoint run is one preset: no series
+    six = vma3c[-1]
+    assert six["fraction"]["mean"] == pytest.approx(0.89) and six["robots"] == 6
+    assert (six["reached"], six["measured"], six["median_steps_to_reach"]) == (2, 3, 400_000)
+    a3c = [r for r in rows if r["method"].startswith("A3C")]
+    assert len(a3c) == 3 and all(r["median_steps_to_reach"] is None and r["reached"] == 0 for r in a3c)
+    assert not [r for r in rows if "observation_radius" in r["method"]]  # R = 1 on two presets: no series
+
+
+def test_the_markdown_says_budgets_ranges_and_not_reached(tmp_path: Path) -> None:
+    rows = build_report(study())["scaling"]
     paths = draw_scaling(rows, tmp_path)
-    stem = figure_stem(0.05, 1_000_000)
+    stem = figure_stem(0.05, 40, 10_000)
+    assert stem == "scaling-er0.05" and figure_stem(0.05, 10, 2_000) == "scaling-er0.05-10x2000"
     assert sorted(p.name for p in paths) == [f"{stem}.png", f"{stem}.svg"] and all(p.stat().st_size for p in paths)
     text = "\n".join(scaling_markdown(rows, str, [str(p) for p in paths]))
-    assert "### ER 0.05, 1 M steps" in text
-    assert "| VMA3C | ten-agent | 10 | 85 [80, 90] | 2 | 1 of 2, median 0.40 M |" in text
-    assert "| VMA3C (greedy) | ten-agent | 10 | 70 (1 seed) | 1 | - |" in text
+    assert "### ER 0.05, 40 checkpoints of 10,000 evaluation steps" in text
+    assert "final / ceiling (%) [range or CI]" in text
+    method = "VMA3C observation=grid precision=fp32"
+    assert f"| {method} | six-agent | 6 | 2 M | 89 [89, 89] | 3 | 2 of 3, median 0.40 M |" in text
+    assert "| 2 of 2, median not reached |" not in text and "0 of 2, median not reached" in text
     assert f"![{stem}]({tmp_path / stem}.png)" in text
     assert scaling_markdown([], str, []) == []
+
+
+def test_a_panel_per_view_and_no_two_lines_alike() -> None:
+    assert view_of("VMA3C observation=grid precision=fp32") == "whole view"
+    assert view_of("VMA3C observation=grid observation_radius=2") == "R = 2"
+    common = {"observation=grid", "precision=fp32"}
+    assert scaling_label("VMA3C map_all=True observation=grid observation_radius=1 precision=fp32", common) == (
+        "VMA3C map_all=True"
+    )
+    labels = ["A3C", "VMA3C", "VMA3C map_all=True", "VMA3C memory=lstm", "VMA3C a=1", "VMA3C b=2", "VMAPPO"]
+    styles = scaling_styles(labels)
+    assert len(set(styles.values())) == len(labels)
+    assert styles["A3C"][0] != styles["VMA3C"][0] != styles["VMAPPO"][0]  # colour by algorithm

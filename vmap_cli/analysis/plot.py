@@ -25,7 +25,7 @@ import numpy as np  # noqa: E402
 from vmap_cli.analysis.stats import BOOTSTRAP_MIN_SEEDS, seed_curve  # noqa: E402
 from vmap_cli.store.evaluations import RunEvaluations  # noqa: E402
 
-COLOURS = {"a3c": "tab:red", "vma3c": "tab:blue"}
+COLOURS = {"a3c": "tab:red", "vma3c": "tab:blue", "ppo": "tab:orange", "vmappo": "tab:purple"}
 
 
 @dataclass

@@ -13,8 +13,10 @@ import numpy as np
 from vmap_cli.analysis.plot import COLOURS, draw_seed_curve, millions_axis, save_figure
 from vmap_cli.analysis.questions import figure_stem
 from vmap_cli.analysis.report import ExperimentKey, MethodCell
+from vmap_cli.analysis.scaling import RADIUS as SCALING_RADIUS
 from vmap_cli.analysis.scaling import REACH as SCALING_REACH
 from vmap_cli.analysis.scaling import figure_stem as scaling_stem
+from vmap_cli.analysis.scaling import groups as scaling_groups
 from vmap_cli.store.results import RunResult
 
 MAX_PANELS = 5
@@ -249,35 +251,74 @@ def draw_differences(rows: list[dict[str, Any]], out: Path, stem: str, ylabel: s
     return save_figure(fig, out, stem)
 
 
+def scaling_label(method: str, common: set[str]) -> str:
+    """A method as a scaling panel's legend shows it: without its view (the panel's) and the settings every
+    method of the figure shares (the figure's title)."""
+    algo, *settings = method.split()
+    return " ".join([algo, *(s for s in settings if s not in common and not s.startswith(SCALING_RADIUS))])
+
+
+def scaling_styles(labels: list[str]) -> dict[str, tuple[str, str, str]]:
+    """Colour by algorithm; line style and marker by a label's place among its algorithm's, so no two are alike."""
+    styles = {}
+    for label in labels:
+        same = [other for other in labels if other.split()[0] == label.split()[0]]
+        k = same.index(label)
+        colour = COLOURS.get(label.split()[0].lower(), "tab:green")
+        marker = ("o", *VARIANT_MARKERS)[k // len(VARIANT_STYLES) % (len(VARIANT_MARKERS) + 1)]
+        styles[label] = (colour, VARIANT_STYLES[k % len(VARIANT_STYLES)], marker)
+    return styles
+
+
 def draw_scaling(rows: list[dict[str, Any]], out: Path) -> list[Path]:
-    """Per ER and budget: final performance over the ceiling, and the median steps to 90 % of it, against the
-    number of robots, a line per method (colour by algorithm, line style by variant)."""
+    """Per ER and protocol: final performance over the ceiling (top) and the median steps to 90 % of it (bottom)
+    against the number of robots, a panel per view, a line per method; each preset at its largest budget."""
     paths = []
-    for er, budget in dict.fromkeys((r["error_rate"], r["total_steps"]) for r in rows):
-        mine = [r for r in rows if (r["error_rate"], r["total_steps"]) == (er, budget)]
-        methods = sorted({r["method"] for r in mine})
-        fig, (share, reach) = plt.subplots(1, 2, figsize=(11, 4), layout="constrained")
-        for method in methods:
-            points = sorted((r for r in mine if r["method"] == method), key=lambda r: r["robots"])
-            colour, style = method_style(method, methods)
-            robots = [r["robots"] for r in points]
-            y, low, high = (np.array(v) for v in zip(*(_bracket(r["fraction"]) for r in points), strict=True))
-            share.errorbar(robots, y, yerr=[y - low, high - y], fmt="o", capsize=3, color=colour, markersize=4)
-            share.plot(robots, y, color=colour, linestyle=style, label=method)
-            reached = [(r["robots"], r["median_steps_to_reach"]) for r in points if r["median_steps_to_reach"]]
-            if reached:
-                reach.plot(*zip(*reached, strict=True), marker="o", color=colour, linestyle=style, label=method)
-        share.axhline(1.0, color="grey", linestyle="--", linewidth=1, label="scripted ceiling")
-        share.set_ylabel("final performance / scripted ceiling")
-        reach.set_ylabel(f"median steps to {float(SCALING_REACH):.0%} of the ceiling")
-        reach.yaxis.set_major_formatter(plt.matplotlib.ticker.FuncFormatter(lambda v, _: f"{v / 1e6:g} M"))
-        for ax in (share, reach):
-            ax.set_xlabel("robots")
-            ax.set_xticks(sorted({r["robots"] for r in mine}))
-            if ax.get_legend_handles_labels()[0]:  # no method reached 90 %: an empty panel, no legend
-                ax.legend(fontsize=7, loc="best")
-        fig.suptitle(f"ER {er:g}, {budget / 1e6:g} M steps", fontsize=9)
-        paths += save_figure(fig, out, scaling_stem(er, budget))
+    for (er, checkpoints, eval_steps), group in scaling_groups(rows).items():
+        drawn = [r for r in group if r["drawn"]]
+        views = sorted({r["view"] for r in drawn}, key=lambda v: (v != "whole view", v))
+        common = set.intersection(*(set(r["method"].split()[1:]) for r in drawn))
+        labels = sorted({scaling_label(r["method"], common) for r in drawn})
+        styles = scaling_styles(labels)
+        top = max(r["total_steps"] for r in drawn) * 1.05
+        fig, axes = plt.subplots(
+            2, len(views), figsize=(5 * len(views), 7), sharex=True, squeeze=False, layout="constrained"
+        )
+        for (share, reach), view in zip(axes.T, views, strict=True):
+            mine = [r for r in drawn if r["view"] == view]
+            for label in sorted({scaling_label(r["method"], common) for r in mine}):
+                points = sorted(
+                    (r for r in mine if scaling_label(r["method"], common) == label), key=lambda r: r["robots"]
+                )
+                colour, style, marker = styles[label]
+                robots = np.array([r["robots"] for r in points])
+                y, low, high = (np.array(v) for v in zip(*(_bracket(r["fraction"]) for r in points), strict=True))
+                line = {"color": colour, "linestyle": style, "marker": marker, "markersize": 4, "label": label}
+                share.errorbar(robots, y, yerr=[y - low, high - y], capsize=3, **line)
+                measured = [r for r in points if r["measured"]]
+                medians = [r["median_steps_to_reach"] for r in measured]
+                steps = np.array([np.nan if m is None else m for m in medians])  # NaN: the line breaks there
+                xs = np.array([r["robots"] for r in measured])
+                reach.plot(xs, steps, **line)
+                never = np.isnan(steps)
+                reach.scatter(xs[never], [top] * int(never.sum()), marker="x", color=colour, s=24)
+            share.axhline(1.0, color="grey", linestyle="--", linewidth=1, label="scripted ceiling")
+            share.set_title(view)
+            share.legend(fontsize=7, loc="best")
+            reach.axhline(top, color="grey", linewidth=0.5)
+            never_text = "x: the median seed never reached it"
+            reach.text(0.99, 0.02, never_text, transform=reach.transAxes, fontsize=7, ha="right", va="bottom")
+            reach.set_ylim(0, top * 1.05)
+            reach.yaxis.set_major_formatter(plt.matplotlib.ticker.FuncFormatter(lambda v, _: f"{v / 1e6:g} M"))
+            reach.set_xlabel("robots")
+            reach.set_xticks(sorted({r["robots"] for r in drawn}))
+        axes[0][0].set_ylabel("final performance / scripted ceiling")
+        axes[1][0].set_ylabel(f"median steps to {float(SCALING_REACH):.0%} of the ceiling")
+        shared = f"; every method {' '.join(sorted(common))}" if common else ""
+        bars = "bars: the seed range below 5 seeds, a 95 % bootstrap interval from 5"
+        title = f"ER {er:g}, {checkpoints} checkpoints of {eval_steps:,} evaluation steps{shared}\n{bars}"
+        fig.suptitle(title, fontsize=9)
+        paths += save_figure(fig, out, scaling_stem(er, checkpoints, eval_steps))
     return paths
 
 

@@ -1,16 +1,20 @@
 """The scaling study's numbers: how a method's result changes with the number of robots.
 
 A method (as :func:`vmap_cli.analysis.report.method_of` names it: the observation radius and
-``map_all`` are part of the name) run at one ER and one protocol (budget, checkpoints, evaluation
-steps) on three presets or more is a series: per preset, its final performance over the preset's
-scripted ceiling (mean over seeds, the seed range below 5 seeds, a 95 % bootstrap interval from 5)
-and the steps its trained seeds took to reach 90 % of the ceiling. The ceiling grows with the
-factory, so the fraction is what compares.
+``map_all`` are part of the name) run at one ER and one evaluation protocol (checkpoints,
+evaluation steps) on three presets or more is a series: per preset and budget, its final
+performance over the preset's scripted ceiling (mean over seeds, the seed range below 5 seeds,
+a 95 % bootstrap interval from 5) and the median over its trained seeds of the steps to reach
+90 % of the ceiling. The ceiling grows with the factory, so the fraction is what compares. A
+bigger factory may need a bigger budget to flatten out, so the budget is not part of a series:
+each preset's row says its own, and the figure draws each preset at its largest.
 """
 
 from __future__ import annotations
 
+import math
 import statistics
+from pathlib import Path
 from typing import Any
 
 from vmap_cli.analysis.markdown import table_head, table_row
@@ -20,73 +24,126 @@ REACH = "0.9"
 """The fraction of the ceiling whose first reaching the study reports."""
 MIN_PRESETS = 3
 """Presets a series needs: the paper's own two are set side by side in their experiments' tables already."""
+PAPER_PROTOCOL = (40, 10_000)
+"""The paper's checkpoints and evaluation steps a checkpoint: a figure under it needs no protocol in its name."""
+RADIUS = "observation_radius="
+"""The setting that names a method's view: a panel of the figure each."""
+
+SeriesKey = tuple[str, float, int, int]
+"""method, ER, checkpoints, evaluation steps."""
+
+
+def median_steps_to_reach(measured: list[int | None]) -> float | None:
+    """The median over seeds of the step each first reached the fraction, a seed that never did counting as never.
+
+    ``None`` where the median seed never reached it (fewer than half of the seeds did, or none
+    was measured): a median of the seeds that made it alone would put one lucky seed of three
+    on the figure as the method's value.
+    """
+    if not measured:
+        return None
+    median = statistics.median(math.inf if s is None else s for s in measured)
+    return None if math.isinf(median) else float(median)
+
+
+def view_of(method: str) -> str:
+    """``whole view``, or ``R = 1`` for a method with ``observation_radius=1``."""
+    radius = next((s[len(RADIUS) :] for s in method.split() if s.startswith(RADIUS)), None)
+    return "whole view" if radius is None else f"R = {radius}"
 
 
 def scaling_rows(experiments: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """One row per method, ER, protocol and preset, for each such series run on :data:`MIN_PRESETS` presets or more."""
-    series: dict[tuple[str, float, int, int, int], list[tuple[dict[str, Any], dict[str, Any]]]] = {}
+    """A row per method, ER, protocol, preset and budget, of each series run on :data:`MIN_PRESETS` presets or more."""
+    series: dict[SeriesKey, list[tuple[dict[str, Any], dict[str, Any]]]] = {}
     for exp in experiments:
-        protocol = (exp["total_steps"], exp["checkpoints"], exp["eval_steps"])
         for cell in exp["cells"]:
             if cell["finals"] and cell["ceiling"]:
-                series.setdefault((cell["method"], cell["error_rate"], *protocol), []).append((exp, cell))
+                key = (cell["method"], cell["error_rate"], exp["checkpoints"], exp["eval_steps"])
+                series.setdefault(key, []).append((exp, cell))
     rows = []
-    for (method, er, budget, _, _), found in sorted(series.items()):
+    for (method, er, checkpoints, eval_steps), found in sorted(series.items()):
         if len({exp["preset"] for exp, _ in found}) < MIN_PRESETS:
             continue
-        for exp, cell in sorted(found, key=lambda ec: (ec[1]["n_robots"], ec[0]["preset"])):
+        largest: dict[str, int] = {}
+        for exp, _ in found:
+            largest[exp["preset"]] = max(largest.get(exp["preset"], 0), exp["total_steps"])
+        for exp, cell in sorted(found, key=lambda ec: (ec[1]["n_robots"], ec[0]["preset"], ec[0]["total_steps"])):
             fractions = [f / cell["ceiling"] for f in cell["finals"]]
-            measured = cell["steps_to"].get(REACH, {})  # the trained seeds' (a replay's curve starts late)
-            reached = [s for s in measured.values() if s is not None]
+            measured = list(
+                cell["steps_to"].get(REACH, {}).values()
+            )  # the trained seeds' (a replay's curve starts late)
             rows.append(
                 {
                     "method": method,
+                    "view": view_of(method),
                     "error_rate": er,
-                    "total_steps": budget,
+                    "checkpoints": checkpoints,
+                    "eval_steps": eval_steps,
+                    "total_steps": exp["total_steps"],
+                    "drawn": exp["total_steps"] == largest[exp["preset"]],
                     "preset": exp["preset"],
                     "robots": cell["n_robots"],
                     "fraction": seed_interval(fractions).to_json(),
                     "seeds": len(fractions),
                     "measured": len(measured),
-                    "reached": len(reached),
-                    "median_steps_to_reach": statistics.median(reached) if reached else None,
+                    "reached": sum(s is not None for s in measured),
+                    "median_steps_to_reach": median_steps_to_reach(measured),
                     "machines": cell["machines"],
                 }
             )
     return rows
 
 
+def groups(rows: list[dict[str, Any]]) -> dict[tuple[float, int, int], list[dict[str, Any]]]:
+    """The rows of each ER and protocol (checkpoints, evaluation steps): a table and a figure each."""
+    found: dict[tuple[float, int, int], list[dict[str, Any]]] = {}
+    for r in rows:
+        found.setdefault((r["error_rate"], r["checkpoints"], r["eval_steps"]), []).append(r)
+    return found
+
+
 SCALING_NOTE = (
-    "Each method run at one ER and budget on three presets or more: its final performance over the preset's "
-    "scripted ceiling, mean over seeds [seed range below 5 seeds, 95 % bootstrap interval from 5], and the trained "
-    f"seeds that reached {float(REACH):.0%} of the ceiling with the median step at which they did (a replay's "
-    "curve starts late: -)."
+    "Each method run at one ER and protocol on three presets or more, each preset at the budget(s) it was run "
+    "for: its final performance over the preset's scripted ceiling, mean over seeds [the seed range below 5 "
+    "seeds, not a confidence interval; a 95 % bootstrap interval from 5], and how many of its trained seeds "
+    f"reached {float(REACH):.0%} of the ceiling, with the median step over all of them (*not reached* where the "
+    "median seed never did; a replay's curve starts late: -). The figure draws each preset at its largest budget."
 )
 
 
+def reach_text(row: dict[str, Any]) -> str:
+    """``2 of 3, median 0.52 M``, ``1 of 3, median not reached``, or ``-`` where no seed has a curve from 0."""
+    if not row["measured"]:
+        return "-"
+    median = row["median_steps_to_reach"]
+    return f"{row['reached']} of {row['measured']}, median " + (
+        "not reached" if median is None else f"{median / 1e6:.2f} M"
+    )
+
+
 def scaling_markdown(rows: list[dict[str, Any]], machines_text, figures: list[str]) -> list[str]:
-    """A table per ER and budget, then its figure (``figures``: the report's paths, by :func:`figure_stem`)."""
+    """A table per ER and protocol, then its figure (``figures``: the report's paths, by :func:`figure_stem`)."""
     if not rows:
         return []
     lines = ["## Scaling: the number of robots", "", SCALING_NOTE, ""]
-    head = ["method", "preset", "robots", "final / ceiling (%)", "seeds", f"reach {float(REACH):.0%}", "machines"]
-    for er, budget in dict.fromkeys((r["error_rate"], r["total_steps"]) for r in rows):
-        lines += [f"### ER {er:g}, {budget / 1e6:g} M steps", ""]
+    head = ["method", "preset", "robots", "budget", "final / ceiling (%) [range or CI]", "seeds"]
+    head += [f"reach {float(REACH):.0%}", "machines"]
+    for (er, checkpoints, eval_steps), mine in groups(rows).items():
+        lines += [f"### ER {er:g}, {checkpoints} checkpoints of {eval_steps:,} evaluation steps", ""]
         lines += table_head(head)
-        for r in (r for r in rows if (r["error_rate"], r["total_steps"]) == (er, budget)):
+        for r in mine:
             fraction = {k: (100 * v if isinstance(v, float) else v) for k, v in r["fraction"].items()}
-            median = r["median_steps_to_reach"]
-            reach = f"{r['reached']} of {r['measured']}" + (f", median {median / 1e6:.2f} M" if median else "")
-            reach = reach if r["measured"] else "-"
-            row = [r["method"], r["preset"], str(r["robots"]), interval_text(fraction, 0), str(r["seeds"])]
-            lines.append(table_row([*row, reach, machines_text(r["machines"])]))
+            row = [r["method"], r["preset"], str(r["robots"]), f"{r['total_steps'] / 1e6:g} M"]
+            row += [interval_text(fraction, 0), str(r["seeds"]), reach_text(r), machines_text(r["machines"])]
+            lines.append(table_row(row))
         lines.append("")
-        lines += [
-            f"![{figure_stem(er, budget)}]({p})\n" for p in figures if p.endswith(f"{figure_stem(er, budget)}.png")
-        ]
+        stem = figure_stem(er, checkpoints, eval_steps)
+        lines += [f"![{stem}]({p})\n" for p in figures if Path(p).stem == stem and p.endswith(".png")]
     return lines
 
 
-def figure_stem(error_rate: float, budget: int) -> str:
-    """The file name (no suffix) of one ER and budget's scaling figure: ``scaling-er0.05-1m``."""
-    return f"scaling-er{error_rate:g}-{budget / 1e6:g}m"
+def figure_stem(error_rate: float, checkpoints: int, eval_steps: int) -> str:
+    """The file name (no suffix) of one ER and protocol's figure: ``scaling-er0.05`` under the paper's protocol,
+    ``scaling-er0.05-10x2000`` under 10 checkpoints of 2,000 evaluation steps."""
+    protocol = "" if (checkpoints, eval_steps) == PAPER_PROTOCOL else f"-{checkpoints}x{eval_steps}"
+    return f"scaling-er{error_rate:g}{protocol}"
