@@ -2,7 +2,18 @@
 
 from __future__ import annotations
 
-from vmap_cli.analysis.questions import QUESTIONS, figure_stem, parse_method, question_rows, questions_markdown
+from helpers import grid_result
+
+from vmap_cli.analysis.questions import (
+    QUESTIONS,
+    figure_stem,
+    parse_method,
+    question_rows,
+    questions_markdown,
+    reach_of,
+    reach_text,
+    stuck_text,
+)
 from vmap_cli.analysis.stats import seed_interval
 
 
@@ -45,6 +56,9 @@ def test_a_question_is_answered_where_both_methods_have_seeds_at_one_er_with_the
         ("Does the map help PPO?", 0.05, "memory=lstm precision=fp32"),
         ("PPO against A3C, without the map", 0.01, "precision=fp32"),
         ("Memory against nothing", 0.01, "precision=fp32"),
+        ("Under PPO, memory against the map", 0.05, "precision=fp32"),
+        ("Under PPO, memory against nothing", 0.05, "precision=fp32"),
+        ("Under PPO, memory on top of the map", 0.05, "precision=fp32"),
     }
     helps = found[("Does the map help PPO?", 0.01, "precision=fp32")]
     assert helps["difference"]["mean"] == 345.0 and (helps["difference"]["low"], helps["difference"]["high"]) == (
@@ -64,7 +78,7 @@ def test_the_markdown_has_a_table_a_question_and_its_figure() -> None:
     stem = figure_stem(rows[0]["question"])
     text = "\n".join(questions_markdown(rows, str, [f"figures/{stem}.png", f"figures/{stem}.svg"]))
     assert "### The statuses as numbers against the picture: VMA3C comm_map=vector (a) against VMA3C (b)" in text
-    assert "| two-agent | 1 M | 0.05 | defaults |" in text and "+303.5 [+297.0, +310.0]" in text
+    assert "| two-agent | 1 M | 0.05 | defaults (bf16 where native) |" in text and "+303.5 [+297.0, +310.0]" in text
     assert f"![{stem}](figures/{stem}.png)" in text and ".svg" not in text
     assert questions_markdown([], str, []) == []
 
@@ -104,3 +118,34 @@ def test_every_question_compares_methods_that_can_be_trained_and_are_named_as_th
             values[section][key] = {"True": True, "False": False}.get(text, text)
         config = resolve(cli_values=values)
         assert method_of(RunResult(row={"id": "x", "error_rate": "0.01"}, config=config)) == method
+
+
+def test_a_side_reaches_95_percent_at_the_median_seed_in_steps_and_hours() -> None:
+    """The median over all seeds, a seed that never reached counting as never; hours pro rata of each run's wall."""
+    cell_a = {"steps_to": {"0.95": {1: 100_000, 2: 300_000, 3: None}}}
+    cell_a["seconds_per_step"] = {1: 0.0036, 2: 0.0036, 3: 0.0072}
+    assert reach_of(cell_a) == {"measured": 3, "reached": 2, "median_steps": 300_000, "median_hours": 0.3}
+    assert reach_text(reach_of(cell_a)) == "2/3, 0.30 M, 0.30 h"
+    lucky = {"steps_to": {"0.95": {1: 100_000, 2: None, 3: None}}, "seconds_per_step": {1: 0.1, 2: 0.1, 3: 0.1}}
+    assert reach_text(reach_of(lucky)) == "1/3, not reached"
+    assert reach_text(reach_of({"steps_to": {"0.95": {1: 100_000}}})) == "1/1, 0.10 M"  # no wall time: no hours
+    assert reach_text(reach_of({})) == "-" and stuck_text({"seeds": 2, "of": 3}) == "2/3" and stuck_text(None) == "-"
+
+
+def test_the_grid_question_takes_pairs_on_the_grid_alone_and_its_rows_say_reach_and_stuck() -> None:
+    from vmap_cli.analysis.report import build_report
+    from vmap_cli.store.config import resolve
+
+    grid = [grid_result("four-agent", algo, s, fraction, 300_000 if algo == "vma3c" else None) for s in (1, 2)
+            for algo, fraction in (("vma3c", 0.97), ("a3c", 0.2))]  # fmt: skip
+    pixels = []
+    for r in grid:
+        config = resolve(cli_values={"run": {"preset": "four-agent", "algo": r.row["algo"]},
+                                     "game": {"error_rate": 0.05}, "learner": {"precision": "fp32"}})  # fmt: skip
+        pixels.append(type(r)({**r.row, "id": r.id + "-pixels"}, config, r.evaluations))
+    rows = [r for r in build_report(grid + pixels)["questions"] if r["topic"] == "bigger factories, narrower views"]
+    (row,) = rows
+    assert row["settings"] == "observation=grid precision=fp32" and row["says"] == "VMA3C higher"
+    assert row["reach"]["a"]["median_steps"] == 300_000 and row["reach"]["b"]["median_steps"] is None
+    text = "\n".join(questions_markdown(rows, str, []))
+    assert "| 2/2, 0.30 M; 2/0, not reached |" not in text and "| 2/2, 0.30 M; 0/2, not reached | -; - |" in text

@@ -9,65 +9,40 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from helpers import GRID_ROBOTS, grid_result
 
 from vmap_cli.analysis.report import build_report
 from vmap_cli.analysis.report_figures import draw_scaling, scaling_label, scaling_styles
-from vmap_cli.analysis.scaling import figure_stem, median_steps_to_reach, scaling_markdown, view_of
-from vmap_cli.store.config import resolve
-from vmap_cli.store.results import RunResult
-
-ROBOTS = {"two-agent": 2, "four-agent": 4, "six-agent": 6}
-CEILING = {"two-agent": 500.0, "four-agent": 1000.0, "six-agent": 1500.0}
+from vmap_cli.analysis.scaling import figure_stem, scaling_markdown, view_of
+from vmap_cli.analysis.stats import median_first_reach
 
 
-def run(preset: str, algo: str, seed: int, fraction: float, reach_at: int | None, **settings) -> RunResult:
-    """A finished grid run whose curve first passes 90 % of the ceiling at ``reach_at`` (never: None) and ends at
-    ``fraction`` of it (below 0.9: a seed that never reached it does not at the end).
-    ``settings``: ``steps``, ``checkpoints``, ``radius``, ``map_all``."""
-    steps, checkpoints = settings.get("steps", 1_000_000), settings.get("checkpoints", 40)
-    game = {"error_rate": 0.05, "observation": "grid", "map_all": settings.get("map_all", False)}
-    if "radius" in settings:
-        game["observation_radius"] = settings["radius"]
-    learner = {"precision": "fp32", "total_steps": steps, "checkpoints": checkpoints}
-    config = resolve(cli_values={"run": {"preset": preset, "algo": algo}, "game": game, "learner": learner})
-    ceiling = CEILING[preset]
-    every = steps // checkpoints
-    evaluations = []
-    for step in range(every, steps + 1, every):
-        reached = reach_at is not None and step >= reach_at
-        mean = max(fraction, 0.95) * ceiling if reached else 0.5 * ceiling
-        if step > steps - 5 * every:  # the last 5: the final performance
-            mean = fraction * ceiling
-        evaluations.append({"step": step, "mean": mean, "agent_means": []})
-    agents = " ".join([*(f"pickup_{k}" for k in range(ROBOTS[preset] - 1)), "mechanic_0"])
-    row = {"id": f"{preset}-{algo}-s{seed}-{steps}-{checkpoints}-{settings}", "seed": seed, "preset": preset}
-    row |= {"algo": algo, "agents": agents, "machine": "amd-epyc-avx2", "error_rate": 0.05, "total_steps": steps}
-    row |= {"ceiling_mean": ceiling, "random_mean": 10.0, "steps": steps, "status": "finished"}
-    return RunResult(row=row, config=config, evaluations=evaluations)
-
-
-def study() -> list[RunResult]:
+def study() -> list:
     """VMA3C on three presets, six-agent at 2 M steps (its budget to flatten out), one of whose three seeds never
     reaches 90 %; A3C never reaching; VMA3C with R = 1 on two presets (not a series); VMA3C under another
     protocol on one preset (not a point of the paper-protocol series)."""
     found = []
-    for preset in ROBOTS:
+    for preset in GRID_ROBOTS:
         budget = 2_000_000 if preset == "six-agent" else 1_000_000
         firsts = (200_000, 400_000, None) if preset == "six-agent" else (200_000, 300_000, 400_000)
-        found += [run(preset, "vma3c", s, 0.89, at, steps=budget) for s, at in zip((1, 2, 3), firsts, strict=True)]
-        found += [run(preset, "a3c", s, 0.2, None, steps=budget) for s in (1, 2)]
+        found += [
+            grid_result(preset, "vma3c", s, 0.89, at, steps=budget) for s, at in zip((1, 2, 3), firsts, strict=True)
+        ]
+        found += [grid_result(preset, "a3c", s, 0.2, None, steps=budget) for s in (1, 2)]
         if preset != "six-agent":
-            found.append(run(preset, "vma3c", 1, 0.3, None, radius=1))
-    found.append(run("six-agent", "vma3c", 1, 0.8, 500_000, checkpoints=10))
-    found.append(run("six-agent", "vma3c", 1, 0.6, None))  # six-agent also at 1 M: a row, not the figure's point
+            found.append(grid_result(preset, "vma3c", 1, 0.3, None, radius=1))
+    found.append(grid_result("six-agent", "vma3c", 1, 0.8, 500_000, checkpoints=10))
+    found.append(
+        grid_result("six-agent", "vma3c", 1, 0.6, None)
+    )  # six-agent also at 1 M: a row, not the figure's point
     return found
 
 
 def test_the_median_seed_that_never_reached_is_not_reached() -> None:
-    assert median_steps_to_reach([200_000, 400_000, None]) == 400_000
-    assert median_steps_to_reach([200_000, None, None]) is None  # one lucky seed of three is no median
-    assert median_steps_to_reach([200_000, 400_000, 600_000, None]) == 500_000
-    assert median_steps_to_reach([200_000, None]) is None and median_steps_to_reach([]) is None
+    assert median_first_reach([200_000, 400_000, None]) == 400_000
+    assert median_first_reach([200_000, None, None]) is None  # one lucky seed of three is no median
+    assert median_first_reach([200_000, 400_000, 600_000, None]) == 500_000
+    assert median_first_reach([200_000, None]) is None and median_first_reach([]) is None
 
 
 def test_a_series_spans_budgets_and_keeps_protocols_apart() -> None:

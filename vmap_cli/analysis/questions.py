@@ -1,12 +1,14 @@
 """Beyond the paper: the questions a reader asks next, each a contrast between two methods of one experiment.
 
 Does the map help PPO as it helps A3C? Is the *visual* map needed, or only the information it
-carries (``--comm-map vector``)? Is the map more than a substitute for memory (``--memory lstm``),
-and do the two add up? Each question names two methods as :func:`vmap_cli.analysis.report.method_of`
-names them; a cell of the first with more settings (``precision=fp32``, ``observation=grid``, a
-memory) meets the cell of the second with the same extra settings at its ER: a row, with the
-difference of their final performances bracketed as the summary's is
-(:func:`vmap_cli.analysis.stats.difference`) and what the bracket says.
+carries (``--comm-map vector``), under either learner? Is the map more than a substitute for
+memory (``--memory lstm``), and do the two add up? Does it help on bigger factories and narrower
+views, and does the condensed rule hold there? Each question names two methods as
+:func:`vmap_cli.analysis.report.method_of` names them; a cell of the first with more settings
+(``precision=fp32``, ``observation=grid``, a memory) meets the cell of the second with the same
+extra settings at its ER: a row, with the difference of their final performances bracketed as
+the summary's is (:func:`vmap_cli.analysis.stats.difference`), when each side reached 95 % of the
+ceiling, its seeds stuck in repair farming, and what the bracket says.
 """
 
 from __future__ import annotations
@@ -17,8 +19,9 @@ from pathlib import Path
 from typing import Any
 
 from vmap_cli.analysis.markdown import table_head, table_row
-from vmap_cli.analysis.stats import RANGE, difference, difference_text, interval_text
+from vmap_cli.analysis.stats import RANGE, difference, difference_text, interval_text, median_first_reach
 from vmap_cli.analysis.summary import MIN_SEEDS, finals_of, sides_machines
+from vmap_cli.analysis.verdicts import STUCK
 
 
 @dataclass(frozen=True)
@@ -28,20 +31,35 @@ class Question:
     a: str
     b: str
     """The two methods compared, ``a - b``, named as the report names them (precision left out)."""
+    needs: str = ""
+    """A setting the pair must share (a prefix, e.g. ``observation=grid``); empty: any."""
 
 
+PPO, CHANNEL, MEMORY, SCALE = "the map with PPO", "a non-visual channel", "memory", "bigger factories, narrower views"
 QUESTIONS = (
-    Question("the map with PPO", "Does the map help PPO?", "VMAPPO", "PPO"),
-    Question("the map with PPO", "PPO against A3C, with the map", "VMAPPO", "VMA3C"),
-    Question("the map with PPO", "PPO against A3C, without the map", "PPO", "A3C"),
-    Question("a non-visual channel", "The statuses as numbers against the picture", "VMA3C comm_map=vector", "VMA3C"),
-    Question("a non-visual channel", "The statuses as numbers against no map", "VMA3C comm_map=vector", "A3C"),
-    Question("a non-visual channel", "A blank band against the map", "A3C comm_map=blank", "VMA3C"),
-    Question("a non-visual channel", "Statuses on the robots against the map", "A3C status_on_robots=True", "VMA3C"),
-    Question("memory", "Memory against the map", "A3C memory=lstm", "VMA3C"),
-    Question("memory", "Memory against nothing", "A3C memory=lstm", "A3C"),
-    Question("memory", "Memory on top of the map", "VMA3C memory=lstm", "VMA3C"),
+    Question(PPO, "Does the map help PPO?", "VMAPPO", "PPO"),
+    Question(PPO, "PPO against A3C, with the map", "VMAPPO", "VMA3C"),
+    Question(PPO, "PPO against A3C, without the map", "PPO", "A3C"),
+    Question(CHANNEL, "The statuses as numbers against the picture", "VMA3C comm_map=vector", "VMA3C"),
+    Question(CHANNEL, "The statuses as numbers against no map", "VMA3C comm_map=vector", "A3C"),
+    Question(CHANNEL, "A blank band against the map", "A3C comm_map=blank", "VMA3C"),
+    Question(CHANNEL, "Statuses on the robots against the map", "A3C status_on_robots=True", "VMA3C"),
+    Question(CHANNEL, "Under PPO, the statuses as numbers against the picture", "VMAPPO comm_map=vector", "VMAPPO"),
+    Question(CHANNEL, "Under PPO, the statuses as numbers against no map", "VMAPPO comm_map=vector", "PPO"),
+    Question(CHANNEL, "Under PPO, a blank band against the map", "PPO comm_map=blank", "VMAPPO"),
+    Question(CHANNEL, "Under PPO, statuses on the robots against the map", "PPO status_on_robots=True", "VMAPPO"),
+    Question(MEMORY, "Memory against the map", "A3C memory=lstm", "VMA3C"),
+    Question(MEMORY, "Memory against nothing", "A3C memory=lstm", "A3C"),
+    Question(MEMORY, "Memory on top of the map", "VMA3C memory=lstm", "VMA3C"),
+    Question(MEMORY, "Under PPO, memory against the map", "PPO memory=lstm", "VMAPPO"),
+    Question(MEMORY, "Under PPO, memory against nothing", "PPO memory=lstm", "PPO"),
+    Question(MEMORY, "Under PPO, memory on top of the map", "VMAPPO memory=lstm", "VMAPPO"),
+    Question(SCALE, "Does the map help on the grid, whole and partial views?", "VMA3C", "A3C", "observation=grid"),
+    Question(SCALE, "Every robot mapped against the condensed rule", "VMA3C map_all=True", "VMA3C"),
 )
+REACH = "0.95"
+"""The fraction of the scripted ceiling whose first reaching each row gives a side (issue: in fewer steps and less
+wall-clock?)."""
 
 
 def figure_stem(text: str) -> str:
@@ -63,6 +81,42 @@ def _says(gap: Any, seeds: int, question: Question) -> str:
     return f"{question.a} higher" if gap.low > 0 else f"{question.b} higher"
 
 
+DEFAULTS = "defaults (bf16 where native)"
+"""The settings of a pair that changes nothing else: the precision is ``auto``, bf16 on a CPU that has it."""
+
+
+def reach_of(cell: dict[str, Any]) -> dict[str, Any]:
+    """When a cell's trained seeds first reached :data:`REACH` of the ceiling: the median over them in steps and in
+    hours (each run's wall time pro rata; ``None``: the median seed never did), and how many did."""
+    firsts = cell.get("steps_to", {}).get(REACH, {})
+    per_step = cell.get("seconds_per_step", {})
+    hours = [
+        None if step is None or per_step.get(seed) is None else step * per_step[seed] / 3600
+        for seed, step in firsts.items()
+    ]
+    return {
+        "measured": len(firsts),
+        "reached": sum(step is not None for step in firsts.values()),
+        "median_steps": median_first_reach(list(firsts.values())),
+        "median_hours": median_first_reach(hours) if all(per_step.get(seed) for seed in firsts) else None,
+    }
+
+
+def reach_text(reach: dict[str, Any]) -> str:
+    """``2/3, 0.42 M, 0.31 h``; ``1/3, not reached``; ``-`` where no seed has a curve from step 0."""
+    if not reach["measured"]:
+        return "-"
+    text = f"{reach['reached']}/{reach['measured']}"
+    if reach["median_steps"] is None:
+        return f"{text}, not reached"
+    hours = f", {reach['median_hours']:.2f} h" if reach["median_hours"] is not None else ""
+    return f"{text}, {reach['median_steps'] / 1e6:.2f} M{hours}"
+
+
+def stuck_text(stuck: dict[str, int] | None) -> str:
+    return "-" if not stuck or not stuck["of"] else f"{stuck['seeds']}/{stuck['of']}"
+
+
 def question_rows(experiments: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """Every question's rows, in question order, then experiment, precision and ER."""
     rows = []
@@ -74,8 +128,9 @@ def question_rows(experiments: list[dict[str, Any]]) -> list[dict[str, Any]]:
             for (algo, settings, er), a in cells.items():
                 shared = settings - a_settings
                 b = cells.get((b_algo, b_settings | shared, er))
-                if algo == a_algo and a_settings <= settings and b is not None:
-                    found.append((" ".join(sorted(shared)) or "defaults", er, a, b))
+                needed = not question.needs or any(s.startswith(question.needs) for s in shared)
+                if algo == a_algo and a_settings <= settings and b is not None and needed:
+                    found.append((" ".join(sorted(shared)) or DEFAULTS, er, a, b))
             for shared, er, a, b in sorted(found, key=lambda f: f[:2]):
                 gap = difference(finals_of(a), finals_of(b))
                 seeds = {"a": len(finals_of(a)), "b": len(finals_of(b))}
@@ -93,6 +148,8 @@ def question_rows(experiments: list[dict[str, Any]]) -> list[dict[str, Any]]:
                         "b_final": b["final"],
                         "difference": gap.to_json(),
                         "seeds": seeds,
+                        "reach": {"a": reach_of(a), "b": reach_of(b)},
+                        "stuck": {"a": a.get("stuck"), "b": b.get("stuck")},
                         "machines": {"a": a["machines"], "b": b["machines"]},
                         "says": _says(gap, min(seeds.values()), question),
                     }
@@ -105,8 +162,11 @@ QUESTIONS_NOTE = (
     "final performance as mean over seeds [seed range below 5 seeds, 95 % bootstrap interval from 5]; "
     "*a - b* the difference of the means, in brackets "
     f"the lowest and highest difference over every pairing of their seeds ({RANGE}s, below 5 seeds a side) or a "
-    f"95 % bootstrap interval (from 5). *says*: which is higher where the bracket excludes 0; below {MIN_SEEDS} "
-    "seeds a side it says nothing."
+    f"95 % bootstrap interval (from 5). *reach {float(REACH):.0%}*: a side's trained seeds that reached "
+    f"{float(REACH):.0%} of the scripted ceiling, and the median over all of them of the step and of the wall "
+    "time (each run's pro rata, on its machine) at which they did (*not reached*: the median seed never did). "
+    f"*stuck*: seeds with a pick-up robot that ends at {STUCK:g} or less an episode (repair farming). "
+    f"*says*: which is higher where the bracket excludes 0; below {MIN_SEEDS} seeds a side it says nothing."
 )
 
 
@@ -116,7 +176,8 @@ def questions_markdown(rows: list[dict[str, Any]], machines_text, figures: list[
     if not rows:
         return []
     lines = ["## Beyond the paper: learners, channels and memory", "", QUESTIONS_NOTE, ""]
-    head = ["preset", "budget", "ER", "settings of both", "a", "b", "a - b", "seeds", "machines", "says"]
+    head = ["preset", "budget", "ER", "settings of both", "a", "b", "a - b", "seeds"]
+    head += [f"reach {float(REACH):.0%}: a; b", "stuck: a; b", "machines", "says"]
     for text in dict.fromkeys(r["question"] for r in rows):
         mine = [r for r in rows if r["question"] == text]
         lines += [f"### {text}: {mine[0]['a']} (a) against {mine[0]['b']} (b)", ""]
@@ -126,7 +187,9 @@ def questions_markdown(rows: list[dict[str, Any]], machines_text, figures: list[
             machines = sides_machines(machines_text, r["machines"]["a"], r["machines"]["b"], "a", "b")
             row = [r["preset"], f"{r['total_steps'] / 1e6:g} M", f"{r['error_rate']:g}", r["settings"]]
             row += [interval_text(r["a_final"]), interval_text(r["b_final"]), gap_text]
-            row += [f"{r['seeds']['a']} / {r['seeds']['b']}", machines, r["says"]]
+            row += [f"{r['seeds']['a']} / {r['seeds']['b']}"]
+            row += [f"{reach_text(r['reach']['a'])}; {reach_text(r['reach']['b'])}"]
+            row += [f"{stuck_text(r['stuck']['a'])}; {stuck_text(r['stuck']['b'])}", machines, r["says"]]
             lines.append(table_row(row))
         lines.append("")
         drawn = [p for p in figures if Path(p).stem == figure_stem(text) and p.endswith(".png")]

@@ -160,10 +160,17 @@ class MethodCell:
             "random": float(np.mean(randoms)) if randoms else None,
             "fraction_of_ceiling": final.mean / ceiling if final and ceiling else None,
             "steps_to": reach,
+            "seconds_per_step": {r.row["seed"]: _seconds_per_step(r) for r in trained},
             "total_steps": [r.row["steps"] for r in self.runs],
             "machines": self.machines(),
             "paper": paper_claim(self.runs[0].row["preset"], self.algo, self.error_rate),
         }
+
+
+def _seconds_per_step(result: RunResult) -> float | None:
+    """A run's wall time over its steps (its evaluations included): when it reached a level, in hours, pro rata."""
+    wall, steps = result.row.get("wall_s"), result.row.get("steps")
+    return float(wall) / int(steps) if wall and steps else None
 
 
 ExperimentKey = tuple[str, int, int, int]

@@ -12,13 +12,11 @@ each preset's row says its own, and the figure draws each preset at its largest.
 
 from __future__ import annotations
 
-import math
-import statistics
 from pathlib import Path
 from typing import Any
 
 from vmap_cli.analysis.markdown import table_head, table_row
-from vmap_cli.analysis.stats import interval_text, seed_interval
+from vmap_cli.analysis.stats import interval_text, median_first_reach, seed_interval
 
 REACH = "0.9"
 """The fraction of the ceiling whose first reaching the study reports."""
@@ -31,19 +29,6 @@ RADIUS = "observation_radius="
 
 SeriesKey = tuple[str, float, int, int]
 """method, ER, checkpoints, evaluation steps."""
-
-
-def median_steps_to_reach(measured: list[int | None]) -> float | None:
-    """The median over seeds of the step each first reached the fraction, a seed that never did counting as never.
-
-    ``None`` where the median seed never reached it (fewer than half of the seeds did, or none
-    was measured): a median of the seeds that made it alone would put one lucky seed of three
-    on the figure as the method's value.
-    """
-    if not measured:
-        return None
-    median = statistics.median(math.inf if s is None else s for s in measured)
-    return None if math.isinf(median) else float(median)
 
 
 def view_of(method: str) -> str:
@@ -87,7 +72,7 @@ def scaling_rows(experiments: list[dict[str, Any]]) -> list[dict[str, Any]]:
                     "seeds": len(fractions),
                     "measured": len(measured),
                     "reached": sum(s is not None for s in measured),
-                    "median_steps_to_reach": median_steps_to_reach(measured),
+                    "median_steps_to_reach": median_first_reach(measured),
                     "machines": cell["machines"],
                 }
             )

@@ -16,6 +16,8 @@ the mean is exactly that range anyway (a resample of the lowest seed alone has p
 
 from __future__ import annotations
 
+import math
+import statistics
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
@@ -98,6 +100,19 @@ def steps_to_threshold(steps: Sequence[int], means: Sequence[float], threshold: 
         if mean is not None and mean >= threshold:
             return int(step)
     return None
+
+
+def median_first_reach(firsts: Sequence[float | None]) -> float | None:
+    """The median over seeds of when each first reached a level, a seed that never did counting as never.
+
+    ``None`` where the median seed never reached it (fewer than half of the seeds did, or none
+    was measured): a median of the seeds that made it alone would give one lucky seed of three
+    as the method's value.
+    """
+    if not firsts:
+        return None
+    median = statistics.median(math.inf if s is None else s for s in firsts)
+    return None if math.isinf(median) else float(median)
 
 
 def _improvement(x: np.ndarray, y: np.ndarray) -> float:
