@@ -162,8 +162,8 @@ QUESTIONS_NOTE = (
     "final performance as mean over seeds [seed range below 5 seeds, 95 % bootstrap interval from 5]; "
     "*a - b* the difference of the means, in brackets "
     f"the lowest and highest difference over every pairing of their seeds ({RANGE}s, below 5 seeds a side) or a "
-    f"95 % bootstrap interval (from 5). *reach {float(REACH):.0%}*: a side's trained seeds that reached "
-    f"{float(REACH):.0%} of the scripted ceiling, and the median over all of them of the step and of the wall "
+    f"95 % bootstrap interval (from 5). *reach {float(REACH) * 100:g} %*: a side's trained seeds that reached "
+    f"{float(REACH) * 100:g} % of the scripted ceiling, and the median over all of them of the step and of the wall "
     "time (each run's pro rata, on its machine) at which they did (*not reached*: the median seed never did). "
     f"*stuck*: seeds with a pick-up robot that ends at {STUCK:g} or less an episode (repair farming). "
     f"*says*: which is higher where the bracket excludes 0; below {MIN_SEEDS} seeds a side it says nothing."
@@ -177,7 +177,7 @@ def questions_markdown(rows: list[dict[str, Any]], machines_text, figures: list[
         return []
     lines = ["## Beyond the paper: learners, channels and memory", "", QUESTIONS_NOTE, ""]
     head = ["preset", "budget", "ER", "settings of both", "a", "b", "a - b", "seeds"]
-    head += [f"reach {float(REACH):.0%}: a; b", "stuck: a; b", "machines", "says"]
+    head += [f"reach {float(REACH) * 100:g} %: a; b", "stuck: a; b", "machines", "says"]
     for text in dict.fromkeys(r["question"] for r in rows):
         mine = [r for r in rows if r["question"] == text]
         lines += [f"### {text}: {mine[0]['a']} (a) against {mine[0]['b']} (b)", ""]

@@ -91,7 +91,7 @@ SCALING_NOTE = (
     "Each method run at one ER and protocol on three presets or more, each preset at the budget(s) it was run "
     "for: its final performance over the preset's scripted ceiling, mean over seeds [the seed range below 5 "
     "seeds, not a confidence interval; a 95 % bootstrap interval from 5], and how many of its trained seeds "
-    f"reached {float(REACH):.0%} of the ceiling, with the median step over all of them (*not reached* where the "
+    f"reached {float(REACH) * 100:g} % of the ceiling, with the median step over all of them (*not reached* where the "
     "median seed never did; a replay's curve starts late: -). The figure draws each preset at its largest budget."
 )
 
@@ -112,7 +112,7 @@ def scaling_markdown(rows: list[dict[str, Any]], machines_text, figures: list[st
         return []
     lines = ["## Scaling: the number of robots", "", SCALING_NOTE, ""]
     head = ["method", "preset", "robots", "budget", "final / ceiling (%) [range or CI]", "seeds"]
-    head += [f"reach {float(REACH):.0%}", "machines"]
+    head += [f"reach {float(REACH) * 100:g} %", "machines"]
     for (er, checkpoints, eval_steps), mine in groups(rows).items():
         lines += [f"### ER {er:g}, {checkpoints} checkpoints of {eval_steps:,} evaluation steps", ""]
         lines += table_head(head)
