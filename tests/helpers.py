@@ -15,6 +15,7 @@ from agents.evaluate import evaluate, model_policy, random_policy, scripted_poli
 from agents.sync import SyncTrainer
 from envs.config import GameConfig, make_config
 from envs.engine import ACT, DOWN, LEFT, RIGHT, UP, MilkFactoryEngine
+from vmap_cli.analysis.stats import FINAL_LAST
 from vmap_cli.store.config import resolve
 from vmap_cli.store.results import RunResult
 
@@ -25,7 +26,7 @@ __all__ = [
     "RIGHT",
     "UP",
     "assert_same_tree",
-    "GRID_ROBOTS",
+    "GRID_CEILING",
     "grid_result",
     "learn_tiny_game",
     "make_engine",
@@ -138,32 +139,37 @@ def learn_tiny_game(game: GameConfig, cfg: LearnerConfig, label: str) -> tuple[f
     return learned, ceiling, chance
 
 
-GRID_ROBOTS = {"two-agent": 2, "four-agent": 4, "six-agent": 6}
 GRID_CEILING = {"two-agent": 500.0, "four-agent": 1000.0, "six-agent": 1500.0}
 """Round ceilings for :func:`grid_result`: a fraction of one is exact."""
 
 
 def grid_result(preset: str, algo: str, seed: int, fraction: float, reach_at: int | None, **settings) -> RunResult:
-    """A finished grid run whose curve first passes 90 % of the ceiling at ``reach_at`` (never: None) and ends at
-    ``fraction`` of it (below 0.9: a seed that never reached it does not at the end).
-    ``settings``: ``steps``, ``checkpoints``, ``radius``, ``map_all``."""
+    """A finished grid run, fp32 at ER 0.05, whose curve jumps to 95 % of the ceiling (or ``fraction`` of it, if
+    higher) at ``reach_at`` (never: None) and ends at ``fraction`` of it over the last evaluations (below 0.9: a
+    seed that never reached 90 % does not at the end either). Each robot gets an equal share of the mean, but a
+    ``stuck`` run's first pick-up robot, which ends at 10 an episode.
+    ``settings``: ``steps``, ``checkpoints``, ``radius``, ``map_all``, ``stuck``, ``wall_s``."""
     steps, checkpoints = settings.get("steps", 1_000_000), settings.get("checkpoints", 40)
     game = {"error_rate": 0.05, "observation": "grid", "map_all": settings.get("map_all", False)}
     if "radius" in settings:
         game["observation_radius"] = settings["radius"]
     learner = {"precision": "fp32", "total_steps": steps, "checkpoints": checkpoints}
     config = resolve(cli_values={"run": {"preset": preset, "algo": algo}, "game": game, "learner": learner})
+    agents = config.game.agent_names
     ceiling = GRID_CEILING[preset]
     every = steps // checkpoints
     evaluations = []
     for step in range(every, steps + 1, every):
         reached = reach_at is not None and step >= reach_at
         mean = max(fraction, 0.95) * ceiling if reached else 0.5 * ceiling
-        if step > steps - 5 * every:  # the last 5: the final performance
+        if step > steps - FINAL_LAST * every:
             mean = fraction * ceiling
-        evaluations.append({"step": step, "mean": mean, "agent_means": []})
-    agents = " ".join([*(f"pickup_{k}" for k in range(GRID_ROBOTS[preset] - 1)), "mechanic_0"])
+        robots = [mean / len(agents)] * len(agents)
+        if settings.get("stuck"):
+            robots = [10.0, *((mean - 10.0) / (len(agents) - 1) for _ in agents[1:])]
+        evaluations.append({"step": step, "mean": mean, "agent_means": robots})
     row = {"id": f"{preset}-{algo}-s{seed}-{steps}-{checkpoints}-{settings}", "seed": seed, "preset": preset}
-    row |= {"algo": algo, "agents": agents, "machine": "amd-epyc-avx2", "error_rate": 0.05, "total_steps": steps}
-    row |= {"ceiling_mean": ceiling, "random_mean": 10.0, "steps": steps, "status": "finished"}
+    row |= {"algo": algo, "agents": " ".join(agents), "machine": "amd-epyc-avx2", "error_rate": 0.05}
+    row |= {"total_steps": steps, "ceiling_mean": ceiling, "random_mean": 10.0, "steps": steps, "status": "finished"}
+    row |= {"wall_s": settings.get("wall_s", 3600.0)}
     return RunResult(row=row, config=config, evaluations=evaluations)

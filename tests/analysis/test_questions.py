@@ -124,28 +124,37 @@ def test_a_side_reaches_95_percent_at_the_median_seed_in_steps_and_hours() -> No
     """The median over all seeds, a seed that never reached counting as never; hours pro rata of each run's wall."""
     cell_a = {"steps_to": {"0.95": {1: 100_000, 2: 300_000, 3: None}}}
     cell_a["seconds_per_step"] = {1: 0.0036, 2: 0.0036, 3: 0.0072}
-    assert reach_of(cell_a) == {"measured": 3, "reached": 2, "median_steps": 300_000, "median_hours": 0.3}
-    assert reach_text(reach_of(cell_a)) == "2/3, 0.30 M, 0.30 h"
+    assert reach_of(cell_a) == {"firsts": [100_000, 300_000, None], "median_steps": 300_000, "median_hours": 0.3}
+    assert reach_text(reach_of(cell_a)) == "2/3, median 0.30 M, 0.30 h"
     lucky = {"steps_to": {"0.95": {1: 100_000, 2: None, 3: None}}, "seconds_per_step": {1: 0.1, 2: 0.1, 3: 0.1}}
-    assert reach_text(reach_of(lucky)) == "1/3, not reached"
-    assert reach_text(reach_of({"steps_to": {"0.95": {1: 100_000}}})) == "1/1, 0.10 M"  # no wall time: no hours
+    assert reach_text(reach_of(lucky)) == "1/3, median not reached"
+    untimed_never = {
+        "steps_to": {"0.95": {1: 100_000, 2: 200_000, 3: None}},
+        "seconds_per_step": {1: 0.0036, 2: 0.0036},
+    }
+    assert (
+        reach_text(reach_of(untimed_never)) == "2/3, median 0.20 M, 0.20 h"
+    )  # a seed that never reached needs no clock
+    assert reach_text(reach_of({"steps_to": {"0.95": {1: 100_000}}})) == "1/1, median 0.10 M"  # no clock: no hours
     assert reach_text(reach_of({})) == "-" and stuck_text({"seeds": 2, "of": 3}) == "2/3" and stuck_text(None) == "-"
 
 
 def test_the_grid_question_takes_pairs_on_the_grid_alone_and_its_rows_say_reach_and_stuck() -> None:
     from vmap_cli.analysis.report import build_report
     from vmap_cli.store.config import resolve
+    from vmap_cli.store.results import RunResult
 
-    grid = [grid_result("four-agent", algo, s, fraction, 300_000 if algo == "vma3c" else None) for s in (1, 2)
-            for algo, fraction in (("vma3c", 0.97), ("a3c", 0.2))]  # fmt: skip
+    grid = []
+    for seed in (1, 2):
+        grid.append(grid_result("four-agent", "vma3c", seed, 0.97, 300_000))  # 1 h a run: 0.3 h to 300,000 steps
+        grid.append(grid_result("four-agent", "a3c", seed, 0.2, None, stuck=True))
     pixels = []
     for r in grid:
-        config = resolve(cli_values={"run": {"preset": "four-agent", "algo": r.row["algo"]},
-                                     "game": {"error_rate": 0.05}, "learner": {"precision": "fp32"}})  # fmt: skip
-        pixels.append(type(r)({**r.row, "id": r.id + "-pixels"}, config, r.evaluations))
+        values = {"run": {"preset": "four-agent", "algo": r.row["algo"]}, "game": {"error_rate": 0.05}}
+        config = resolve(cli_values={**values, "learner": {"precision": "fp32"}})
+        pixels.append(RunResult({**r.row, "id": r.id + "-pixels"}, config, r.evaluations))
     rows = [r for r in build_report(grid + pixels)["questions"] if r["topic"] == "bigger factories, narrower views"]
-    (row,) = rows
+    (row,) = rows  # the pixel pair is no row of the grid question
     assert row["settings"] == "observation=grid precision=fp32" and row["says"] == "VMA3C higher"
-    assert row["reach"]["a"]["median_steps"] == 300_000 and row["reach"]["b"]["median_steps"] is None
     text = "\n".join(questions_markdown(rows, str, []))
-    assert "| 2/2, 0.30 M; 2/0, not reached |" not in text and "| 2/2, 0.30 M; 0/2, not reached | -; - |" in text
+    assert "| 2 / 2 | 2/2, median 0.30 M, 0.30 h; 0/2 | 0/2; 2/2 |" in text

@@ -19,7 +19,14 @@ from pathlib import Path
 from typing import Any
 
 from vmap_cli.analysis.markdown import table_head, table_row
-from vmap_cli.analysis.stats import RANGE, difference, difference_text, interval_text, median_first_reach
+from vmap_cli.analysis.stats import (
+    RANGE,
+    difference,
+    difference_text,
+    first_reach_text,
+    interval_text,
+    median_first_reach,
+)
 from vmap_cli.analysis.summary import MIN_SEEDS, finals_of, sides_machines
 from vmap_cli.analysis.verdicts import STUCK
 
@@ -32,7 +39,8 @@ class Question:
     b: str
     """The two methods compared, ``a - b``, named as the report names them (precision left out)."""
     needs: str = ""
-    """A setting the pair must share (a prefix, e.g. ``observation=grid``); empty: any."""
+    """A setting the pair must share beyond the two methods' names (a prefix, e.g. ``observation=grid``; empty:
+    any), so a setting ``a`` names itself never meets it."""
 
 
 PPO, CHANNEL, MEMORY, SCALE = "the map with PPO", "a non-visual channel", "memory", "bigger factories, narrower views"
@@ -57,9 +65,9 @@ QUESTIONS = (
     Question(SCALE, "Does the map help on the grid, whole and partial views?", "VMA3C", "A3C", "observation=grid"),
     Question(SCALE, "Every robot mapped against the condensed rule", "VMA3C map_all=True", "VMA3C"),
 )
-REACH = "0.95"
-"""The fraction of the scripted ceiling whose first reaching each row gives a side (issue: in fewer steps and less
-wall-clock?)."""
+REACH = 0.95
+"""The fraction of the scripted ceiling whose first reaching each row gives a side, in steps and in wall time (one
+of the report's ``THRESHOLDS``): does a learner get there sooner, not only higher?"""
 
 
 def figure_stem(text: str) -> str:
@@ -86,34 +94,30 @@ DEFAULTS = "defaults (bf16 where native)"
 
 
 def reach_of(cell: dict[str, Any]) -> dict[str, Any]:
-    """When a cell's trained seeds first reached :data:`REACH` of the ceiling: the median over them in steps and in
-    hours (each run's wall time pro rata; ``None``: the median seed never did), and how many did."""
-    firsts = cell.get("steps_to", {}).get(REACH, {})
+    """When a cell's trained seeds first reached :data:`REACH` of the ceiling: how many did, and the median over
+    all of them in steps and in hours (each run's wall time pro rata; ``None``: the median seed never did, or a
+    seed that did has no wall time)."""
+    firsts = cell.get("steps_to", {}).get(f"{REACH:g}", {})
     per_step = cell.get("seconds_per_step", {})
-    hours = [
-        None if step is None or per_step.get(seed) is None else step * per_step[seed] / 3600
-        for seed, step in firsts.items()
-    ]
+    timed = all(per_step.get(seed) for seed, step in firsts.items() if step is not None)
+    hours = [None if step is None else step * per_step[seed] / 3600 for seed, step in firsts.items()] if timed else []
     return {
-        "measured": len(firsts),
-        "reached": sum(step is not None for step in firsts.values()),
+        "firsts": list(firsts.values()),
         "median_steps": median_first_reach(list(firsts.values())),
-        "median_hours": median_first_reach(hours) if all(per_step.get(seed) for seed in firsts) else None,
+        "median_hours": median_first_reach(hours),
     }
 
 
 def reach_text(reach: dict[str, Any]) -> str:
-    """``2/3, 0.42 M, 0.31 h``; ``1/3, not reached``; ``-`` where no seed has a curve from step 0."""
-    if not reach["measured"]:
+    """``2/3, median 0.42 M, 0.31 h``; ``1/3, median not reached``; ``-`` where no seed has a curve from step 0."""
+    if not reach["firsts"]:
         return "-"
-    text = f"{reach['reached']}/{reach['measured']}"
-    if reach["median_steps"] is None:
-        return f"{text}, not reached"
     hours = f", {reach['median_hours']:.2f} h" if reach["median_hours"] is not None else ""
-    return f"{text}, {reach['median_steps'] / 1e6:.2f} M{hours}"
+    return first_reach_text(reach["firsts"]) + hours
 
 
 def stuck_text(stuck: dict[str, int] | None) -> str:
+    """``2/3``: seeds of a side stuck in repair farming, of those whose robots' means were kept (``-``: none)."""
     return "-" if not stuck or not stuck["of"] else f"{stuck['seeds']}/{stuck['of']}"
 
 
@@ -162,8 +166,8 @@ QUESTIONS_NOTE = (
     "final performance as mean over seeds [seed range below 5 seeds, 95 % bootstrap interval from 5]; "
     "*a - b* the difference of the means, in brackets "
     f"the lowest and highest difference over every pairing of their seeds ({RANGE}s, below 5 seeds a side) or a "
-    f"95 % bootstrap interval (from 5). *reach {float(REACH) * 100:g} %*: a side's trained seeds that reached "
-    f"{float(REACH) * 100:g} % of the scripted ceiling, and the median over all of them of the step and of the wall "
+    f"95 % bootstrap interval (from 5). *reach {REACH * 100:g} %*: a side's trained seeds that reached "
+    f"{REACH * 100:g} % of the scripted ceiling, and the median over all of them of the step and of the wall "
     "time (each run's pro rata, on its machine) at which they did (*not reached*: the median seed never did). "
     f"*stuck*: seeds with a pick-up robot that ends at {STUCK:g} or less an episode (repair farming). "
     f"*says*: which is higher where the bracket excludes 0; below {MIN_SEEDS} seeds a side it says nothing."
@@ -177,7 +181,7 @@ def questions_markdown(rows: list[dict[str, Any]], machines_text, figures: list[
         return []
     lines = ["## Beyond the paper: learners, channels and memory", "", QUESTIONS_NOTE, ""]
     head = ["preset", "budget", "ER", "settings of both", "a", "b", "a - b", "seeds"]
-    head += [f"reach {float(REACH) * 100:g} %: a; b", "stuck: a; b", "machines", "says"]
+    head += [f"reach {REACH * 100:g} %: a; b", "stuck: a; b", "machines", "says"]
     for text in dict.fromkeys(r["question"] for r in rows):
         mine = [r for r in rows if r["question"] == text]
         lines += [f"### {text}: {mine[0]['a']} (a) against {mine[0]['b']} (b)", ""]

@@ -18,11 +18,14 @@ import numpy as np
 
 from agents.curriculum import schedule_text
 from vmap_cli.analysis.markdown import table_head, table_row
+from vmap_cli.analysis.questions import REACH as QUESTIONS_REACH
 from vmap_cli.analysis.questions import question_rows, questions_markdown
+from vmap_cli.analysis.scaling import REACH as SCALING_REACH
 from vmap_cli.analysis.scaling import scaling_markdown, scaling_rows
 from vmap_cli.analysis.stats import (
     FINAL_LAST,
     final_performance,
+    first_reach_text,
     interval_text,
     probability_of_improvement,
     seed_interval,
@@ -34,8 +37,9 @@ from vmap_cli.store.config import resolve
 from vmap_cli.store.logformat import plain
 from vmap_cli.store.results import RunResult
 
-THRESHOLDS = (0.9, 0.95)
-"""Fractions of the scripted ceiling whose first reaching is reported per seed."""
+THRESHOLDS = (SCALING_REACH, QUESTIONS_REACH)
+"""Fractions of the scripted ceiling whose first reaching is reported per seed: the experiment tables' and the
+scaling study's 90 %, the questions' 95 %."""
 IGNORED = {
     ("learner", "seed"),
     ("learner", "threads"),
@@ -168,7 +172,8 @@ class MethodCell:
 
 
 def _seconds_per_step(result: RunResult) -> float | None:
-    """A run's wall time over its steps (its evaluations included): when it reached a level, in hours, pro rata."""
+    """A run's wall time (its evaluations included) over its steps: the hours it took to reach a level are its
+    step there times this, an estimate that takes the run's speed as even (exported evaluations keep no clock)."""
     wall, steps = result.row.get("wall_s"), result.row.get("steps")
     return float(wall) / int(steps) if wall and steps else None
 
@@ -290,13 +295,6 @@ def _machines(counts: dict[str, int]) -> str:
     return "mixed: " + ", ".join(f"{name} x{n}" for name, n in counts.items())
 
 
-def _reach(per_seed: dict[Any, int | None]) -> str:
-    reached = [s for s in per_seed.values() if s is not None]
-    if not reached:
-        return f"0/{len(per_seed)}"
-    return f"{len(reached)}/{len(per_seed)}, median {np.median(reached) / 1e6:.2f} M"
-
-
 STATISTICS_NOTE = (
     f"Statistics: each seed is one sample. *final* is a run's mean over its last {FINAL_LAST} checkpoints' "
     "evaluations, *last* its last checkpoint's; the table gives their mean over seeds with, in "
@@ -305,8 +303,9 @@ STATISTICS_NOTE = (
     "range), and from 5 seeds a 95 % percentile bootstrap interval over seeds "
     "(scipy.stats.bootstrap, 10,000 resamples). One seed is a point, shown as such. IQM "
     "(interquartile mean) appears from 5 seeds. "
-    "*reach 90 %* counts the seeds whose evaluation mean reached 90 % of the scripted ceiling, and "
-    "the median step at which they did. *stuck* counts the seeds in which a pick-up robot's final mean is "
+    "*reach 90 %* counts the seeds whose evaluation mean reached 90 % of the scripted ceiling, with the "
+    "median over every seed of the step at which each first did, a seed that never did counting as never "
+    "(*not reached*: the median seed never did). *stuck* counts the seeds in which a pick-up robot's final mean is "
     "20 or less an episode (one pick, then never a drop), which the robots' means over seeds can hide. "
     "*machine* names the kind of machine that trained the seeds (vendor, family, widest vector "
     "unit; a sync run is bit-identical only on one kind), *mixed* with the count of each where a "
@@ -326,7 +325,12 @@ def _cells_table(cells: list[dict[str, Any]], agents: list[str]) -> list[str]:
         row = [c["method"], f"{c['error_rate']:g}", str(len(c["seeds"])), interval_text(c["final"])]
         row += [interval_text(c["last"]), _num(iqm), *(_num(c["robots"].get(a)) for a in agents)]
         row += [f"{c['stuck']['seeds']}/{c['stuck']['of']}"]
-        row += [share, _num(c["ceiling"]), _num(c["random"]), _reach(c["steps_to"].get("0.9", {}))]
+        row += [
+            share,
+            _num(c["ceiling"]),
+            _num(c["random"]),
+            first_reach_text(list(c["steps_to"].get(f"{SCALING_REACH:g}", {}).values())),
+        ]
         row += [_machines(c["machines"]), c["paper"]]
         lines.append(table_row(row))
     return [*lines, ""]

@@ -259,12 +259,13 @@ def scaling_label(method: str, common: set[str]) -> str:
 
 
 def scaling_styles(labels: list[str]) -> dict[str, tuple[str, str, str]]:
-    """Colour by algorithm; line style and marker by a label's place among its algorithm's, so no two are alike."""
+    """Colour by algorithm; line style and marker by a label's place among those of its colour, so no two are alike
+    (algorithms without a colour of their own share the fallback, and are told apart the same way)."""
+    colours = {label: COLOURS.get(label.split()[0].lower(), "tab:green") for label in labels}
     styles = {}
     for label in labels:
-        same = [other for other in labels if other.split()[0] == label.split()[0]]
-        k = same.index(label)
-        colour = COLOURS.get(label.split()[0].lower(), "tab:green")
+        k = [other for other in labels if colours[other] == colours[label]].index(label)
+        colour = colours[label]
         marker = ("o", *VARIANT_MARKERS)[k // len(VARIANT_STYLES) % (len(VARIANT_MARKERS) + 1)]
         styles[label] = (colour, VARIANT_STYLES[k % len(VARIANT_STYLES)], marker)
     return styles
@@ -272,7 +273,8 @@ def scaling_styles(labels: list[str]) -> dict[str, tuple[str, str, str]]:
 
 def draw_scaling(rows: list[dict[str, Any]], out: Path) -> list[Path]:
     """Per ER and protocol: final performance over the ceiling (top) and the median steps to 90 % of it (bottom)
-    against the number of robots, a panel per view, a line per method; each preset at its largest budget."""
+    against the number of robots, a panel per view, a line per method; each preset at the largest budget its methods
+    share (``drawn``), named under its robots."""
     paths = []
     for (er, checkpoints, eval_steps), group in scaling_groups(rows).items():
         drawn = [r for r in group if r["drawn"]]
@@ -282,7 +284,7 @@ def draw_scaling(rows: list[dict[str, Any]], out: Path) -> list[Path]:
         styles = scaling_styles(labels)
         top = max(r["total_steps"] for r in drawn) * 1.05
         fig, axes = plt.subplots(
-            2, len(views), figsize=(5 * len(views), 7), sharex=True, squeeze=False, layout="constrained"
+            2, len(views), figsize=(5 * len(views), 7), sharey="row", squeeze=False, layout="constrained"
         )
         for (share, reach), view in zip(axes.T, views, strict=True):
             mine = [r for r in drawn if r["view"] == view]
@@ -295,7 +297,7 @@ def draw_scaling(rows: list[dict[str, Any]], out: Path) -> list[Path]:
                 y, low, high = (np.array(v) for v in zip(*(_bracket(r["fraction"]) for r in points), strict=True))
                 line = {"color": colour, "linestyle": style, "marker": marker, "markersize": 4, "label": label}
                 share.errorbar(robots, y, yerr=[y - low, high - y], capsize=3, **line)
-                measured = [r for r in points if r["measured"]]
+                measured = [r for r in points if r["steps_to_reach"]]
                 medians = [r["median_steps_to_reach"] for r in measured]
                 steps = np.array([np.nan if m is None else m for m in medians])  # NaN: the line breaks there
                 xs = np.array([r["robots"] for r in measured])
@@ -310,10 +312,15 @@ def draw_scaling(rows: list[dict[str, Any]], out: Path) -> list[Path]:
             reach.text(0.99, 0.02, never_text, transform=reach.transAxes, fontsize=7, ha="right", va="bottom")
             reach.set_ylim(0, top * 1.05)
             reach.yaxis.set_major_formatter(plt.matplotlib.ticker.FuncFormatter(lambda v, _: f"{v / 1e6:g} M"))
-            reach.set_xlabel("robots")
-            reach.set_xticks(sorted({r["robots"] for r in drawn}))
+            reach.set_xlabel("robots (budget)")
+            ticks = sorted({r["robots"] for r in mine})  # each panel its own: its budgets may differ
+            budgets = [sorted({r["total_steps"] for r in mine if r["robots"] == n}) for n in ticks]
+            names = [
+                f"{n}\n" + ", ".join(f"{b / 1e6:g} M" for b in steps) for n, steps in zip(ticks, budgets, strict=True)
+            ]
+            reach.set_xticks(ticks, names)
         axes[0][0].set_ylabel("final performance / scripted ceiling")
-        axes[1][0].set_ylabel(f"median steps to {float(SCALING_REACH):.0%} of the ceiling")
+        axes[1][0].set_ylabel(f"median steps to {SCALING_REACH * 100:g} % of the ceiling")
         shared = f"; every method {' '.join(sorted(common))}" if common else ""
         bars = "bars: the seed range below 5 seeds, a 95 % bootstrap interval from 5"
         title = f"ER {er:g}, {checkpoints} checkpoints of {eval_steps:,} evaluation steps{shared}\n{bars}"

@@ -7,7 +7,8 @@ performance over the preset's scripted ceiling (mean over seeds, the seed range 
 a 95 % bootstrap interval from 5) and the median over its trained seeds of the steps to reach
 90 % of the ceiling. The ceiling grows with the factory, so the fraction is what compares. A
 bigger factory may need a bigger budget to flatten out, so the budget is not part of a series:
-each preset's row says its own, and the figure draws each preset at its largest.
+each preset's row says its own, and the figure draws each preset at the largest budget its
+methods share.
 """
 
 from __future__ import annotations
@@ -15,15 +16,18 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from agents.config import LearnerConfig
 from vmap_cli.analysis.markdown import table_head, table_row
-from vmap_cli.analysis.stats import interval_text, median_first_reach, seed_interval
+from vmap_cli.analysis.stats import first_reach_text, interval_text, median_first_reach, seed_interval
+from vmap_cli.store.config import RunConfig
 
-REACH = "0.9"
-"""The fraction of the ceiling whose first reaching the study reports."""
+REACH = 0.9
+"""The fraction of the ceiling whose first reaching the study reports (one of the report's ``THRESHOLDS``)."""
 MIN_PRESETS = 3
 """Presets a series needs: the paper's own two are set side by side in their experiments' tables already."""
-PAPER_PROTOCOL = (40, 10_000)
-"""The paper's checkpoints and evaluation steps a checkpoint: a figure under it needs no protocol in its name."""
+PAPER_PROTOCOL = (LearnerConfig().checkpoints, RunConfig().eval_steps)
+"""The paper's checkpoints and evaluation steps a checkpoint (the defaults): a figure under it has no protocol
+in its file name."""
 RADIUS = "observation_radius="
 """The setting that names a method's view: a panel of the figure each."""
 
@@ -49,14 +53,9 @@ def scaling_rows(experiments: list[dict[str, Any]]) -> list[dict[str, Any]]:
     for (method, er, checkpoints, eval_steps), found in sorted(series.items()):
         if len({exp["preset"] for exp, _ in found}) < MIN_PRESETS:
             continue
-        largest: dict[str, int] = {}
-        for exp, _ in found:
-            largest[exp["preset"]] = max(largest.get(exp["preset"], 0), exp["total_steps"])
         for exp, cell in sorted(found, key=lambda ec: (ec[1]["n_robots"], ec[0]["preset"], ec[0]["total_steps"])):
             fractions = [f / cell["ceiling"] for f in cell["finals"]]
-            measured = list(
-                cell["steps_to"].get(REACH, {}).values()
-            )  # the trained seeds' (a replay's curve starts late)
+            firsts = list(cell["steps_to"].get(f"{REACH:g}", {}).values())  # trained seeds: a replay starts late
             rows.append(
                 {
                     "method": method,
@@ -65,18 +64,30 @@ def scaling_rows(experiments: list[dict[str, Any]]) -> list[dict[str, Any]]:
                     "checkpoints": checkpoints,
                     "eval_steps": eval_steps,
                     "total_steps": exp["total_steps"],
-                    "drawn": exp["total_steps"] == largest[exp["preset"]],
                     "preset": exp["preset"],
                     "robots": cell["n_robots"],
                     "fraction": seed_interval(fractions).to_json(),
                     "seeds": len(fractions),
-                    "measured": len(measured),
-                    "reached": sum(s is not None for s in measured),
-                    "median_steps_to_reach": median_first_reach(measured),
+                    "steps_to_reach": firsts,
+                    "median_steps_to_reach": median_first_reach(firsts),
                     "machines": cell["machines"],
                 }
             )
+    _mark_drawn(rows)
     return rows
+
+
+def _mark_drawn(rows: list[dict[str, Any]]) -> None:
+    """Each row's ``drawn``: per figure, view (a panel) and preset, the largest budget every method there was run at
+    (where they share none, the largest), so that a panel never sets one method's 2 M steps beside another's 1 M."""
+    for group in groups(rows).values():
+        for view, preset in {(r["view"], r["preset"]) for r in group}:
+            mine = [r for r in group if (r["view"], r["preset"]) == (view, preset)]
+            budgets = [{r["total_steps"] for r in mine if r["method"] == m} for m in {r["method"] for r in mine}]
+            shared = set.intersection(*budgets)
+            chosen = max(shared) if shared else max(r["total_steps"] for r in mine)
+            for r in mine:
+                r["drawn"] = r["total_steps"] == chosen
 
 
 def groups(rows: list[dict[str, Any]]) -> dict[tuple[float, int, int], list[dict[str, Any]]]:
@@ -91,19 +102,15 @@ SCALING_NOTE = (
     "Each method run at one ER and protocol on three presets or more, each preset at the budget(s) it was run "
     "for: its final performance over the preset's scripted ceiling, mean over seeds [the seed range below 5 "
     "seeds, not a confidence interval; a 95 % bootstrap interval from 5], and how many of its trained seeds "
-    f"reached {float(REACH) * 100:g} % of the ceiling, with the median step over all of them (*not reached* where the "
-    "median seed never did; a replay's curve starts late: -). The figure draws each preset at its largest budget."
+    f"reached {REACH * 100:g} % of the ceiling, with the median over all of them of the step at which each first "
+    "did (*not reached*: the median seed never did; a replay's curve starts late: -). The figure draws each "
+    "preset at the largest budget all its methods were run at, and names it under the robots."
 )
 
 
 def reach_text(row: dict[str, Any]) -> str:
-    """``2 of 3, median 0.52 M``, ``1 of 3, median not reached``, or ``-`` where no seed has a curve from 0."""
-    if not row["measured"]:
-        return "-"
-    median = row["median_steps_to_reach"]
-    return f"{row['reached']} of {row['measured']}, median " + (
-        "not reached" if median is None else f"{median / 1e6:.2f} M"
-    )
+    """``2/3, median 0.52 M``, ``1/3, median not reached``, or ``-`` where no seed has a curve from 0."""
+    return first_reach_text(row["steps_to_reach"]) if row["steps_to_reach"] else "-"
 
 
 def scaling_markdown(rows: list[dict[str, Any]], machines_text, figures: list[str]) -> list[str]:
@@ -112,7 +119,7 @@ def scaling_markdown(rows: list[dict[str, Any]], machines_text, figures: list[st
         return []
     lines = ["## Scaling: the number of robots", "", SCALING_NOTE, ""]
     head = ["method", "preset", "robots", "budget", "final / ceiling (%) [range or CI]", "seeds"]
-    head += [f"reach {float(REACH) * 100:g} %", "machines"]
+    head += [f"reach {REACH * 100:g} %", "machines"]
     for (er, checkpoints, eval_steps), mine in groups(rows).items():
         lines += [f"### ER {er:g}, {checkpoints} checkpoints of {eval_steps:,} evaluation steps", ""]
         lines += table_head(head)

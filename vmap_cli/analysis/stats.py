@@ -105,14 +105,23 @@ def steps_to_threshold(steps: Sequence[int], means: Sequence[float], threshold: 
 def median_first_reach(firsts: Sequence[float | None]) -> float | None:
     """The median over seeds of when each first reached a level, a seed that never did counting as never.
 
-    ``None`` where the median seed never reached it (fewer than half of the seeds did, or none
-    was measured): a median of the seeds that made it alone would give one lucky seed of three
-    as the method's value.
+    ``None`` where the median seed never reached it (half of the seeds or fewer did, or none was
+    measured): a median of the seeds that made it alone would give one lucky seed of three as
+    the method's value.
     """
     if not firsts:
         return None
     median = statistics.median(math.inf if s is None else s for s in firsts)
     return None if math.isinf(median) else float(median)
+
+
+def first_reach_text(firsts: Sequence[float | None]) -> str:
+    """``2/3, median 0.40 M``; ``1/3, median not reached``; ``0/3``: the one way every table says it."""
+    reached = sum(s is not None for s in firsts)
+    if not reached:
+        return f"0/{len(firsts)}"
+    median = median_first_reach(firsts)
+    return f"{reached}/{len(firsts)}, median " + ("not reached" if median is None else f"{median / 1e6:.2f} M")
 
 
 def _improvement(x: np.ndarray, y: np.ndarray) -> float:
