@@ -319,6 +319,7 @@ def draw_scaling(rows: list[dict[str, Any]], out: Path) -> list[Path]:
                 f"{n}\n" + ", ".join(f"{b / 1e6:g} M" for b in steps) for n, steps in zip(ticks, budgets, strict=True)
             ]
             reach.set_xticks(ticks, names)
+            share.set_xticks(ticks)
         axes[0][0].set_ylabel("final performance / scripted ceiling")
         axes[1][0].set_ylabel(f"median steps to {SCALING_REACH * 100:g} % of the ceiling")
         shared = f"; every method {' '.join(sorted(common))}" if common else ""
