@@ -325,12 +325,8 @@ def _cells_table(cells: list[dict[str, Any]], agents: list[str]) -> list[str]:
         row = [c["method"], f"{c['error_rate']:g}", str(len(c["seeds"])), interval_text(c["final"])]
         row += [interval_text(c["last"]), _num(iqm), *(_num(c["robots"].get(a)) for a in agents)]
         row += [f"{c['stuck']['seeds']}/{c['stuck']['of']}"]
-        row += [
-            share,
-            _num(c["ceiling"]),
-            _num(c["random"]),
-            first_reach_text(list(c["steps_to"].get(f"{SCALING_REACH:g}", {}).values())),
-        ]
+        reach = first_reach_text(list(c["steps_to"].get(f"{SCALING_REACH:g}", {}).values()))
+        row += [share, _num(c["ceiling"]), _num(c["random"]), reach]
         row += [_machines(c["machines"]), c["paper"]]
         lines.append(table_row(row))
     return [*lines, ""]
