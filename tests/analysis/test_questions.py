@@ -79,6 +79,8 @@ def test_the_markdown_has_a_table_a_question_and_its_figure() -> None:
     text = "\n".join(questions_markdown(rows, str, [f"figures/{stem}.png", f"figures/{stem}.svg"]))
     assert "### The statuses as numbers against the picture: VMA3C comm_map=vector (a) against VMA3C (b)" in text
     assert "| two-agent | 1 M | 0.05 | defaults (bf16 where native) |" in text and "+303.5 [+297.0, +310.0]" in text
+    asked = question_rows([experiment(cell("VMAPPO", 0.05, [400.0]), cell("PPO", 0.05, [100.0]))])
+    assert "### Does the map help PPO? VMAPPO (a) against PPO (b)" in questions_markdown(asked, str, [])
     assert f"![{stem}](figures/{stem}.png)" in text and ".svg" not in text
     assert questions_markdown([], str, []) == []
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 
 import pytest
+from helpers import grid_result
 
 from vmap_cli.analysis.report import (
     MethodCell,
@@ -13,6 +14,7 @@ from vmap_cli.analysis.report import (
     improvements,
     method_of,
     one_per_seed,
+    paper_claim,
 )
 from vmap_cli.store.config import resolve
 from vmap_cli.store.results import RunResult
@@ -158,3 +160,10 @@ def test_the_summary_says_nothing_below_two_seeds_a_side(a3c, vma3c, says) -> No
     exp = {"preset": "two-agent", "total_steps": 4_000_000, "cells": cells}
     (row,) = summary_rows([exp])
     assert row["says"] == says and row["seeds"] == {"a3c": len(a3c), "vma3c": len(vma3c)}
+
+
+def test_the_paper_speaks_of_its_own_two_presets_only_and_they_come_first() -> None:
+    assert paper_claim("three-agent", "a3c", 0.05) == "poor, rising with ER (Figs. 12, 13)"
+    assert paper_claim("four-agent", "a3c", 0.05) == "-" and paper_claim("six-agent", "vma3c", 0.01) == "-"
+    results = [grid_result(p, "a3c", 1, 0.5, None) for p in ("six-agent", "four-agent", "two-agent")]
+    assert [preset for preset, *_ in experiments_of(results)] == ["two-agent", "four-agent", "six-agent"]

@@ -27,7 +27,7 @@ def without_figures(markdown: str) -> str:
     return re.sub(r"\n{3,}", "\n\n", text).strip()
 
 
-@pytest.mark.slow  # builds the report of all 153 committed runs
+@pytest.mark.slow  # builds the report of every committed run
 def test_docs_reproduction_is_the_report_of_the_committed_results() -> None:
     report = build_report(committed_results())
     docs = ROOT / "docs"

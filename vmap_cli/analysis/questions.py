@@ -184,7 +184,8 @@ def questions_markdown(rows: list[dict[str, Any]], machines_text, figures: list[
     head += [f"reach {REACH * 100:g} %: a; b", "stuck: a; b", "machines", "says"]
     for text in dict.fromkeys(r["question"] for r in rows):
         mine = [r for r in rows if r["question"] == text]
-        lines += [f"### {text}: {mine[0]['a']} (a) against {mine[0]['b']} (b)", ""]
+        sides = f"{mine[0]['a']} (a) against {mine[0]['b']} (b)"
+        lines += [f"### {text} {sides}" if text.endswith("?") else f"### {text}: {sides}", ""]
         lines += table_head(head)
         for r in mine:
             gap_text = difference_text(r["difference"])

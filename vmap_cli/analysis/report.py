@@ -57,6 +57,7 @@ PAPER = {
     ("three-agent", "vma3c", 0.01): "up to ~900, varying widely (Figs. 10, 11)",
     ("three-agent", "a3c", 0.01): "at most ~300 (Figs. 10, 11)",
 }
+PAPER_PRESETS = frozenset(preset for preset, _, _ in PAPER)
 PAPER_E3 = {"vma3c": "high whatever the ER (Figs. 12, 13)", "a3c": "poor, rising with ER (Figs. 12, 13)"}
 
 
@@ -99,6 +100,9 @@ def method_of(result: RunResult) -> str:
 
 
 def paper_claim(preset: str, algo: str, error_rate: float) -> str:
+    """What the paper says of a cell: of its own two presets only, since it ran no other factory."""
+    if preset not in PAPER_PRESETS:
+        return "-"
     if (preset, algo, round(error_rate, 6)) in PAPER:
         return PAPER[(preset, algo, round(error_rate, 6))]
     return PAPER_E3.get(algo, "-") if error_rate > 0.01 else "-"
@@ -187,12 +191,13 @@ def experiment_key(r: RunResult) -> ExperimentKey:
 
 
 def experiments_of(results: list[RunResult]) -> dict[ExperimentKey, list[MethodCell]]:
-    """Each experiment's cells, ordered by method then error rate."""
+    """Each experiment's cells, ordered by method then error rate; the experiments by robot count, then preset."""
     grouped: dict[ExperimentKey, dict[tuple[str, float], list[RunResult]]] = defaultdict(lambda: defaultdict(list))
     for r in results:
         grouped[experiment_key(r)][(method_of(r), round(float(r.row["error_rate"]), 9))].append(r)
     out = {}
-    for key in sorted(grouped):
+    robots = {experiment_key(r): len(r.config.game.agent_names) for r in results}
+    for key in sorted(grouped, key=lambda k: (robots[k], k)):
         cells = [
             MethodCell(method, runs[0].row["algo"], er, one_per_seed(runs))
             for (method, er), runs in sorted(grouped[key].items())
