@@ -64,6 +64,7 @@ def test_a_series_spans_budgets_and_keeps_protocols_and_views_apart() -> None:
     six = vma3c[-1]
     assert six["fraction"]["mean"] == pytest.approx(0.89) and six["robots"] == 6
     assert six["steps_to_reach"] == [200_000, 400_000, None] and six["median_steps_to_reach"] == 400_000
+    assert six["late_rise"] == pytest.approx((-0.06 - 0.06 + 0.39) / 3)  # the seed that never reached 90 % rose late
     a3c = [r for r in rows if r["method"].startswith("A3C")]
     assert len(a3c) == 3 and all(r["median_steps_to_reach"] is None for r in a3c)
     narrow = [r for r in rows if r["view"] == "R = 1"]
@@ -80,8 +81,8 @@ def test_the_markdown_says_budgets_ranges_and_not_reached(tmp_path: Path) -> Non
     text = "\n".join(scaling_markdown(rows, str, [str(p) for p in paths]))
     assert "### ER 0.05, 40 checkpoints of 10,000 evaluation steps" in text
     assert "final / ceiling (%) [range or CI]" in text
-    assert f"| {VMA3C} | six-agent | 6 | 2 M | 89 [89, 89] | 3 | 2/3, median 0.40 M |" in text
-    assert "| A3C observation=grid precision=fp32 | two-agent | 2 | 1 M | 20 [20, 20] | 2 | 0/2 |" in text
+    assert f"| {VMA3C} | six-agent | 6 | 2 M | 89 [89, 89] | 3 | 2/3, median 0.40 M | +9, rising |" in text
+    assert "| A3C observation=grid precision=fp32 | two-agent | 2 | 1 M | 20 [20, 20] | 2 | 0/2 | -30 |" in text
     assert f"![{stem}]({tmp_path / stem}.png)" in text
     assert scaling_markdown([], str, []) == []
 

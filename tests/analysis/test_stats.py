@@ -11,6 +11,7 @@ from vmap_cli.analysis.stats import (
     RANGE,
     difference,
     final_performance,
+    late_rise,
     probability_of_improvement,
     seed_curve,
     seed_interval,
@@ -72,6 +73,14 @@ def test_final_performance_is_the_mean_of_the_last_five() -> None:
     assert final_performance([0, 0, 1, 2, 3, 4, 5]) == pytest.approx(3.0)
     assert final_performance([7.0]) == 7.0
     assert final_performance([]) is None
+
+
+def test_the_late_rise_is_the_final_performance_against_the_same_mean_a_quarter_earlier() -> None:
+    rising = [float(i) for i in range(40)]  # evaluations 26-30 average 27, 36-40 average 37
+    assert late_rise(rising) == pytest.approx(10.0)
+    assert late_rise([5.0] * 20 + [None] * 3) == 0.0  # flat; missing means are skipped
+    assert late_rise([1.0, 2.0, 3.0, 4.0, 5.0, 6.0]) is None  # a quarter back leaves fewer than five
+    assert late_rise([]) is None
 
 
 def test_steps_to_threshold() -> None:

@@ -16,6 +16,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from agents.config import LearnerConfig
 from vmap_cli.analysis.markdown import table_head, table_row
 from vmap_cli.analysis.stats import first_reach_text, interval_text, median_first_reach, seed_interval
@@ -23,6 +25,9 @@ from vmap_cli.store.config import RunConfig
 
 REACH = 0.9
 """The fraction of the ceiling whose first reaching the study reports (one of the report's ``THRESHOLDS``)."""
+FLAT = 0.05
+"""A series' point has flattened out where its seeds rose by less than this share of the ceiling, on average, over
+their last quarter of training (:func:`vmap_cli.analysis.stats.late_rise`); above it, a bigger budget may change it."""
 MIN_PRESETS = 3
 """Presets a series needs: the paper's own two are set side by side in their experiments' tables already."""
 PAPER_PROTOCOL = (LearnerConfig().checkpoints, RunConfig().eval_steps)
@@ -70,6 +75,7 @@ def scaling_rows(experiments: list[dict[str, Any]]) -> list[dict[str, Any]]:
                     "seeds": len(fractions),
                     "steps_to_reach": firsts,
                     "median_steps_to_reach": median_first_reach(firsts),
+                    "late_rise": float(np.mean(cell["late_rises"])) / cell["ceiling"] if cell["late_rises"] else None,
                     "machines": cell["machines"],
                 }
             )
@@ -103,7 +109,9 @@ SCALING_NOTE = (
     "for: its final performance over the preset's scripted ceiling, mean over seeds [the seed range below 5 "
     "seeds, not a confidence interval; a 95 % bootstrap interval from 5], and how many of its trained seeds "
     f"reached {REACH * 100:g} % of the ceiling, with the median over all of them of the step at which each first "
-    "did (*not reached*: the median seed never did; a replay's curve starts late: -). The figure draws each "
+    "did (*not reached*: the median seed never did; a replay's curve starts late: -). *last quarter*: how much "
+    "the seeds' final performance rose over their last quarter of training, on average, in % of the ceiling; "
+    f"*rising* above {FLAT * 100:g} %: that budget has not flattened the method out. The figure draws each "
     "preset at the largest budget all its methods were run at, and names it under the robots."
 )
 
@@ -113,20 +121,28 @@ def reach_text(row: dict[str, Any]) -> str:
     return first_reach_text(row["steps_to_reach"]) if row["steps_to_reach"] else "-"
 
 
+def rise_text(rise: float | None) -> str:
+    """``+12, rising``, ``+1`` or ``-3`` (% of the ceiling), ``-`` where no seed's curve is long enough to tell."""
+    if rise is None:
+        return "-"
+    return f"{rise * 100:+.0f}, rising" if rise > FLAT else f"{rise * 100:+.0f}"
+
+
 def scaling_markdown(rows: list[dict[str, Any]], machines_text, figures: list[str]) -> list[str]:
     """A table per ER and protocol, then its figure (``figures``: the report's paths, by :func:`figure_stem`)."""
     if not rows:
         return []
     lines = ["## Scaling: the number of robots", "", SCALING_NOTE, ""]
     head = ["method", "preset", "robots", "budget", "final / ceiling (%) [range or CI]", "seeds"]
-    head += [f"reach {REACH * 100:g} %", "machines"]
+    head += [f"reach {REACH * 100:g} %", "last quarter (%)", "machines"]
     for (er, checkpoints, eval_steps), mine in groups(rows).items():
         lines += [f"### ER {er:g}, {checkpoints} checkpoints of {eval_steps:,} evaluation steps", ""]
         lines += table_head(head)
         for r in mine:
             fraction = {k: (100 * v if isinstance(v, float) else v) for k, v in r["fraction"].items()}
             row = [r["method"], r["preset"], str(r["robots"]), f"{r['total_steps'] / 1e6:g} M"]
-            row += [interval_text(fraction, 0), str(r["seeds"]), reach_text(r), machines_text(r["machines"])]
+            row += [interval_text(fraction, 0), str(r["seeds"]), reach_text(r), rise_text(r["late_rise"])]
+            row.append(machines_text(r["machines"]))
             lines.append(table_row(row))
         lines.append("")
         stem = figure_stem(er, checkpoints, eval_steps)

@@ -94,6 +94,17 @@ def final_performance(means: Sequence[float], last: int = FINAL_LAST) -> float |
     return float(np.mean(tail)) if tail else None
 
 
+def late_rise(means: Sequence[float], share: float = 0.25, last: int = FINAL_LAST) -> float | None:
+    """How much a curve still rose over its last ``share`` of evaluations: its final performance minus the same
+    mean taken that many evaluations earlier (None: too short a curve to tell). A curve that still rises at the
+    end has not flattened out at its budget, and a bigger one may change its result."""
+    kept = [m for m in means if m is not None]
+    back = round(len(kept) * share)
+    if back < 1 or len(kept) - back < last:
+        return None
+    return final_performance(kept, last) - final_performance(kept[:-back], last)
+
+
 def steps_to_threshold(steps: Sequence[int], means: Sequence[float], threshold: float) -> int | None:
     """The first checkpoint whose evaluation mean reaches ``threshold`` (None: never)."""
     for step, mean in zip(steps, means, strict=True):
