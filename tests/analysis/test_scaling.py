@@ -14,7 +14,7 @@ from helpers import GRID_CEILING, grid_result
 from vmap_cli.analysis.questions import REACH as QUESTIONS_REACH
 from vmap_cli.analysis.report import THRESHOLDS, build_report
 from vmap_cli.analysis.report_figures import draw_scaling, scaling_label, scaling_styles
-from vmap_cli.analysis.scaling import REACH, figure_stem, scaling_markdown, view_of
+from vmap_cli.analysis.scaling import REACH, figure_stem, rise_text, scaling_markdown, view_of
 from vmap_cli.analysis.stats import median_first_reach
 
 VMA3C = "VMA3C observation=grid precision=fp32"
@@ -85,6 +85,7 @@ def test_the_markdown_says_budgets_ranges_and_not_reached(tmp_path: Path) -> Non
     assert "| A3C observation=grid precision=fp32 | two-agent | 2 | 1 M | 20 [20, 20] | 2 | 0/2 | -30 |" in text
     assert f"![{stem}]({tmp_path / stem}.png)" in text
     assert scaling_markdown([], str, []) == []
+    assert [rise_text(r) for r in (0.12, 0.05, -0.004, None)] == ["+12, rising", "+5", "0", "-"]
 
 
 def test_the_figure_has_a_panel_per_view_and_no_two_lines_alike(tmp_path: Path, monkeypatch) -> None:

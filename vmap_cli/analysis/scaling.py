@@ -122,10 +122,12 @@ def reach_text(row: dict[str, Any]) -> str:
 
 
 def rise_text(rise: float | None) -> str:
-    """``+12, rising``, ``+1`` or ``-3`` (% of the ceiling), ``-`` where no seed's curve is long enough to tell."""
+    """``+12, rising``, ``+1``, ``0`` or ``-3`` (% of the ceiling), ``-`` where no seed's curve is long enough."""
     if rise is None:
         return "-"
-    return f"{rise * 100:+.0f}, rising" if rise > FLAT else f"{rise * 100:+.0f}"
+    points = round(rise * 100)
+    text = f"{points:+d}" if points else "0"
+    return f"{text}, rising" if rise > FLAT else text
 
 
 def scaling_markdown(rows: list[dict[str, Any]], machines_text, figures: list[str]) -> list[str]:
