@@ -81,8 +81,8 @@ def test_the_markdown_says_budgets_ranges_and_not_reached(tmp_path: Path) -> Non
     text = "\n".join(scaling_markdown(rows, str, [str(p) for p in paths]))
     assert "### ER 0.05, 40 checkpoints of 10,000 evaluation steps" in text
     assert "final / ceiling (%) [range or CI]" in text
-    assert f"| {VMA3C} | six-agent | 6 | 2 M | 89 [89, 89] | 3 | 2/3, median 0.40 M | +9, rising |" in text
-    assert "| A3C observation=grid precision=fp32 | two-agent | 2 | 1 M | 20 [20, 20] | 2 | 0/2 | -30 |" in text
+    assert f"| {VMA3C} | six-agent | 6 | 2 M | 89 [89, 89] | 1 | 3 | 2/3, median 0.40 M | +9, rising |" in text
+    assert "| A3C observation=grid precision=fp32 | two-agent | 2 | 1 M | 20 [20, 20] | 2 | 2 | 0/2 | -30 |" in text
     assert f"![{stem}]({tmp_path / stem}.png)" in text
     assert scaling_markdown([], str, []) == []
     assert [rise_text(r) for r in (0.12, 0.05, -0.004, None)] == ["+12, rising", "+5", "0", "-"]
@@ -97,6 +97,9 @@ def test_the_figure_has_a_panel_per_view_and_no_two_lines_alike(tmp_path: Path, 
     fig = next(f for f in drawn if f is not None)
     titles = [ax.get_title() for ax in fig.axes if ax.get_title()]
     assert titles == ["whole view", "R = 1"]
+    (floor,) = [line for line in fig.axes[0].get_lines() if line.get_label() == "random policy"]
+    assert list(floor.get_xdata()) == [2, 4, 6]
+    assert list(floor.get_ydata()) == pytest.approx([10 / GRID_CEILING[p] for p in GRID_CEILING])  # random: 10
     reach = fig.axes[len(titles)]  # the steps-to-90 % panel under the whole view's
     lines = {line.get_label(): (line.get_color(), line.get_linestyle()) for line in reach.get_lines()}
     assert {"A3C", "VMA3C"} <= set(lines) and lines["A3C"] != lines["VMA3C"]

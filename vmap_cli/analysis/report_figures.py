@@ -305,6 +305,9 @@ def draw_scaling(rows: list[dict[str, Any]], out: Path) -> list[Path]:
                 never = np.isnan(steps)
                 reach.scatter(xs[never], [top] * int(never.sum()), marker="x", color=colour, s=24)
             share.axhline(1.0, color="grey", linestyle="--", linewidth=1, label="scripted ceiling")
+            floors = sorted({(r["robots"], r["random_fraction"]) for r in mine if r["random_fraction"] is not None})
+            if floors:
+                share.plot(*zip(*floors, strict=True), color="grey", linestyle=":", linewidth=1, label="random policy")
             share.set_title(view)
             share.legend(fontsize=7, loc="best")
             reach.axhline(top, color="grey", linewidth=0.5)

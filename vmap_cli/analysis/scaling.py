@@ -72,6 +72,7 @@ def scaling_rows(experiments: list[dict[str, Any]]) -> list[dict[str, Any]]:
                     "preset": exp["preset"],
                     "robots": cell["n_robots"],
                     "fraction": seed_interval(fractions).to_json(),
+                    "random_fraction": cell["random"] / cell["ceiling"] if cell["random"] is not None else None,
                     "seeds": len(fractions),
                     "steps_to_reach": firsts,
                     "median_steps_to_reach": median_first_reach(firsts),
@@ -107,11 +108,13 @@ def groups(rows: list[dict[str, Any]]) -> dict[tuple[float, int, int], list[dict
 SCALING_NOTE = (
     "Each method run at one ER and protocol on three presets or more, each preset at the budget(s) it was run "
     "for: its final performance over the preset's scripted ceiling, mean over seeds [the seed range below 5 "
-    "seeds, not a confidence interval; a 95 % bootstrap interval from 5], and how many of its trained seeds "
+    "seeds, not a confidence interval; a 95 % bootstrap interval from 5], the random policy's over the same "
+    "ceiling (*random*: the floor, which rises with the factory), and how many of its trained seeds "
     f"reached {REACH * 100:g} % of the ceiling, with the median over all of them of the step at which each first "
     "did (*not reached*: the median seed never did; a replay's curve starts late: -). *last quarter*: how much "
     "the seeds' final performance rose over their last quarter of training, on average, in % of the ceiling; "
-    f"*rising* above {FLAT * 100:g} %: that budget has not flattened the method out. The figure draws each "
+    f"*rising* above {FLAT * 100:g} %: that budget has not flattened the method out (a flat last quarter is no "
+    "proof that a bigger budget changes nothing: a curve can take off late). The figure draws each "
     "preset at the largest budget all its methods were run at, and names it under the robots."
 )
 
@@ -135,7 +138,7 @@ def scaling_markdown(rows: list[dict[str, Any]], machines_text, figures: list[st
     if not rows:
         return []
     lines = ["## Scaling: the number of robots", "", SCALING_NOTE, ""]
-    head = ["method", "preset", "robots", "budget", "final / ceiling (%) [range or CI]", "seeds"]
+    head = ["method", "preset", "robots", "budget", "final / ceiling (%) [range or CI]", "random (%)", "seeds"]
     head += [f"reach {REACH * 100:g} %", "last quarter (%)", "machines"]
     for (er, checkpoints, eval_steps), mine in groups(rows).items():
         lines += [f"### ER {er:g}, {checkpoints} checkpoints of {eval_steps:,} evaluation steps", ""]
@@ -143,7 +146,8 @@ def scaling_markdown(rows: list[dict[str, Any]], machines_text, figures: list[st
         for r in mine:
             fraction = {k: (100 * v if isinstance(v, float) else v) for k, v in r["fraction"].items()}
             row = [r["method"], r["preset"], str(r["robots"]), f"{r['total_steps'] / 1e6:g} M"]
-            row += [interval_text(fraction, 0), str(r["seeds"]), reach_text(r), rise_text(r["late_rise"])]
+            floor = "-" if r["random_fraction"] is None else f"{100 * r['random_fraction']:.0f}"
+            row += [interval_text(fraction, 0), floor, str(r["seeds"]), reach_text(r), rise_text(r["late_rise"])]
             row.append(machines_text(r["machines"]))
             lines.append(table_row(row))
         lines.append("")
