@@ -75,6 +75,6 @@ def test_a_sweep_of_ppo_and_vmappo_exports_and_reports(tmp_path: Path) -> None:
     assert reported.exit_code == 0, reported.stderr
     text = (report / "report.md").read_text()
     assert "| PPO " in text and "| VMAPPO " in text
-    assert "### Does the map help PPO?: VMAPPO (a) against PPO (b)" in text  # one seed a side: says nothing
+    assert "### Does the map help PPO? VMAPPO (a) against PPO (b)" in text  # one seed a side: says nothing
     (asked,) = [q for q in json.loads(reported.stdout)["questions"] if q["question"] == "Does the map help PPO?"]
     assert asked["says"] == "too few seeds to say" and asked["seeds"] == {"a": 1, "b": 1}
