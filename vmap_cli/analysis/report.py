@@ -33,7 +33,7 @@ from vmap_cli.analysis.stats import (
     steps_to_threshold,
 )
 from vmap_cli.analysis.summary import aggregate_markdown, aggregate_rows, summary_markdown, summary_rows
-from vmap_cli.analysis.verdicts import STUCK, by_budget, by_budget_markdown, precision_of
+from vmap_cli.analysis.verdicts import E1_E2, STUCK, by_budget, by_budget_markdown, precision_of
 from vmap_cli.store.config import resolve
 from vmap_cli.store.logformat import plain
 from vmap_cli.store.results import RunResult
@@ -58,7 +58,6 @@ PAPER = {
     ("three-agent", "vma3c", 0.01): "up to ~900, varying widely (Figs. 10, 11)",
     ("three-agent", "a3c", 0.01): "at most ~300 (Figs. 10, 11)",
 }
-PAPER_PRESETS = frozenset(preset for preset, _, _ in PAPER)
 PAPER_E3 = {"vma3c": "high whatever the ER (Figs. 12, 13)", "a3c": "poor, rising with ER (Figs. 12, 13)"}
 
 
@@ -102,7 +101,7 @@ def method_of(result: RunResult) -> str:
 
 def paper_claim(preset: str, algo: str, error_rate: float) -> str:
     """What the paper says of a cell: of its own two presets only, since it ran no other factory."""
-    if preset not in PAPER_PRESETS:
+    if preset not in E1_E2:
         return "-"
     if (preset, algo, round(error_rate, 6)) in PAPER:
         return PAPER[(preset, algo, round(error_rate, 6))]
