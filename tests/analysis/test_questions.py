@@ -160,3 +160,15 @@ def test_the_grid_question_takes_pairs_on_the_grid_alone_and_its_rows_say_reach_
     assert row["settings"] == "observation=grid precision=fp32" and row["says"] == "VMA3C higher"
     text = "\n".join(questions_markdown(rows, str, []))
     assert "| 2 / 2 | 2/2, median 0.30 M, 0.30 h; 0/2 | 0/2; 2/2 |" in text
+
+
+def test_two_sides_on_one_machine_name_it_once_whatever_their_seed_counts() -> None:
+    from vmap_cli.analysis.experiment_tables import machines_text
+    from vmap_cli.analysis.summary import sides_machines
+
+    one = sides_machines(machines_text, {"amd-epyc-avx2": 3}, {"amd-epyc-avx2": 2}, "a", "b")
+    assert one == "amd-epyc-avx2"
+    two = sides_machines(machines_text, {"amd-epyc-avx2": 3}, {"intel-xeon-amx": 3}, "a", "b")
+    assert two == "a amd-epyc-avx2; b intel-xeon-amx"
+    mixed = sides_machines(machines_text, {"amd-epyc-avx2": 2, "intel-xeon-amx": 1}, {"amd-epyc-avx2": 3}, "a", "b")
+    assert mixed == "a mixed: amd-epyc-avx2 x2, intel-xeon-amx x1; b amd-epyc-avx2"

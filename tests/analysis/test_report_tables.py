@@ -1,4 +1,5 @@
-"""The report's two tables (vmap_cli/analysis/report.py): the paper's methods, in any precision, then the variants."""
+"""The report's two tables (vmap_cli/analysis/experiment_tables.py): the paper's methods, in any precision,
+then the variants."""
 
 from __future__ import annotations
 
@@ -7,9 +8,9 @@ import dataclasses
 import pytest
 from helpers import grid_result
 
+from vmap_cli.analysis.experiment_tables import experiment_markdown
 from vmap_cli.analysis.report import (
     MethodCell,
-    experiment_markdown,
     experiments_of,
     improvements,
     method_of,

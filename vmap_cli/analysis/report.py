@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from agents.curriculum import schedule_text
-from vmap_cli.analysis.markdown import table_head, table_row
+from vmap_cli.analysis.experiment_tables import STATISTICS_NOTE, experiment_markdown, machines_text
 from vmap_cli.analysis.questions import REACH as QUESTIONS_REACH
 from vmap_cli.analysis.questions import question_rows, questions_markdown
 from vmap_cli.analysis.scaling import REACH as SCALING_REACH
@@ -25,15 +25,13 @@ from vmap_cli.analysis.scaling import scaling_markdown, scaling_rows
 from vmap_cli.analysis.stats import (
     FINAL_LAST,
     final_performance,
-    first_reach_text,
-    interval_text,
     late_rise,
     probability_of_improvement,
     seed_interval,
     steps_to_threshold,
 )
 from vmap_cli.analysis.summary import aggregate_markdown, aggregate_rows, summary_markdown, summary_rows
-from vmap_cli.analysis.verdicts import E1_E2, STUCK, by_budget, by_budget_markdown, precision_of
+from vmap_cli.analysis.verdicts import E1_E2, STUCK, by_budget, by_budget_markdown
 from vmap_cli.store.config import resolve
 from vmap_cli.store.logformat import plain
 from vmap_cli.store.results import RunResult
@@ -289,83 +287,6 @@ def build_report(results: list[RunResult]) -> dict[str, Any]:
     return plain(report)  # JSON-ready: a run with no evaluation yet gives NaN somewhere, which JSON has no word for
 
 
-# Markdown -------------------------------------------------------------------------------------
-def _num(value: float | None, digits: int = 1) -> str:
-    return "-" if value is None else f"{value:.{digits}f}"
-
-
-def _machines(counts: dict[str, int]) -> str:
-    """``intel-xeon-amx``, or ``mixed: intel-xeon-amx x2, amd-epyc-avx2 x1``: a cell never pools machines unsaid."""
-    if len(counts) == 1:
-        return next(iter(counts))
-    return "mixed: " + ", ".join(f"{name} x{n}" for name, n in counts.items())
-
-
-STATISTICS_NOTE = (
-    f"Statistics: each seed is one sample. *final* is a run's mean over its last {FINAL_LAST} checkpoints' "
-    "evaluations, *last* its last checkpoint's; the table gives their mean over seeds with, in "
-    "brackets, the **seed range** (lowest and highest seed) below 5 seeds, which is not a "
-    "confidence interval (with 3 seeds the 95 % percentile bootstrap interval is exactly that "
-    "range), and from 5 seeds a 95 % percentile bootstrap interval over seeds "
-    "(scipy.stats.bootstrap, 10,000 resamples). One seed is a point, shown as such. IQM "
-    "(interquartile mean) appears from 5 seeds. "
-    "*reach 90 %* counts the seeds whose evaluation mean reached 90 % of the scripted ceiling, with the "
-    "median over every seed of the step at which each first did, a seed that never did counting as never "
-    "(*not reached*: the median seed never did). *stuck* counts the seeds in which a pick-up robot's final mean is "
-    "20 or less an episode (one pick, then never a drop), which the robots' means over seeds can hide. "
-    "*machine* names the kind of machine that trained the seeds (vendor, family, widest vector "
-    "unit; a sync run is bit-identical only on one kind), *mixed* with the count of each where a "
-    "cell pools machines. P(VMA3C > A3C) is the probability that a seed of one beats a "
-    "seed of the other on final performance (rliable's probability of improvement); its line "
-    "names the machines where the two cells' differ or one is mixed."
-)
-
-
-def _cells_table(cells: list[dict[str, Any]], agents: list[str]) -> list[str]:
-    head = ["method", "ER", "seeds", "final [range or CI]", "last [range or CI]", "IQM", *agents, "stuck"]
-    head += ["% of ceiling", "scripted", "random", "reach 90 %", "machine", "paper"]
-    lines = table_head(head)
-    for c in cells:
-        iqm = c["final"]["iqm"] if c["final"] else None
-        share = f"{100 * c['fraction_of_ceiling']:.0f} %" if c["fraction_of_ceiling"] is not None else "-"
-        row = [c["method"], f"{c['error_rate']:g}", str(len(c["seeds"])), interval_text(c["final"])]
-        row += [interval_text(c["last"]), _num(iqm), *(_num(c["robots"].get(a)) for a in agents)]
-        row += [f"{c['stuck']['seeds']}/{c['stuck']['of']}"]
-        reach = first_reach_text(list(c["steps_to"].get(f"{SCALING_REACH:g}", {}).values()))
-        row += [share, _num(c["ceiling"]), _num(c["random"]), reach]
-        row += [_machines(c["machines"]), c["paper"]]
-        lines.append(table_row(row))
-    return [*lines, ""]
-
-
-def experiment_markdown(exp: dict[str, Any], level: str = "##") -> list[str]:
-    """An experiment's heading, the paper's methods' table, the variants' and ablations' table, P(VMA3C > A3C)
-    and the verdicts on the paper's claims."""
-    from vmap_cli.analysis.verdicts import verdicts_markdown
-
-    protocol = f"{exp['checkpoints']} checkpoints x {exp['eval_steps']:,} evaluation steps"
-    lines = [f"{level} {exp['preset']}, {exp['total_steps']:,} steps ({protocol})", ""]
-    agents = list(exp["cells"][0]["robots"]) if exp["cells"] else []
-    # The paper's two methods with every setting at its default, in any precision (judged apart);
-    # any other method is a variant or an ablation.
-    paper = [c for c in exp["cells"] if precision_of(c["method"]) is not None]
-    variants = [c for c in exp["cells"] if precision_of(c["method"]) is None]
-    if paper:
-        lines += _cells_table(paper, agents)
-    if variants:
-        lines += ["Variants and ablations (every setting not named is the default):", ""]
-        lines += _cells_table(variants, agents)
-    for imp in exp["improvement"]:
-        ci = f" [{imp['low']:.2f}, {imp['high']:.2f}]" if imp["low"] is not None else " (too few seeds for an interval)"
-        where = ""
-        if "machines" in imp:
-            where = f" (machines: {_machines(imp['machines']['a'])} against {_machines(imp['machines']['b'])})"
-        lines.append(f"- ER {imp['error_rate']:g}: P({imp['a']} > {imp['b']}) = {imp['mean']:.2f}{ci}{where}")
-    if exp["improvement"]:
-        lines.append("")
-    return lines + verdicts_markdown(exp)
-
-
 def to_markdown(
     report: dict[str, Any],
     figures: dict[str, list[str]],
@@ -377,12 +298,12 @@ def to_markdown(
     """The report as markdown: ``intro`` under the title, ``appendix`` (sections not made of runs) at the end."""
     lines = [f"# {title}", "", *([intro, ""] if intro else [])]
     lines += [f"{report['runs']} runs, from: {', '.join(sources)}.", ""]
-    lines += summary_markdown(report.get("summary", []), _machines)
+    lines += summary_markdown(report.get("summary", []), machines_text)
     lines += aggregate_markdown(report.get("aggregate", []))
     lines += [f"![{Path(path).stem}]({path})\n" for path in figures.get("summary", []) if path.endswith(".png")]
     lines += by_budget_markdown(report.get("claims_by_budget", []))
-    lines += questions_markdown(report.get("questions", []), _machines, figures.get("questions", []))
-    lines += scaling_markdown(report.get("scaling", []), _machines, figures.get("scaling", []))
+    lines += questions_markdown(report.get("questions", []), machines_text, figures.get("questions", []))
+    lines += scaling_markdown(report.get("scaling", []), machines_text, figures.get("scaling", []))
     lines += [STATISTICS_NOTE, ""]
     for exp in report["experiments"]:
         lines += experiment_markdown(exp)

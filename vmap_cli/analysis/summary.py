@@ -124,8 +124,9 @@ def aggregate_markdown(rows: list[dict[str, Any]]) -> list[str]:
 
 
 def sides_machines(machines_text, a: dict[str, int], b: dict[str, int], a_name: str, b_name: str) -> str:
-    """Where two compared cells' seeds ran: one text where they share machines, else each side's, named."""
-    if a == b:
+    """Where two compared cells' seeds ran: one text where they share machines (one machine each, whatever
+    their seed counts, which the seeds column gives), else each side's, named."""
+    if a == b or (len(a) == 1 and a.keys() == b.keys()):
         return machines_text(a)
     return f"{a_name} {machines_text(a)}; {b_name} {machines_text(b)}"
 
