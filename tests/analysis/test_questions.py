@@ -172,3 +172,17 @@ def test_two_sides_on_one_machine_name_it_once_whatever_their_seed_counts() -> N
     assert two == "a amd-epyc-avx2; b intel-xeon-amx"
     mixed = sides_machines(machines_text, {"amd-epyc-avx2": 2, "intel-xeon-amx": 1}, {"amd-epyc-avx2": 3}, "a", "b")
     assert mixed == "a mixed: amd-epyc-avx2 x2, intel-xeon-amx x1; b amd-epyc-avx2"
+
+
+def test_the_curriculum_question_pairs_only_methods_on_the_same_schedule() -> None:
+    ramp, other = "er_schedule=0:0.01,400000:0.01,600000", "er_schedule=0:0.01,800000:0.01,1500000"
+    exp = experiment(
+        cell(f"VMA3C {ramp} precision=fp32", 0.05, [497.9, 508.2, 501.1]),
+        cell(f"A3C {ramp} precision=fp32", 0.05, [99.6, 99.0, 99.4]),
+        cell(f"A3C {other} precision=fp32", 0.05, [424.2, 418.5, 638.4]),
+        cell("VMA3C precision=fp32", 0.05, [90.0, 95.0, 99.0]),
+        cell("A3C precision=fp32", 0.05, [99.0, 98.0, 97.0]),
+    )
+    rows = [r for r in question_rows([exp]) if r["question"] == "Is the map needed under the same ER schedule?"]
+    assert [r["settings"] for r in rows] == [f"{ramp} precision=fp32"]
+    assert rows[0]["says"] == "VMA3C higher" and rows[0]["difference"]["low"] == 497.9 - 99.6

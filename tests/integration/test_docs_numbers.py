@@ -19,7 +19,8 @@ from build_docs import GREEDY, INTRO, TITLE, committed_results, greedy_appendix,
 from vmap_cli.analysis.report import build_report, method_of, to_markdown  # noqa: E402
 from vmap_cli.store.results import read_results  # noqa: E402
 
-INTERVAL = re.compile(r"\d+\.\d \[\d+\.\d, \d+\.\d\]")
+INTERVAL = re.compile(r"[+-]?\d+\.\d \[[+-]?\d+\.\d, [+-]?\d+\.\d\]")
+"""A mean and its bracket, signed or not: a level (``99.3 [99.0, 99.6]``) or a difference (``+5.9 [-3.4, +15.1]``)."""
 
 
 def without_figures(markdown: str) -> str:
@@ -60,7 +61,8 @@ def test_the_greedy_replays_are_of_committed_runs_and_the_sampled_ones_what_they
 
 @pytest.mark.parametrize("page", ["README.md", "docs/findings.md"])
 def test_every_interval_a_page_quotes_is_a_committed_one(page: str) -> None:
-    """Prose is typed by hand: each "mean [low, high]" in it must come from the committed results."""
+    """Prose is typed by hand: each "mean [low, high]" in it, a level or a signed difference, must come from the
+    committed results."""
     text = " ".join((ROOT / page).read_text().split())
     quoted = INTERVAL.findall(text)
     assert len(quoted) >= 8

@@ -3,7 +3,8 @@
 Does the map help PPO as it helps A3C? Is the *visual* map needed, or only the information it
 carries (``--comm-map vector``), under either learner? Is the map more than a substitute for
 memory (``--memory lstm``), and do the two add up? Does it help on bigger factories and narrower
-views, and does the condensed rule hold there? Each question names two methods as
+views, and does the condensed rule hold there? Is the map still needed when both learners climb the same
+error-rate curriculum (``--er-schedule``)? Each question names two methods as
 :func:`vmap_cli.analysis.report.method_of` names them; a cell of the first with more settings
 (``precision=fp32``, ``observation=grid``, a memory) meets the cell of the second with the same
 extra settings at its ER: a row, with the difference of their final performances bracketed as
@@ -44,6 +45,7 @@ class Question:
 
 
 PPO, CHANNEL, MEMORY, SCALE = "the map with PPO", "a non-visual channel", "memory", "bigger factories, narrower views"
+CURRICULUM = "the ER curriculum"
 QUESTIONS = (
     Question(PPO, "Does the map help PPO?", "VMAPPO", "PPO"),
     Question(PPO, "PPO against A3C, with the map", "VMAPPO", "VMA3C"),
@@ -64,6 +66,7 @@ QUESTIONS = (
     Question(MEMORY, "Under PPO, memory on top of the map", "VMAPPO memory=lstm", "VMAPPO"),
     Question(SCALE, "Does the map help on the grid, whole and partial views?", "VMA3C", "A3C", "observation=grid"),
     Question(SCALE, "Every robot mapped against the condensed rule", "VMA3C map_all=True", "VMA3C"),
+    Question(CURRICULUM, "Is the map needed under the same ER schedule?", "VMA3C", "A3C", "er_schedule="),
 )
 REACH = 0.95
 """The fraction of the scripted ceiling whose first reaching each row gives a side, in steps and in wall time (one
