@@ -46,6 +46,8 @@ STATISTICS_NOTE = (
 
 
 def cells_table(cells: list[dict[str, Any]], agents: list[str]) -> list[str]:
+    """One row a cell (``MethodCell.summary``): the seeds' statistics, each robot's mean, the ceiling and the floor,
+    the machines, and what the paper says of it."""
     head = ["method", "ER", "seeds", "final [range or CI]", "last [range or CI]", "IQM", *agents, "stuck"]
     head += ["% of ceiling", "scripted", "random", "reach 90 %", "machine", "paper"]
     lines = table_head(head)
