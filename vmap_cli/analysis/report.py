@@ -31,7 +31,7 @@ from vmap_cli.analysis.stats import (
     steps_to_threshold,
 )
 from vmap_cli.analysis.summary import aggregate_markdown, aggregate_rows, summary_markdown, summary_rows
-from vmap_cli.analysis.verdicts import E1_E2, STUCK, by_budget, by_budget_markdown
+from vmap_cli.analysis.verdicts import E1_E2, STUCK, by_budget, by_budget_markdown, judge
 from vmap_cli.store.config import resolve
 from vmap_cli.store.logformat import plain
 from vmap_cli.store.results import RunResult
@@ -263,8 +263,6 @@ def improvements(cells: list[MethodCell]) -> list[dict[str, Any]]:
 
 def build_report(results: list[RunResult]) -> dict[str, Any]:
     """Every number of the report, as plain JSON."""
-    from vmap_cli.analysis.verdicts import judge
-
     experiments = []
     for (preset, budget, checkpoints, eval_steps), cells in experiments_of(results).items():
         experiment = {
