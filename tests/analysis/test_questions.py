@@ -65,9 +65,9 @@ def test_a_question_is_answered_where_both_methods_have_seeds_at_one_er_with_the
         330.0,
         360.0,
     )  # the seed pairings' range below 5 seeds
-    assert helps["says"] == "VMAPPO higher" and helps["seeds"] == {"a": 3, "b": 3}
+    assert helps["says"] == "a higher" and helps["seeds"] == {"a": 3, "b": 3}
     assert found[("Does the map help PPO?", 0.05, "precision=fp32")]["says"] == "no difference shown"  # [-110, +100]
-    assert found[("PPO against A3C, without the map", 0.01, "precision=fp32")]["says"] == "PPO higher"
+    assert found[("PPO against A3C, without the map", 0.01, "precision=fp32")]["says"] == "a higher"
     assert found[("Memory against nothing", 0.01, "precision=fp32")]["says"] == "too few seeds to say"
 
 
@@ -157,7 +157,7 @@ def test_the_grid_question_takes_pairs_on_the_grid_alone_and_its_rows_say_reach_
         pixels.append(RunResult({**r.row, "id": r.id + "-pixels"}, config, r.evaluations))
     rows = [r for r in build_report(grid + pixels)["questions"] if r["topic"] == "bigger factories, narrower views"]
     (row,) = rows  # the pixel pair is no row of the grid question
-    assert row["settings"] == "observation=grid precision=fp32" and row["says"] == "VMA3C higher"
+    assert row["settings"] == "observation=grid precision=fp32" and row["says"] == "a higher"
     text = "\n".join(questions_markdown(rows, str, []))
     assert "| 2 / 2 | 2/2, median 0.30 M, 0.30 h; 0/2 | 0/2; 2/2 |" in text
 
@@ -185,4 +185,13 @@ def test_the_curriculum_question_pairs_only_methods_on_the_same_schedule() -> No
     )
     rows = [r for r in question_rows([exp]) if r["question"] == "Is the map needed under the same ER schedule?"]
     assert [r["settings"] for r in rows] == [f"{ramp} precision=fp32"]
-    assert rows[0]["says"] == "VMA3C higher" and rows[0]["difference"]["low"] == 497.9 - 99.6
+    assert rows[0]["says"] == "a higher" and rows[0]["difference"]["low"] == 497.9 - 99.6
+
+
+def test_the_side_that_wins_is_named_by_its_letter_when_one_method_is_the_other_with_a_setting_more() -> None:
+    exp = experiment(
+        cell("VMA3C map_all=True precision=fp32", 0.01, [300.0, 310.0, 305.0]),
+        cell("VMA3C precision=fp32", 0.01, [400.0, 410.0, 405.0]),
+    )
+    (row,) = [r for r in question_rows([exp]) if r["question"] == "Every robot mapped against the condensed rule"]
+    assert row["says"] == "b higher" and row["difference"]["high"] == 310.0 - 400.0

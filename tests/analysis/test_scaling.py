@@ -15,7 +15,7 @@ from vmap_cli.analysis.questions import REACH as QUESTIONS_REACH
 from vmap_cli.analysis.report import THRESHOLDS, build_report
 from vmap_cli.analysis.report_figures import draw_scaling, scaling_label, scaling_styles
 from vmap_cli.analysis.scaling import REACH, figure_stem, rise_text, scaling_markdown, view_of
-from vmap_cli.analysis.stats import median_first_reach
+from vmap_cli.analysis.stats import first_reach_text, median_first_reach
 
 VMA3C = "VMA3C observation=grid precision=fp32"
 
@@ -45,6 +45,12 @@ def test_the_median_seed_that_never_reached_is_not_reached() -> None:
     assert median_first_reach([200_000, None, None]) is None  # one lucky seed of three is no median
     assert median_first_reach([200_000, 400_000, 600_000, None]) == 500_000
     assert median_first_reach([200_000, None]) is None and median_first_reach([]) is None
+
+
+def test_every_table_says_a_first_reach_one_way() -> None:
+    assert first_reach_text([200_000, 400_000, None]) == "2/3, median 0.40 M"
+    assert first_reach_text([200_000, None, None]) == "1/3, median not reached"
+    assert first_reach_text([None, None]) == "0/2" and first_reach_text([]) == "-"  # []: no curve from step 0
 
 
 def test_the_sections_read_levels_the_report_computes() -> None:

@@ -84,12 +84,14 @@ def parse_method(method: str) -> tuple[str, frozenset[str]]:
     return algo, frozenset(settings)
 
 
-def _says(gap: Any, seeds: int, question: Question) -> str:
+def _says(gap: Any, seeds: int) -> str:
+    """``a higher`` or ``b higher`` by the sides of the table's heading: method names alone are ambiguous where one
+    side is the other with a setting more (``VMA3C map_all=True`` against ``VMA3C``)."""
     if seeds < MIN_SEEDS:
         return "too few seeds to say"
     if gap.low is None or gap.low <= 0 <= gap.high:
         return "no difference shown"
-    return f"{question.a} higher" if gap.low > 0 else f"{question.b} higher"
+    return "a higher" if gap.low > 0 else "b higher"
 
 
 DEFAULTS = "defaults (bf16 where native)"
@@ -113,8 +115,6 @@ def reach_of(cell: dict[str, Any]) -> dict[str, Any]:
 
 def reach_text(reach: dict[str, Any]) -> str:
     """``2/3, median 0.42 M, 0.31 h``; ``1/3, median not reached``; ``-`` where no seed has a curve from step 0."""
-    if not reach["firsts"]:
-        return "-"
     hours = f", {reach['median_hours']:.2f} h" if reach["median_hours"] is not None else ""
     return first_reach_text(reach["firsts"]) + hours
 
@@ -158,7 +158,7 @@ def question_rows(experiments: list[dict[str, Any]]) -> list[dict[str, Any]]:
                         "reach": {"a": reach_of(a), "b": reach_of(b)},
                         "stuck": {"a": a.get("stuck"), "b": b.get("stuck")},
                         "machines": {"a": a["machines"], "b": b["machines"]},
-                        "says": _says(gap, min(seeds.values()), question),
+                        "says": _says(gap, min(seeds.values())),
                     }
                 )
     return rows
@@ -173,7 +173,8 @@ QUESTIONS_NOTE = (
     f"{REACH * 100:g} % of the scripted ceiling, and the median over all of them of the step and of the wall "
     "time (each run's pro rata, on its machine) at which they did (*not reached*: the median seed never did). "
     f"*stuck*: seeds with a pick-up robot that ends at {STUCK:g} or less an episode (repair farming). "
-    f"*says*: which is higher where the bracket excludes 0; below {MIN_SEEDS} seeds a side it says nothing."
+    f"*says*: which side, a or b, is higher where the bracket excludes 0; below {MIN_SEEDS} seeds a side it says "
+    "nothing."
 )
 
 

@@ -119,11 +119,6 @@ SCALING_NOTE = (
 )
 
 
-def reach_text(row: dict[str, Any]) -> str:
-    """``2/3, median 0.52 M``, ``1/3, median not reached``, or ``-`` where no seed has a curve from 0."""
-    return first_reach_text(row["steps_to_reach"]) if row["steps_to_reach"] else "-"
-
-
 def rise_text(rise: float | None) -> str:
     """``+12, rising``, ``+1``, ``0`` or ``-3`` (% of the ceiling), ``-`` where no seed's curve is long enough."""
     if rise is None:
@@ -147,7 +142,8 @@ def scaling_markdown(rows: list[dict[str, Any]], machines_text, figures: list[st
             fraction = {k: (100 * v if isinstance(v, float) else v) for k, v in r["fraction"].items()}
             row = [r["method"], r["preset"], str(r["robots"]), f"{r['total_steps'] / 1e6:g} M"]
             floor = "-" if r["random_fraction"] is None else f"{100 * r['random_fraction']:.0f}"
-            row += [interval_text(fraction, 0), floor, str(r["seeds"]), reach_text(r), rise_text(r["late_rise"])]
+            row += [interval_text(fraction, 0), floor, str(r["seeds"]), first_reach_text(r["steps_to_reach"])]
+            row.append(rise_text(r["late_rise"]))
             row.append(machines_text(r["machines"]))
             lines.append(table_row(row))
         lines.append("")

@@ -127,7 +127,10 @@ def median_first_reach(firsts: Sequence[float | None]) -> float | None:
 
 
 def first_reach_text(firsts: Sequence[float | None]) -> str:
-    """``2/3, median 0.40 M``; ``1/3, median not reached``; ``0/3``: the one way every table says it."""
+    """``2/3, median 0.40 M``; ``1/3, median not reached``; ``0/3``; ``-`` where no seed has a curve from step 0
+    (a replay's starts late): the one way every table says it."""
+    if not firsts:
+        return "-"
     reached = sum(s is not None for s in firsts)
     if not reached:
         return f"0/{len(firsts)}"
