@@ -142,9 +142,8 @@ def scaling_markdown(rows: list[dict[str, Any]], machines_text, figures: list[st
             fraction = {k: (100 * v if isinstance(v, float) else v) for k, v in r["fraction"].items()}
             row = [r["method"], r["preset"], str(r["robots"]), f"{r['total_steps'] / 1e6:g} M"]
             floor = "-" if r["random_fraction"] is None else f"{100 * r['random_fraction']:.0f}"
-            row += [interval_text(fraction, 0), floor, str(r["seeds"]), first_reach_text(r["steps_to_reach"])]
-            row.append(rise_text(r["late_rise"]))
-            row.append(machines_text(r["machines"]))
+            row += [interval_text(fraction, 0), floor, str(r["seeds"])]
+            row += [first_reach_text(r["steps_to_reach"]), rise_text(r["late_rise"]), machines_text(r["machines"])]
             lines.append(table_row(row))
         lines.append("")
         stem = figure_stem(er, checkpoints, eval_steps)
