@@ -49,7 +49,7 @@ def train(
     eval_beside: str,
     **kwargs: Any,
 ) -> None:
-    """Train A3C or VMA3C in a new run of the registry, or resume one.
+    """Train a learner (A3C, VMA3C, PPO, VMAPPO) in a new run of the registry, or resume one.
 
     Writes --checkpoints checkpoints evenly spread over --steps and evaluates each over
     --eval-steps (the paper: 40 checkpoints, 10,000 steps each). --mode async runs true
@@ -59,6 +59,7 @@ def train(
     Examples:
       vmap train --preset two-agent --algo vma3c --error-rate 0.01 --steps 1000000
       vmap train --algo a3c --steps 4000000 --seed 2 --mode async
+      vmap train --algo vmappo --memory lstm --precision fp32
       vmap train --config runs/RUN/config.toml          # reproduce a run
       vmap train --resume RUN                           # continue an interrupted run
     """
