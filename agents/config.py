@@ -26,16 +26,16 @@ REDUCTIONS = ("sum", "mean")
 
 @dataclass(frozen=True)
 class LearnerConfig:
-    """How VMA3C / A3C (or PPO / VMPPO) learns. A3C and VMA3C differ only in the game's ``comm_map``."""
+    """How VMA3C / A3C (or PPO / VMAPPO) learns. A3C and VMA3C differ only in the game's ``comm_map``."""
 
     learner: str = dataclasses.field(default="a2c", metadata={"choices": LEARNERS})
-    """The update rule: a2c (the paper's n-step actor-critic, one step a rollout) or ppo (GAE, the clipped
-    surrogate, minibatch epochs over a rollout); --algo ppo / vmappo choose it with PPO's defaults (PPO_DEFAULTS)."""
+    """The update rule, set by --algo (giving another is refused): a2c (a3c, vma3c: the paper's n-step actor-critic,
+    one step a rollout) or ppo (ppo, vmappo: GAE, the clipped surrogate, minibatch epochs over a rollout)."""
     memory: str = dataclasses.field(default="none", metadata={"choices": MEMORIES})
     """none (the paper: what the 4-frame stack shows) or lstm (an LSTM cell after the fc layer, its state carried
     across steps and rollouts, reset at episode ends, kept in checkpoints; sync mode, played then learned)."""
     lr: float = 1e-3
-    """RMSProp learning rate at the start of training, in (0, 1]."""
+    """Learning rate (RMSProp's or Adam's) at the start of training, in (0, 1]."""
     lr_anneal: bool = True
     """Anneal the learning rate linearly to 0 over the training budget (the paper)."""
     gamma: float = 0.99
@@ -45,7 +45,7 @@ class LearnerConfig:
     entropy_beta: float = 0.01
     """Weight of the summed policy entropy (maximised)."""
     value_alpha: float = 1.0
-    """Weight of the critic loss 1/2 (R - V)^2 (SPEC: alpha >= 1; 1 is the natural choice)."""
+    """Weight of the critic loss 1/2 (R - V)^2, at least 0 (the paper's A3C: 1; CleanRL's PPO: 0.5)."""
     max_grad_norm: float = 40.0
     """Clip gradients to this global norm."""
     rms_decay: float = 0.99
@@ -74,7 +74,8 @@ class LearnerConfig:
     checkpoints: int = 40
     """Checkpoints evenly spread over the budget (the paper's 40)."""
     mode: str = dataclasses.field(default="sync", metadata={"choices": MODES})
-    """'sync': one process, batched, bit-reproducible on the CPU; 'async': Hogwild A3C processes."""
+    """'sync': one process, batched, bit-reproducible on the CPU; 'async': Hogwild A3C processes (A2C with RMSProp,
+    no --memory, no --pipeline: those need the batched loop)."""
     workers: int = 2
     """Actor-learner processes in async mode."""
     seed: int = 1
@@ -90,7 +91,8 @@ class LearnerConfig:
     (pipelined, the training runs one thread a side whatever the number)."""
     pipeline: str = dataclasses.field(default="auto", metadata={"choices": PIPELINES})
     """Sync mode: 'on' plays the next rollout (one thread) while learning from the last (one thread), so the acting
-    policy is one update old (GA3C's lag); 'off' plays, then learns; auto: on where a CPU run has 2+ threads."""
+    policy is one update old (GA3C's lag); 'off' plays, then learns; auto: on for an A2C run without --memory on the
+    CPU with 2+ threads (PPO and an LSTM learn from the policy that played, so 'on' is refused for them)."""
 
     gae_lambda: float = 0.95
     """PPO: the lambda of generalised advantage estimation (1: Monte-Carlo returns to the rollout's end)."""

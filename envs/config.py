@@ -40,7 +40,8 @@ class GameConfig:
     n_bottles: int = 1
     """Bottles on the belt; bottle j starts at column j."""
     boxes: tuple[tuple[int, int], ...] = ((4, 2),)
-    """(row, col) of every box; boxes lie on the floor (rows 1..height-1) and do not block."""
+    """(row, col) of every box, given as 'ROW,COL ROW,COL'; boxes lie on the floor (rows 1..height-1) and do not
+    block."""
     milk_period: int = 3
     """Bottles advance one column after every step whose number is a multiple of this."""
     error_rate: float = 0.01
@@ -48,9 +49,10 @@ class GameConfig:
     max_steps: int = 200
     """Episode length; ending there is a truncation, not a terminal state."""
     comm_map: str = dataclasses.field(default="holder", metadata={"choices": COMM_MAPS})
-    """Visual communication map: 'none' (A3C), 'holder' (one picture), 'separate' (one per robot), 'blank' (a
-    control for A3C: the holder's picture, its band always empty) or 'vector' (beyond the paper: the same statuses
-    as one-hot numbers beside the picture, not drawn; the network concatenates them to its convolutional features)."""
+    """How the robots' statuses reach the network: 'none' (A3C, PPO), 'holder' (one picture), 'separate' (one per
+    robot), 'blank' (a control without a map: the holder's picture, its band always empty) or 'vector' (beyond the
+    paper: the same statuses as one-hot numbers beside the picture, not drawn; the network concatenates them to its
+    convolutional features). none and blank go with --algo a3c/ppo, the others with vma3c/vmappo."""
     map_all: bool = False
     """Map every robot; the default is the paper's condensed rule (pick-up robots only)."""
     status_on_robots: bool = False
@@ -64,7 +66,7 @@ class GameConfig:
     observation_radius: int = 0
     """Beyond the paper: each robot sees only the tiles within this many rows and columns of itself, egocentric
     and padded with wall beyond the factory, one view per robot (grid observation); the map, when on, is the one
-    thing every robot sees whole. 0: every robot sees the whole factory (the paper)."""
+    thing every robot sees whole. 0: every robot sees the whole factory (the paper). Needs --observation grid."""
 
     def __post_init__(self) -> None:
         boxes = self.boxes

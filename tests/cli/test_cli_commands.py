@@ -11,7 +11,7 @@ import pytest
 from click.testing import CliRunner
 from conftest import TINY, Trained, read_record, run_cli, run_dirs, vmap_process
 
-from agents.config import LearnerConfig
+from agents.config import PPO_DEFAULTS, LearnerConfig
 from agents.evaluate import model_policy
 from envs.config import make_config
 from envs.optimum import optimum
@@ -225,6 +225,16 @@ def test_train_help_lists_the_generated_options() -> None:
     words = " ".join(result.output.split())  # click wraps the help
     doc = "Training budget in environment steps (summed over games)."  # LearnerConfig.total_steps's docstring
     assert f"{doc} [default: {LearnerConfig().total_steps}]" in words
+
+
+def test_train_help_shows_the_default_a_run_gets_from_its_preset_and_algo() -> None:
+    words = " ".join(run_cli("train", "-h").output.split())
+    lr, ppo_lr, t_max = LearnerConfig().lr, PPO_DEFAULTS["lr"], PPO_DEFAULTS["t_max"]
+    assert f"[default: {lr}; ppo/vmappo: {ppo_lr}]" in words
+    assert f"[default: {LearnerConfig().t_max}; ppo/vmappo: {t_max}]" in words
+    assert "[default: the --preset's; two-agent: 1]" in words.split("--n-pickup", 1)[1]
+    assert "[default: none for a3c/ppo; holder for vma3c/vmappo]" in words
+    assert "[default: 0.01; ppo" not in words  # entropy_beta: PPO's value is A3C's, so one default
 
 
 def test_real_process_train_then_eval_json(tmp_path: Path) -> None:

@@ -16,9 +16,11 @@ from typing import Any
 
 import click
 
+from agents.config import PPO_DEFAULTS
 from agents.curriculum import parse_schedule
+from envs.config import PRESETS
 from envs.validation import ConfigError
-from vmap_cli.store.config import SECTIONS, field_docs
+from vmap_cli.store.config import ALGOS, SECTIONS, field_docs
 from vmap_cli.store.config_args import option_name, shown_value
 
 Decorator = Callable[[Any], Any]
@@ -60,10 +62,26 @@ def _parse_er_schedule(ctx: click.Context, param: click.Parameter, value: str | 
         raise click.BadParameter(str(exc).removeprefix("invalid --er-schedule ")) from None
 
 
-def _option(cls: type, f: dataclasses.Field, flag: str, dest: str) -> Decorator:
+def _default_text(section: str | None, f: dataclasses.Field) -> str:
+    """The default as a run gets it: the field's own, unless --preset or --algo sets it (``store.config.resolve``).
+
+    A help that showed the dataclass's value alone would tell a ten-agent or PPO user the wrong number.
+    """
+    shown = shown_value(f.name, f.default)
+    if section == "game" and f.name == "comm_map":
+        by_algo = {mode: [a for a, m in ALGOS.items() if m == mode] for mode in dict.fromkeys(ALGOS.values())}
+        return "; ".join(f"{mode} for {'/'.join(algos)}" for mode, algos in by_algo.items())
+    if section == "game" and any(f.name in preset for preset in PRESETS.values()):
+        return f"the --preset's; two-agent: {shown_value(f.name, PRESETS['two-agent'].get(f.name, f.default))}"
+    if section == "learner" and f.name in PPO_DEFAULTS and PPO_DEFAULTS[f.name] != f.default:
+        return f"{shown}; ppo/vmappo: {shown_value(f.name, PPO_DEFAULTS[f.name])}"
+    return str(shown)
+
+
+def _option(cls: type, f: dataclasses.Field, flag: str, dest: str, section: str | None = None) -> Decorator:
     kind = typing.get_type_hints(cls)[f.name]
     required = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
-    default_text = "" if required or f.default is None else f" [default: {shown_value(f.name, f.default)}]"
+    default_text = "" if required or f.default is None else f" [default: {_default_text(section, f)}]"
     help_text = f"{field_docs(cls).get(f.name, '')}{default_text}"
     common: dict[str, Any] = {"default": None, "help": help_text, "required": required}
     if "choices" in f.metadata:
@@ -96,7 +114,7 @@ def config_options(
     """
     skipped, flags = set(exclude), rename or {}
     options = [
-        _option(cls, f, flags.get((section, f.name), option_name(section, f.name)), f"{section}__{f.name}")
+        _option(cls, f, flags.get((section, f.name), option_name(section, f.name)), f"{section}__{f.name}", section)
         for section, cls in SECTIONS.items()
         for f in dataclasses.fields(cls)
         if (section, f.name) not in skipped

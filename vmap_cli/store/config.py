@@ -34,7 +34,7 @@ from envs.config import PRESETS, STATUS_MAPS, GameConfig, check_error_rate, make
 from envs.validation import ConfigError, check_names, check_types, fail
 
 ALGOS = {"a3c": "none", "vma3c": "holder", "ppo": "none", "vmappo": "holder"}
-"""An algorithm is a learner with a map mode: A3C and PPO see no map, VMA3C and VMPPO the holder picture."""
+"""An algorithm is a learner with a map mode: A3C and PPO see no map, VMA3C and VMAPPO the holder picture."""
 ALGO_LEARNERS = {"a3c": "a2c", "vma3c": "a2c", "ppo": "ppo", "vmappo": "ppo"}
 """The update rule of each algorithm (``learner.learner``); PPO's come with :data:`agents.config.PPO_DEFAULTS`."""
 VIDEO_SUFFIXES = (".mp4", ".gif", ".avi")
@@ -48,10 +48,11 @@ class RunConfig:
     """What a run is, beyond the game and the learner."""
 
     preset: str = dataclasses.field(default="two-agent", metadata={"choices": tuple(PRESETS)})
-    """Factory layout the game starts from (two-agent, three-agent)."""
+    """Factory layout the game starts from: the paper's two-agent and three-agent, or the bigger four-, six- and
+    ten-agent (docs/game.md); a game option given beside it overrides the preset's value."""
     algo: str = dataclasses.field(default="vma3c", metadata={"choices": tuple(ALGOS)})
     """a3c or ppo (no map), vma3c or vmappo (the visual communication map; holder unless --comm-map says otherwise):
-    the paper's A3C learner or PPO (with PPO_DEFAULTS), each with or without the map."""
+    the paper's A3C learner or PPO (with CleanRL's ppo_atari settings), each with or without the map."""
     eval_steps: int = 10_000
     """Steps each checkpoint is evaluated over (the paper: 10,000 = 50 episodes)."""
     eval_greedy: bool = False

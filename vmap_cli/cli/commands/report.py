@@ -13,11 +13,16 @@ from vmap_cli.cli.options import json_option, runs_dir_option
 
 @click.command("report")
 @click.argument("sources", nargs=-1, required=True)
-@click.option("--out", type=click.Path(file_okay=False), required=True, help="Folder for report.md and figures/.")
+@click.option(
+    "--out", type=click.Path(file_okay=False), required=True, help="Folder for report.md, report.json and figures/."
+)
 @runs_dir_option
 @json_option
 def report(sources: tuple[str, ...], out: str, runs_dir: str, as_json: bool) -> None:
-    """Tables (mean and 95 % CI over seeds), figures and verdicts on the paper's claims, per preset, method and ER.
+    """Tables over seeds, figures and verdicts on the paper's claims, per preset, method and ER.
+
+    Under 5 seeds a cell gives its mean and the range of its seeds, from 5 on a 95 % bootstrap
+    confidence interval; a difference between methods, the range over seed pairings until then.
 
     A SOURCE is an exported results folder (vmap export), a sweep or a run of --runs-dir.
     Writes OUT/report.md, OUT/report.json and OUT/figures/ (PNG and SVG); a report from an

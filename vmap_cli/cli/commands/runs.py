@@ -24,7 +24,7 @@ def _error_rate(value: float | None) -> float | None:
 
 @click.group("runs")
 def runs() -> None:
-    """What the registry holds: list, show, remove, reindex and migrate runs.
+    """What the registry holds: list, show, remove, reindex and migrate runs, save a run's model.
 
     \b
     Examples:

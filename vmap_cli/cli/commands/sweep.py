@@ -65,9 +65,10 @@ def sweep(
 ) -> None:
     """The paper's robustness experiment (E3): one run per preset x algo x ER x seed.
 
-    Every `vmap train` option but the grid's own (--preset, --algo, --error-rate, --seed)
-    is passed to each run, e.g. --steps, --checkpoints, --eval-steps, --mode, --lr; train's
-    --workers (async processes) is --async-workers here, --workers being the runs in parallel.
+    A new sweep needs --er (a --name alone continues one). Every `vmap train` setting but the
+    grid's own (--preset, --algo, --error-rate, --seed) is passed to each run, e.g. --steps,
+    --checkpoints, --eval-steps, --mode, --lr; train's --workers (async processes) is
+    --async-workers here, --workers being the runs in parallel.
     A sweep's runs play, then learn (--pipeline off) unless it is given --pipeline on, so
     that every seed of a cell runs one algorithm whatever the machine's cores.
 
