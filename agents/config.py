@@ -178,6 +178,8 @@ def _validate_ppo(c: LearnerConfig) -> None:
         fail("mode", c.mode, "ppo learns in sync mode (Hogwild workers would learn from another policy's rollouts)")
     if c.pipeline == "on":
         fail("pipeline", c.pipeline, "ppo plays, then learns (a pipelined rollout is one update old): use off or auto")
+    if c.loss_reduction != "mean":
+        fail("loss_reduction", c.loss_reduction, "ppo's loss is a mean over the minibatch (CleanRL's): mean")
     if c.ppo_minibatches > c.steps_per_update:
         fail(
             "ppo_minibatches",

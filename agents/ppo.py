@@ -139,17 +139,19 @@ class PPOLearner(ActorLearner):
 
         Without memory, shuffled samples; with it, shuffled games, each minibatch whole games'
         rollouts in time order (indices time-major, as :meth:`ActorCritic.unroll` returns them),
-        unrolled from the memory they were played with (CleanRL's ppo_atari_lstm).
+        unrolled from the memory they were played with (CleanRL's ppo_atari_lstm). Always
+        ``ppo_minibatches`` of them, their sizes one apart where the count does not divide
+        (``tensor_split``: ``chunk`` would give 3 for 6 games in 4).
         """
         steps, games = rollout.rewards.shape
         if rollout.initial_memory is None:
             order = torch.randperm(steps * games, generator=self.shuffle).to(self.device)
-            return [(batch, None) for batch in order.chunk(self.cfg.ppo_minibatches)]
+            return [(batch, None) for batch in order.tensor_split(self.cfg.ppo_minibatches)]
         order = torch.randperm(games, generator=self.shuffle).to(self.device)
         times = torch.arange(steps, device=self.device).unsqueeze(1) * games
         return [
             ((times + chosen).flatten(), rollout.initial_memory[:, chosen])
-            for chosen in order.chunk(self.cfg.ppo_minibatches)
+            for chosen in order.tensor_split(self.cfg.ppo_minibatches)
         ]
 
     def learn(

@@ -176,12 +176,14 @@ def test_the_a2c_loss_of_a_recurrent_rollout_is_the_loss_of_its_outputs_played_s
     assert torch.allclose(last, value) and after is not None
 
 
-def test_ppos_recurrent_minibatches_are_whole_games_in_time_order_covering_the_rollout_once_an_epoch():
-    cfg = lstm_config("ppo", t_max=4, num_envs=6, ppo_minibatches=3)
+@pytest.mark.parametrize("minibatches", [3, 4], ids=["dividing", "uneven"])
+def test_ppos_recurrent_minibatches_are_whole_games_in_time_order_covering_the_rollout_once_an_epoch(minibatches):
+    cfg = lstm_config("ppo", t_max=4, num_envs=6, ppo_minibatches=minibatches)
     actor = PPOLearner(GAME, cfg, 6, 2, CPU)
     actor.collect(actor.acting, actor.rollout)
     batches = actor._minibatches(actor.rollout)
-    assert len(batches) == 3
+    assert len(batches) == minibatches
+    assert {len(indices) // 4 for indices, _ in batches} == {6 // minibatches, -(-6 // minibatches)}
     seen = torch.cat([indices for indices, _ in batches]).sort().values
     assert torch.equal(seen, torch.arange(24))
     for indices, memory in batches:

@@ -110,6 +110,14 @@ def short_ppo(seed: int, steps: int, total: int = 1024, precision: str = "fp32")
     return trainer
 
 
+def test_ppo_cuts_a_rollout_into_as_many_minibatches_as_asked_even_where_they_do_not_divide():
+    cfg = ppo_config(t_max=5, num_envs=2, ppo_minibatches=4)  # 10 samples: 3, 3, 2, 2 (chunk would give 3)
+    actor = PPOLearner(make_config("two-agent", comm_map="holder"), cfg, 2, 2, torch.device("cpu"))
+    batches = actor._minibatches(actor.rollout)
+    assert sorted(len(indices) for indices, memory in batches) == [2, 2, 3, 3]
+    assert torch.equal(torch.cat([indices for indices, _ in batches]).sort().values, torch.arange(10))
+
+
 def test_a_ppo_update_takes_epochs_times_minibatches_steps_and_logs_its_terms():
     trainer = short_ppo(3, 64)
     assert isinstance(trainer.actor, PPOLearner) and trainer.pipeline is None
@@ -170,6 +178,7 @@ def test_ppo_solves_a_tiny_game():
         ({"ppo_minibatches": 1000, "t_max": 4, "num_envs": 2}, "invalid ppo_minibatches=1000"),
         ({"ppo_clip": 0.0}, "invalid ppo_clip=0.0"),
         ({"gae_lambda": 1.5}, "invalid gae_lambda=1.5"),
+        ({"loss_reduction": "sum"}, "invalid loss_reduction='sum'"),
     ],
 )
 def test_ppo_settings_that_cannot_work_are_refused_naming_the_value(changes, named):

@@ -185,6 +185,13 @@ class EvalConfig:
             fail("--preset", self.preset, "a checkpoint plays the layout it was trained on (no --preset)")
 
 
+def check_learner(algo: str, learner: str) -> None:
+    """An algo names its learner; another one given beside it is a mistake, named before the learner's own checks."""
+    if learner != ALGO_LEARNERS[algo]:
+        named, own = " or ".join(a for a, rule in ALGO_LEARNERS.items() if rule == learner), ALGO_LEARNERS[algo]
+        fail(f"learner for algo {algo}", learner, f"{algo} learns with {own} (--algo {named} for {learner})")
+
+
 @dataclass(frozen=True)
 class Config:
     """Everything that defines a run; validated as a whole (the sections must agree)."""
@@ -202,13 +209,7 @@ class Config:
         if algo not in with_map and not self.game.shows_status:
             maps = f"{', '.join(STATUS_MAPS[:-1])} or {STATUS_MAPS[-1]}"
             fail(f"comm_map={self.game.comm_map!r} for algo", algo, f"{algo.upper()} needs a map ({maps})")
-        if self.learner.learner != ALGO_LEARNERS[algo]:
-            named = [a for a, learner in ALGO_LEARNERS.items() if learner == self.learner.learner]
-            fail(
-                f"learner for algo {algo}",
-                self.learner.learner,
-                f"{algo} learns with {ALGO_LEARNERS[algo]} (--algo {' or '.join(named)} for {self.learner.learner})",
-            )
+        check_learner(algo, self.learner.learner)
         if self.run.eval_steps < self.game.max_steps:
             fail("eval_steps", self.run.eval_steps, f"at least one episode ({self.game.max_steps} steps)")
         learner = self.learner
@@ -392,6 +393,7 @@ def resolve(
         game_values["boxes"] = _boxes(game_values["boxes"])
     game = make_config(run.preset, **game_values)
     learner_values = {k: v if k in NAMED_CHOICES else _none(v) for k, v in merged["learner"].items()}
+    check_learner(run.algo, learner_values.get("learner", ALGO_LEARNERS[run.algo]))
     if ALGO_LEARNERS[run.algo] == "ppo":  # the algo layer: below the file and the command line
         learner_values = {**PPO_DEFAULTS, **learner_values}
     if "er_schedule" in learner_values:
