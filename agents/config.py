@@ -66,7 +66,7 @@ class LearnerConfig:
     e.g. 0:0.01,250000:0.01,500000:0.05, or with a last STEP alone (...,500000) the run's own ER, for sweeps; empty:
     train at --error-rate throughout (the paper)."""
     loss_reduction: str = dataclasses.field(default="sum", metadata={"choices": REDUCTIONS})
-    """'sum' the loss over the batch (GA3C, what the paper's lr and eps were tuned for) or 'mean'."""
+    """'sum' the loss over the batch (GA3C, what the paper's lr and eps were tuned for) or 'mean' (PPO's only one)."""
     num_envs: int = 16
     """Games stepped together (sync), or shared out between the workers (async; the first take one more)."""
     total_steps: int = 4_000_000
