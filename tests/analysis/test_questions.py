@@ -117,7 +117,7 @@ def test_every_question_compares_methods_that_can_be_trained_and_are_named_as_th
         for setting in settings:
             key, text = setting.split("=")
             section = next(name for name, keys in sections.items() if key in keys)
-            values[section][key] = {"True": True, "False": False}.get(text, text)
+            values[section][key] = {"True": True, "False": False}.get(text, int(text) if text.isdigit() else text)
         config = resolve(cli_values=values)
         assert method_of(RunResult(row={"id": "x", "error_rate": "0.01"}, config=config)) == method
 
@@ -195,3 +195,18 @@ def test_the_side_that_wins_is_named_by_its_letter_when_one_method_is_the_other_
     )
     (row,) = [r for r in question_rows([exp]) if r["question"] == "Every robot mapped against the condensed rule"]
     assert row["says"] == "b higher" and row["difference"]["high"] == 310.0 - 400.0
+
+
+def test_the_window_questions_set_the_per_robot_policy_apart_from_the_narrower_view() -> None:
+    whole, r1, r4 = "observation=grid", "observation=grid observation_radius=1", "observation=grid observation_radius=4"
+    exp = experiment(
+        cell(f"VMA3C {whole} precision=fp32", 0.01, [300.0, 310.0, 305.0]),
+        cell(f"VMA3C {r4} precision=fp32", 0.01, [420.0, 430.0, 425.0]),
+        cell(f"VMA3C {r1} precision=fp32", 0.01, [440.0, 450.0, 445.0]),
+    )
+    rows = {r["question"]: r for r in question_rows([exp]) if r["topic"] == "bigger factories, narrower views"}
+    own = rows["Each robot's own 9 x 9 window against one picture, with the map"]
+    assert own["settings"] == "precision=fp32" and own["difference"]["low"] == 420.0 - 310.0
+    narrower = rows["A 3 x 3 window against a 9 x 9 one, with the map"]
+    assert narrower["difference"]["high"] == 450.0 - 420.0 and narrower["says"] == "a higher"
+    assert "Each robot's own 9 x 9 window against one picture, without it" not in rows  # no A3C cells

@@ -46,6 +46,10 @@ class Question:
 
 PPO, CHANNEL, MEMORY, SCALE = "the map with PPO", "a non-visual channel", "memory", "bigger factories, narrower views"
 CURRICULUM = "the ER curriculum"
+GRID = "observation=grid"
+R1, R4 = f"{GRID} observation_radius=1", f"{GRID} observation_radius=4"
+"""A 3 x 3 window, and a 9 x 9 one: the whole 5 x 5 factory from anywhere in it, seen robot by robot, which sets
+apart what a partial view changes at once, the narrower window and a policy computed from each robot's own view."""
 QUESTIONS = (
     Question(PPO, "Does the map help PPO?", "VMAPPO", "PPO"),
     Question(PPO, "PPO against A3C, with the map", "VMAPPO", "VMA3C"),
@@ -64,8 +68,12 @@ QUESTIONS = (
     Question(MEMORY, "Under PPO, memory against the map", "PPO memory=lstm", "VMAPPO"),
     Question(MEMORY, "Under PPO, memory against nothing", "PPO memory=lstm", "PPO"),
     Question(MEMORY, "Under PPO, memory on top of the map", "VMAPPO memory=lstm", "VMAPPO"),
-    Question(SCALE, "Does the map help on the grid, whole and partial views?", "VMA3C", "A3C", "observation=grid"),
+    Question(SCALE, "Does the map help on the grid, whole and partial views?", "VMA3C", "A3C", GRID),
     Question(SCALE, "Every robot mapped against the condensed rule", "VMA3C map_all=True", "VMA3C"),
+    Question(SCALE, "Each robot's own 9 x 9 window against one picture, with the map", f"VMA3C {R4}", f"VMA3C {GRID}"),
+    Question(SCALE, "Each robot's own 9 x 9 window against one picture, without it", f"A3C {R4}", f"A3C {GRID}"),
+    Question(SCALE, "A 3 x 3 window against a 9 x 9 one, with the map", f"VMA3C {R1}", f"VMA3C {R4}"),
+    Question(SCALE, "A 3 x 3 window against a 9 x 9 one, without it", f"A3C {R1}", f"A3C {R4}"),
     Question(CURRICULUM, "Is the map needed under the same ER schedule?", "VMA3C", "A3C", "er_schedule="),
 )
 REACH = 0.95
