@@ -75,7 +75,7 @@ class LearnerConfig:
     """Checkpoints evenly spread over the budget (the paper's 40)."""
     mode: str = dataclasses.field(default="sync", metadata={"choices": MODES})
     """'sync': one process, batched, bit-reproducible on the CPU; 'async': Hogwild A3C processes (A2C with RMSProp,
-    no --memory, no --pipeline: those need the batched loop)."""
+    no --memory lstm, no --pipeline on: those need the batched loop)."""
     workers: int = 2
     """Actor-learner processes in async mode."""
     seed: int = 1
