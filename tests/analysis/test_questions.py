@@ -76,13 +76,13 @@ def test_the_markdown_has_a_table_a_question_and_its_figure() -> None:
     rows = question_rows([exp])
     assert [r["question"] for r in rows] == ["The statuses as numbers against the picture"]
     stem = figure_stem(rows[0]["question"])
-    text = "\n".join(questions_markdown(rows, str, [f"figures/{stem}.png", f"figures/{stem}.svg"]))
+    text = "\n".join(questions_markdown(rows, [f"figures/{stem}.png", f"figures/{stem}.svg"]))
     assert "### The statuses as numbers against the picture: VMA3C comm_map=vector (a) against VMA3C (b)" in text
     assert "| two-agent | 1 M | 0.05 | defaults (bf16 where native) |" in text and "+303.5 [+297.0, +310.0]" in text
     asked = question_rows([experiment(cell("VMAPPO", 0.05, [400.0]), cell("PPO", 0.05, [100.0]))])
-    assert "### Does the map help PPO? VMAPPO (a) against PPO (b)" in questions_markdown(asked, str, [])
+    assert "### Does the map help PPO? VMAPPO (a) against PPO (b)" in questions_markdown(asked, [])
     assert f"![{stem}](figures/{stem}.png)" in text and ".svg" not in text
-    assert questions_markdown([], str, []) == []
+    assert questions_markdown([], []) == []
 
 
 def test_one_seed_a_side_is_a_point_in_the_table_and_the_figure(tmp_path) -> None:
@@ -91,7 +91,7 @@ def test_one_seed_a_side_is_a_point_in_the_table_and_the_figure(tmp_path) -> Non
     exp = experiment(cell("A3C memory=lstm", 0.01, [90.0]), cell("A3C", 0.01, [95.0]))
     (row,) = question_rows([exp])
     assert row["difference"]["low"] is None and row["says"] == "too few seeds to say"
-    text = "\n".join(questions_markdown([row], str, []))
+    text = "\n".join(questions_markdown([row], []))
     assert "| 90.0 (1 seed) | 95.0 (1 seed) | -5.0 | 1 / 1 |" in text
     stem = figure_stem(row["question"])
     assert sorted(p.name for p in draw_questions([row], tmp_path)) == [f"{stem}.png", f"{stem}.svg"]
@@ -158,19 +158,18 @@ def test_the_grid_question_takes_pairs_on_the_grid_alone_and_its_rows_say_reach_
     rows = [r for r in build_report(grid + pixels)["questions"] if r["topic"] == "bigger factories, narrower views"]
     (row,) = rows  # the pixel pair is no row of the grid question
     assert row["settings"] == "observation=grid precision=fp32" and row["says"] == "a higher"
-    text = "\n".join(questions_markdown(rows, str, []))
+    text = "\n".join(questions_markdown(rows, []))
     assert "| 2 / 2 | 2/2, median 0.30 M, 0.30 h; 0/2 | 0/2; 2/2 |" in text
 
 
 def test_two_sides_on_one_machine_name_it_once_whatever_their_seed_counts() -> None:
-    from vmap_cli.analysis.experiment_tables import machines_text
-    from vmap_cli.analysis.summary import sides_machines
+    from vmap_cli.analysis.markdown import sides_machines
 
-    one = sides_machines(machines_text, {"amd-epyc-avx2": 3}, {"amd-epyc-avx2": 2}, "a", "b")
+    one = sides_machines({"amd-epyc-avx2": 3}, {"amd-epyc-avx2": 2}, "a", "b")
     assert one == "amd-epyc-avx2"
-    two = sides_machines(machines_text, {"amd-epyc-avx2": 3}, {"intel-xeon-amx": 3}, "a", "b")
+    two = sides_machines({"amd-epyc-avx2": 3}, {"intel-xeon-amx": 3}, "a", "b")
     assert two == "a amd-epyc-avx2; b intel-xeon-amx"
-    mixed = sides_machines(machines_text, {"amd-epyc-avx2": 2, "intel-xeon-amx": 1}, {"amd-epyc-avx2": 3}, "a", "b")
+    mixed = sides_machines({"amd-epyc-avx2": 2, "intel-xeon-amx": 1}, {"amd-epyc-avx2": 3}, "a", "b")
     assert mixed == "a mixed: amd-epyc-avx2 x2, intel-xeon-amx x1; b amd-epyc-avx2"
 
 

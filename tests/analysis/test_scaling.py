@@ -84,13 +84,13 @@ def test_the_markdown_says_budgets_ranges_and_not_reached(tmp_path: Path) -> Non
     stem = figure_stem(0.05, 40, 10_000)
     assert stem == "scaling-er0.05" and figure_stem(0.05, 10, 2_000) == "scaling-er0.05-10x2000"
     assert sorted(p.name for p in paths) == [f"{stem}.png", f"{stem}.svg"] and all(p.stat().st_size for p in paths)
-    text = "\n".join(scaling_markdown(rows, str, [str(p) for p in paths]))
+    text = "\n".join(scaling_markdown(rows, [str(p) for p in paths]))
     assert "### ER 0.05, 40 checkpoints of 10,000 evaluation steps" in text
     assert "final / ceiling (%) [range or CI]" in text
     assert f"| {VMA3C} | six-agent | 6 | 2 M | 89 [89, 89] | 1 | 3 | 2/3, median 0.40 M | +9, rising |" in text
     assert "| A3C observation=grid precision=fp32 | two-agent | 2 | 1 M | 20 [20, 20] | 2 | 2 | 0/2 | -30 |" in text
     assert f"![{stem}]({tmp_path / stem}.png)" in text
-    assert scaling_markdown([], str, []) == []
+    assert scaling_markdown([], []) == []
     assert [rise_text(r) for r in (0.12, 0.05, -0.004, None)] == ["+12, rising", "+5", "0", "-"]
 
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from vmap_cli.analysis.markdown import table_head, table_row
+from vmap_cli.analysis.markdown import machines_text, table_head, table_row
 from vmap_cli.analysis.scaling import REACH as SCALING_REACH
 from vmap_cli.analysis.stats import FINAL_LAST, first_reach_text, interval_text
 from vmap_cli.analysis.verdicts import precision_of, verdicts_markdown
@@ -16,13 +16,6 @@ from vmap_cli.analysis.verdicts import precision_of, verdicts_markdown
 
 def _num(value: float | None, digits: int = 1) -> str:
     return "-" if value is None else f"{value:.{digits}f}"
-
-
-def machines_text(counts: dict[str, int]) -> str:
-    """``intel-xeon-amx``, or ``mixed: intel-xeon-amx x2, amd-epyc-avx2 x1``: a cell never pools machines unsaid."""
-    if len(counts) == 1:
-        return next(iter(counts))
-    return "mixed: " + ", ".join(f"{name} x{n}" for name, n in counts.items())
 
 
 STATISTICS_NOTE = (

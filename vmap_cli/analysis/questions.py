@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from vmap_cli.analysis.markdown import table_head, table_row
+from vmap_cli.analysis.markdown import sides_machines, table_head, table_row
 from vmap_cli.analysis.stats import (
     RANGE,
     difference,
@@ -28,7 +28,7 @@ from vmap_cli.analysis.stats import (
     interval_text,
     median_first_reach,
 )
-from vmap_cli.analysis.summary import MIN_SEEDS, finals_of, sides_machines
+from vmap_cli.analysis.summary import MIN_SEEDS, finals_of
 from vmap_cli.analysis.verdicts import STUCK
 
 
@@ -186,7 +186,7 @@ QUESTIONS_NOTE = (
 )
 
 
-def questions_markdown(rows: list[dict[str, Any]], machines_text, figures: list[str]) -> list[str]:
+def questions_markdown(rows: list[dict[str, Any]], figures: list[str]) -> list[str]:
     """One table per question that has rows, then its figure (``machines_text`` renders a cell's machine counts;
     ``figures``: the report's figure paths, found by :func:`figure_stem`)."""
     if not rows:
@@ -201,7 +201,7 @@ def questions_markdown(rows: list[dict[str, Any]], machines_text, figures: list[
         lines += table_head(head)
         for r in mine:
             gap_text = difference_text(r["difference"])
-            machines = sides_machines(machines_text, r["machines"]["a"], r["machines"]["b"], "a", "b")
+            machines = sides_machines(r["machines"]["a"], r["machines"]["b"], "a", "b")
             row = [r["preset"], f"{r['total_steps'] / 1e6:g} M", f"{r['error_rate']:g}", r["settings"]]
             row += [interval_text(r["a_final"]), interval_text(r["b_final"]), gap_text]
             row += [f"{r['seeds']['a']} / {r['seeds']['b']}"]

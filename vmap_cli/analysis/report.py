@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from agents.curriculum import schedule_text
-from vmap_cli.analysis.experiment_tables import STATISTICS_NOTE, experiment_markdown, machines_text
+from vmap_cli.analysis.experiment_tables import STATISTICS_NOTE, experiment_markdown
 from vmap_cli.analysis.questions import REACH as QUESTIONS_REACH
 from vmap_cli.analysis.questions import question_rows, questions_markdown
 from vmap_cli.analysis.scaling import REACH as SCALING_REACH
@@ -296,12 +296,12 @@ def to_markdown(
     """The report as markdown: ``intro`` under the title, ``appendix`` (sections not made of runs) at the end."""
     lines = [f"# {title}", "", *([intro, ""] if intro else [])]
     lines += [f"{report['runs']} runs, from: {', '.join(sources)}.", ""]
-    lines += summary_markdown(report.get("summary", []), machines_text)
+    lines += summary_markdown(report.get("summary", []))
     lines += aggregate_markdown(report.get("aggregate", []))
     lines += [f"![{Path(path).stem}]({path})\n" for path in figures.get("summary", []) if path.endswith(".png")]
     lines += by_budget_markdown(report.get("claims_by_budget", []))
-    lines += questions_markdown(report.get("questions", []), machines_text, figures.get("questions", []))
-    lines += scaling_markdown(report.get("scaling", []), machines_text, figures.get("scaling", []))
+    lines += questions_markdown(report.get("questions", []), figures.get("questions", []))
+    lines += scaling_markdown(report.get("scaling", []), figures.get("scaling", []))
     lines += [STATISTICS_NOTE, ""]
     for exp in report["experiments"]:
         lines += experiment_markdown(exp)

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from agents.config import LearnerConfig
-from vmap_cli.analysis.markdown import table_head, table_row
+from vmap_cli.analysis.markdown import machines_text, table_head, table_row
 from vmap_cli.analysis.stats import first_reach_text, interval_text, median_first_reach, seed_interval
 from vmap_cli.store.config import RunConfig
 
@@ -128,7 +128,7 @@ def rise_text(rise: float | None) -> str:
     return f"{text}, rising" if rise > FLAT else text
 
 
-def scaling_markdown(rows: list[dict[str, Any]], machines_text, figures: list[str]) -> list[str]:
+def scaling_markdown(rows: list[dict[str, Any]], figures: list[str]) -> list[str]:
     """A table per ER and protocol, then its figure (``figures``: the report's paths, by :func:`figure_stem`)."""
     if not rows:
         return []

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from vmap_cli.analysis.markdown import table_head, table_row
+from vmap_cli.analysis.markdown import sides_machines, table_head, table_row
 from vmap_cli.analysis.stats import RANGE, difference, difference_text, interval_text, iqm, stratified_iqm_difference
 from vmap_cli.analysis.verdicts import precision_of
 
@@ -123,16 +123,8 @@ def aggregate_markdown(rows: list[dict[str, Any]]) -> list[str]:
     return [*lines, ""]
 
 
-def sides_machines(machines_text, a: dict[str, int], b: dict[str, int], a_name: str, b_name: str) -> str:
-    """Where two compared cells' seeds ran: one text where they share machines (one machine each, whatever
-    their seed counts, which the seeds column gives), else each side's, named."""
-    if a == b or (len(a) == 1 and a.keys() == b.keys()):
-        return machines_text(a)
-    return f"{a_name} {machines_text(a)}; {b_name} {machines_text(b)}"
-
-
-def summary_markdown(rows: list[dict[str, Any]], machines_text) -> list[str]:
-    """The summary table as markdown lines (``machines_text`` renders a cell's machine counts)."""
+def summary_markdown(rows: list[dict[str, Any]]) -> list[str]:
+    """The summary table as markdown lines."""
     if not rows:
         return []
     head = ["preset", "budget", "ER", "precision", "A3C", "VMA3C", "VMA3C - A3C", "seeds", "machines", "says"]
@@ -140,7 +132,7 @@ def summary_markdown(rows: list[dict[str, Any]], machines_text) -> list[str]:
     lines += table_head(head)
     for r in rows:
         gap_text = difference_text(r["difference"])
-        machines = sides_machines(machines_text, r["machines"]["a3c"], r["machines"]["vma3c"], "A3C", "VMA3C")
+        machines = sides_machines(r["machines"]["a3c"], r["machines"]["vma3c"], "A3C", "VMA3C")
         row = [r["preset"], f"{r['total_steps'] / 1e6:g} M", f"{r['error_rate']:g}", r["precision"]]
         row += [
             interval_text(r["a3c"]),
