@@ -179,7 +179,9 @@ QUESTIONS_NOTE = (
     f"the lowest and highest difference over every pairing of their seeds ({RANGE}s, below 5 seeds a side) or a "
     f"95 % bootstrap interval (from 5). *reach {REACH * 100:g} %*: a side's trained seeds that reached "
     f"{REACH * 100:g} % of the scripted ceiling, and the median over all of them of the step and of the wall "
-    "time (each run's pro rata, on its machine) at which they did (*not reached*: the median seed never did). "
+    "time (each run's pro rata, on its machine, beside whatever ran with it: a rough figure; bench/train_speed.py "
+    "gives the learners' speed ratios measured side by side) at which they did (*not reached*: the median seed "
+    "never did). "
     f"*stuck*: seeds with a pick-up robot that ends at {STUCK:g} or less an episode (repair farming). "
     f"*says*: which side, a or b, is higher where the bracket excludes 0; below {MIN_SEEDS} seeds a side it says "
     "nothing."
@@ -187,8 +189,8 @@ QUESTIONS_NOTE = (
 
 
 def questions_markdown(rows: list[dict[str, Any]], figures: list[str]) -> list[str]:
-    """One table per question that has rows, then its figure (``machines_text`` renders a cell's machine counts;
-    ``figures``: the report's figure paths, found by :func:`figure_stem`)."""
+    """One table per question that has rows, then its figure (``figures``: the report's figure paths, found by
+    :func:`figure_stem`)."""
     if not rows:
         return []
     lines = ["## Beyond the paper: learners, channels and memory", "", QUESTIONS_NOTE, ""]
