@@ -12,10 +12,11 @@ Torsos by observation (SPEC section 3, the paper's Fig. 6 and Lemma 2):
 * ``vector`` (beyond the paper): the pixels or grid torso on the pictures alone; each stacked
   frame's status entries (one-hot, :mod:`envs.observe`) are concatenated to the flattened
   convolutional features before the fc layer, the same information as the map, not drawn.
-* grid, partial views (``observation_radius`` R > 0, beyond the paper), input (N, S, C, K, K):
-  the grid torso applied robot by robot, batched (the robots' windows as a batch of B x N),
-  the robot's one-hot index joined to its convolutional features at the fc layer; head i is
-  one shared 5-way head on robot i's features, and the critic reads the mean of the team's.
+* partial views (``observation_radius`` R > 0, beyond the paper), input (N, S, C, K, K) on the
+  grid or (N, S, 84, 84) in pixels: the grid or pixels torso applied robot by robot, batched
+  (the robots' windows as a batch of B x N), the robot's one-hot index joined to its
+  convolutional features at the fc layer; head i is one shared 5-way head on robot i's
+  features, and the critic reads the mean of the team's.
 
 ``memory='lstm'`` (beyond the paper): an LSTM of 256 after the fc layer, the heads reading
 its output, so that a robot can remember what the 4-frame stack forgets (that it picked a
@@ -67,10 +68,12 @@ class ActorCritic(nn.Module):
         observation: str = "pixels",
         status_inputs: int = 0,
         memory: str = "none",
+        per_robot: bool = False,
     ) -> None:
         """``status_inputs``: one-hot status entries a frame carries beside the picture (``comm_map='vector'``,
         :mod:`envs.observe`): they skip the convolutions and join their features at the fc layer.
-        ``memory``: one of :data:`agents.config.MEMORIES`."""
+        ``memory``: one of :data:`agents.config.MEMORIES`. ``per_robot``: each robot acts from its own view, the
+        observation's first axis (partial views)."""
         super().__init__()
         if memory not in MEMORIES:
             raise ValueError(f"memory {memory!r}: allowed {', '.join(MEMORIES)}")
@@ -79,14 +82,15 @@ class ActorCritic(nn.Module):
         self.status_inputs = status_inputs
         self.memory = memory
         self.grid = observation == "grid"
-        self.per_robot = self.grid and len(obs_shape) == 5
-        """Each robot acts from its own window (input (N, S, C, K, K)), the torso applied robot by robot."""
+        self.per_robot = per_robot
+        """Each robot acts from its own window (input (N, S, C, K, K) or (N, S, F, F)), the torso applied robot by
+        robot."""
         self.stack = obs_shape[1] if self.per_robot else obs_shape[0]
         extra = status_inputs * self.stack  # the entries of every stacked frame
+        extra += n_robots if self.per_robot else 0  # the robot's index, one-hot
         if observation == "grid":
             stack, planes, h, w = obs_shape[-4:]
             planes -= 1 if status_inputs else 0  # the status plane is no picture
-            extra += n_robots if self.per_robot else 0  # the robot's index, one-hot
             self.torso = nn.Sequential(
                 nn.Flatten(1, 3) if self.per_robot else nn.Flatten(1, 2),
                 nn.Conv2d(stack * planes, 32, 3, padding=1),
@@ -99,11 +103,11 @@ class ActorCritic(nn.Module):
             )
             self.scale = 1.0
         else:
-            views = obs_shape[0] if len(obs_shape) == 4 else 1
+            views = obs_shape[0] if len(obs_shape) == 4 and not per_robot else 1
             stack, size = obs_shape[-3], obs_shape[-1]
             side = _conv_out(size)
             self.torso = nn.Sequential(
-                nn.Flatten(1, -3) if views > 1 else nn.Identity(),  # V views side by side as channels
+                nn.Flatten(1, -3) if len(obs_shape) == 4 else nn.Identity(),  # V views (or N robots') as channels
                 nn.Conv2d(views * stack, views * 16, 8, stride=4, groups=views),
                 nn.ReLU(),
                 nn.Conv2d(views * 16, views * 32, 4, stride=2, groups=views),
@@ -204,6 +208,8 @@ class ActorCritic(nn.Module):
         x = obs if obs.is_floating_point() else self.prepare(obs, self.input_dtype(obs.device))
         if self.per_robot:  # (B, N x S x C, K, K) -> a batch of B x N windows
             x = x.unflatten(1, (self.n_robots, -1)).flatten(0, 1)
+            if self.channels_last:  # the flatten gave a contiguous copy
+                x = x.contiguous(memory_format=torch.channels_last)
         beside = []
         if self.status_inputs:
             x, status = self._split(x)
@@ -252,7 +258,9 @@ def input_shape(obs_shape: tuple[int, ...]) -> tuple[int, int, int]:
 
 def make_model(game: GameConfig, channels_last: bool | None = None, memory: str = "none") -> ActorCritic:
     """The network for ``game``'s observations and robots (channels-last: :data:`CHANNELS_LAST` by default)."""
-    model = ActorCritic(observation_shape(game), game.n_robots, game.observation, game.status_vector_size, memory)
+    model = ActorCritic(
+        observation_shape(game), game.n_robots, game.observation, game.status_vector_size, memory, game.partial_view
+    )
     if channels_last is not None:
         model.channels_last = channels_last and game.observation != "grid"
     return model.to(memory_format=torch.channels_last) if model.channels_last else model

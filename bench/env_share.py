@@ -9,6 +9,7 @@ each is printed; nothing but the timer is added to the trainer.
 
     python bench/env_share.py                                   # every preset, pixels and grid
     python bench/env_share.py --preset ten-agent --observation grid --radius 0,2   # whole and partial views
+    python bench/env_share.py --preset ten-agent --observation pixels --radius 1,2 # each robot's own picture
     python bench/env_share.py --preset ten-agent --num-envs 64                     # more games an update
 """
 
@@ -67,7 +68,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--preset", default=",".join(PRESETS), help="comma-separated presets [default: all]")
     parser.add_argument("--observation", default="pixels,grid", help="comma-separated: pixels, grid")
-    parser.add_argument("--radius", default="0", help="comma-separated observation radii (grid only; 0 = whole)")
+    parser.add_argument("--radius", default="0", help="comma-separated observation radii (0 = whole)")
     parser.add_argument("--algo", default="vma3c", choices=("a3c", "vma3c"))
     parser.add_argument("--num-envs", type=int, default=16, help="games a trainer plays [default: 16, the paper's]")
     parser.add_argument("--rounds", type=int, default=5)
@@ -79,7 +80,6 @@ def main() -> None:
         for preset in args.preset.split(",")
         for observation in args.observation.split(",")
         for radius in map(int, args.radius.split(","))
-        if radius == 0 or observation == "grid"
     ]
     for configuration in configurations:
         configuration.share(3)  # warm-up: oneDNN picks its kernels on the first calls

@@ -95,7 +95,7 @@ def main() -> None:
     parser.add_argument("--sizes", type=int, nargs="+", default=[16, 256], help="games per vector env")
     parser.add_argument("--error-rate", type=float, default=0.01)
     parser.add_argument("--observation", default="pixels", choices=envs.OBSERVATIONS)
-    parser.add_argument("--observation-radius", type=int, default=0, help="each robot's window (grid); 0: the whole")
+    parser.add_argument("--observation-radius", type=int, default=0, help="each robot's window; 0: the whole")
     args = parser.parse_args()
     if args.seconds <= 0 or args.rounds < 1 or min(args.sizes) < 1:
         parser.error("--seconds must be > 0, --rounds >= 1 and every size >= 1")

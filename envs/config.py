@@ -65,8 +65,8 @@ class GameConfig:
     """How many of the latest pictures are stacked into one observation."""
     observation_radius: int = 0
     """Beyond the paper: each robot sees only the tiles within this many rows and columns of itself, egocentric
-    and padded with wall beyond the factory, one view per robot (grid observation); the map, when on, is the one
-    thing every robot sees whole. 0: every robot sees the whole factory (the paper). Needs --observation grid."""
+    and padded with wall beyond the factory, one view per robot (grid planes, or its own 84 x 84 picture); the map,
+    when on, is the one thing every robot sees whole. 0: every robot sees the whole factory (the paper)."""
 
     def __post_init__(self) -> None:
         boxes = self.boxes
@@ -129,6 +129,12 @@ class GameConfig:
         return 2 * self.observation_radius + 1
 
     @property
+    def view_band_rows(self) -> int:
+        """Tile rows of the holder band below a robot's own pixel window: its slots in rows of 2R + 1 (0 unless
+        ``holder`` or ``blank``)."""
+        return -(-self.n_mapped // self.view_side) if self.comm_map in ("holder", "blank") else 0
+
+    @property
     def agent_names(self) -> tuple[str, ...]:
         """PettingZoo agent ids in robot index order."""
         return tuple(f"pickup_{i}" for i in range(self.n_pickup)) + tuple(
@@ -181,7 +187,12 @@ def _validate(cfg: GameConfig) -> None:
     check_error_rate("error_rate", cfg.error_rate)
     if cfg.max_steps < 1:
         fail("max_steps", cfg.max_steps, "must be >= 1")
-    min_side = max(4 * (cfg.height + cfg.band_rows), 4 * cfg.width)
+    if cfg.observation_radius < 0:
+        fail("observation_radius", cfg.observation_radius, "must be >= 0 (0: every robot sees the whole factory)")
+    if cfg.partial_view and cfg.observation == "pixels":
+        min_side = 4 * (cfg.view_side + cfg.view_band_rows)
+    else:
+        min_side = max(4 * (cfg.height + cfg.band_rows), 4 * cfg.width)
     if cfg.frame_size < min_side:
         fail("frame_size", cfg.frame_size, f"must be >= {min_side} (4 px per tile)")
     if cfg.frame_stack < 1:
@@ -191,15 +202,14 @@ def _validate(cfg: GameConfig) -> None:
         fail("frame_size", cfg.frame_size, f"comm_map 'vector' needs a row of {needs}")
     if cfg.observation == "grid" and cfg.status_vector_size > cfg.width * cfg.height:  # the status plane
         fail("comm_map", cfg.comm_map, f"{cfg.status_vector_size} one-hot entries do not fit a grid plane")
-    if cfg.observation_radius < 0:
-        fail("observation_radius", cfg.observation_radius, "must be >= 0 (0: every robot sees the whole factory)")
-    if cfg.partial_view and cfg.observation != "grid":
+    if cfg.partial_view and cfg.observation == "pixels" and cfg.comm_map == "separate":
         fail(
-            "observation_radius",
-            cfg.observation_radius,
-            "a robot's own view is drawn in grid planes: observation 'grid'",
+            "comm_map",
+            cfg.comm_map,
+            "'separate' draws one map picture per robot beside one whole-factory picture; a robot's own pixel "
+            "window takes 'none', 'holder', 'blank' or 'vector'",
         )
-    if cfg.partial_view and cfg.status_vector_size > cfg.view_side**2:
+    if cfg.partial_view and cfg.observation == "grid" and cfg.status_vector_size > cfg.view_side**2:
         fail(
             "observation_radius",
             cfg.observation_radius,

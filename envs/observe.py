@@ -9,6 +9,7 @@ pixels, none       (S, F, F)             the grid picture
 pixels, holder     (S, F, F)             grid plus a band of slots below it (Lemma 1)
 pixels, separate   (1 + M, S, F, F)      grid picture, then one map picture per robot
 pixels, vector     (S, F + 1, F)         grid picture, then a status row (below)
+pixels, radius R   (N, S, F, F)          each robot's own picture of its window (below)
 grid (any map)     (S, C, H, W)          one plane per object kind, map as extra planes
 grid, radius R     (N, S, C + 1, K, K)   each robot's own window, K = 2R + 1 (below)
 =================  ====================  ===============================================
@@ -23,7 +24,10 @@ beside its convolutional features, never as part of the picture (:mod:`agents.ne
 K x K window of the planes centred on it, padded beyond the factory, with one more plane that
 is 1 on the padding (the wall); robot i sees the others' own planes where they are in its
 window, so it knows whom it sees. The map's planes (and the vector entries) are whole in
-every view: the one thing a robot learns of a robot out of its sight.
+every view: the one thing a robot learns of a robot out of its sight. In pixels robot i's
+picture is its K x K window drawn over the whole frame (wall tiles beyond the factory), the
+holder's band below it, whole, its slots in rows of K (:class:`envs.render.WindowLayout`); with
+``vector`` each picture ends in the status row.
 
 All are ``uint8``; at reset the stack is filled with the first picture.
 """
@@ -45,6 +49,7 @@ from envs.render import (
     SLOT_REPAIR,
     MosaicRenderer,
     TileLayout,
+    WindowLayout,
     draw_code,
     grey_palette,
     shrink,
@@ -92,9 +97,8 @@ def observation_shape(cfg: GameConfig) -> tuple[int, ...]:
         return (s, grid_planes(cfg), cfg.height, cfg.width)
     if cfg.comm_map == "separate":
         return (1 + cfg.n_mapped, s, f, f)
-    if cfg.comm_map == "vector":
-        return (s, f + 1, f)
-    return (s, f, f)
+    robots = (cfg.n_robots,) if cfg.partial_view else ()
+    return (*robots, s, f + 1 if cfg.comm_map == "vector" else f, f)
 
 
 def status_one_hot(cfg: GameConfig, status: np.ndarray) -> np.ndarray:
@@ -125,14 +129,15 @@ class Observer:
         self._boxes = np.array(cfg.boxes, dtype=np.int64).reshape(-1, 2)
         self._n_planes = grid_planes(cfg)
         if cfg.observation == "pixels":
-            self.layout = TileLayout(cfg, band_rows=cfg.band_rows)
+            self.layout = WindowLayout(cfg) if cfg.partial_view else TileLayout(cfg, band_rows=cfg.band_rows)
+            self._pictures_a_game = cfg.n_robots if cfg.partial_view else 1
             self.renderer = MosaicRenderer(
                 self.layout,
                 grey_palette(cfg.n_pickup, cfg.n_mechanic),
                 cfg.frame_size,
                 cfg.frame_size,
                 channels=1,
-                num_games=num_games,
+                num_games=num_games * self._pictures_a_game,
             )
             if cfg.comm_map == "separate":
                 slot = [SLOT_EMPTY, SLOT_BUSY, SLOT_FAILED, SLOT_REPAIR]
@@ -146,7 +151,7 @@ class Observer:
         """The next observation of these games starts a new stack (filled with its first picture)."""
         self._fresh[games] = True
         if self.cfg.observation == "pixels":
-            self.renderer.forget(games)
+            self.renderer.forget(self._pictures_of(games))
 
     def state_dict(self) -> dict[str, np.ndarray]:
         return {"stack": self.stack.copy(), "fresh": self._fresh.copy()}
@@ -155,7 +160,12 @@ class Observer:
         self.stack[...] = np.asarray(state["stack"])
         self._fresh[...] = np.asarray(state["fresh"])
         if self.cfg.observation == "pixels":
-            self.renderer.forget(np.arange(self.num_games))  # pictures are redrawn from the state
+            self.renderer.forget(self._pictures_of(np.arange(self.num_games)))  # pictures are redrawn from the state
+
+    def _pictures_of(self, games: np.ndarray | list[int]) -> np.ndarray:
+        """The renderer's pictures of these games: the game's own, or (partial views) its robots' N, game-major."""
+        n = self._pictures_a_game
+        return (np.asarray(games, dtype=np.int64)[:, None] * n + np.arange(n)).reshape(-1)
 
     def observe(self, engine: MilkFactoryEngine, status: np.ndarray, fresh_only: bool = False) -> np.ndarray:
         """Push the current picture of every game onto its stack; return the (G, ...) stack.
@@ -179,10 +189,13 @@ class Observer:
             planes = self._planes(engine, status)
             return self._views(planes, engine, status) if cfg.partial_view else planes
         frames = self.renderer.update(self.layout.codes(engine, status))
+        if cfg.partial_view:  # (G, N, F, F): robot i's own picture
+            frames = frames.reshape(engine.num_games, cfg.n_robots, cfg.frame_size, cfg.frame_size)
         if cfg.comm_map == "vector":
-            row = np.zeros((frames.shape[0], 1, cfg.frame_size), dtype=np.uint8)
-            row[:, 0, : cfg.status_vector_size] = status_one_hot(cfg, status) * 255
-            return np.concatenate([frames, row], axis=1)
+            row = np.zeros((*frames.shape[:-2], 1, cfg.frame_size), dtype=np.uint8)
+            entries = status_one_hot(cfg, status) * 255
+            row[..., 0, : cfg.status_vector_size] = entries[:, None] if cfg.partial_view else entries
+            return np.concatenate([frames, row], axis=-2)
         if cfg.comm_map != "separate":
             return frames
         maps = self._map_table[slot_codes(cfg, status)]  # (G, M, F, F)

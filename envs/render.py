@@ -1,7 +1,8 @@
 """Sprites, the agents' grey frames (grid, holder band, separate maps) and the colour view.
 
-Every tile of a picture shows one *tile code*: a background (floor, box, belt, band slot)
-with at most one thing on it (a bottle, robot i in some look, a status icon). The codes of
+Every tile of a picture shows one *tile code*: a background (floor, box, belt, band slot, the
+wall beyond the factory in a robot's own window) with at most one thing on it (a bottle,
+robot i in some look, a status icon). The codes of
 a batch of games are computed with numpy from the engine state, and a frame is a mosaic
 of pre-drawn patches, one per tile. Each patch is drawn once with OpenCV at a 60 px master
 size (the authors' pygame tile) and shrunk with ``INTER_AREA`` to the tile's size in the
@@ -10,7 +11,7 @@ paying a resize per game per step. Only the tiles whose code changed are written
 
 Grey levels are chosen, not derived from the colours, so that every object keeps its own
 level after the resize: floor 30, belt 90, box 140 (ringed), bottle 235, robots spread
-over 160..255 (discs for pick-up robots, diamonds for mechanics), band black.
+over 160..255 (discs for pick-up robots, diamonds for mechanics), band black, wall 110.
 """
 
 from __future__ import annotations
@@ -28,8 +29,8 @@ MASTER = 60
 """Side in pixels of a tile as drawn (the authors' pygame tile size)."""
 
 # Tile codes -------------------------------------------------------------------------------
-FLOOR, BOX, BELT, BELT_BOTTLE, SLOT_EMPTY, SLOT_BUSY, SLOT_FAILED, SLOT_REPAIR = range(8)
-ROBOT_BASE = 8
+FLOOR, BOX, BELT, BELT_BOTTLE, SLOT_EMPTY, SLOT_BUSY, SLOT_FAILED, SLOT_REPAIR, WALL = range(9)
+ROBOT_BASE = 9
 """Robot ``r`` drawn in look ``status`` on a floor (0) or box (1) tile has code
 ``ROBOT_BASE + (r * 3 + status) * 2 + on_box``: written by :func:`_grid_codes`, read by :func:`draw_code`."""
 
@@ -46,6 +47,7 @@ class Palette:
     box: tuple[int, int, int]
     box_inner: tuple[int, int, int]
     band: tuple[int, int, int]
+    wall: tuple[int, int, int]
     question: tuple[int, int, int]
     wrench: tuple[int, int, int]
     pickups: tuple[tuple[int, int, int], ...]
@@ -70,6 +72,7 @@ def grey_palette(n_pickup: int, n_mechanic: int) -> Palette:
         box=_grey(140),
         box_inner=_grey(70),
         band=_grey(0),
+        wall=_grey(110),
         question=_grey(200),
         wrench=_grey(170),
         pickups=tuple(_grey(v) for v in levels[:n_pickup]),
@@ -93,6 +96,7 @@ def colour_palette(n_pickup: int, n_mechanic: int) -> Palette:
         box=(160, 110, 60),
         box_inner=(110, 70, 35),
         band=(25, 25, 30),
+        wall=(120, 120, 125),
         question=(250, 60, 60),
         wrench=(240, 140, 20),
         pickups=tuple(_PICKUP_COLOURS[i % len(_PICKUP_COLOURS)] for i in range(n_pickup)),
@@ -169,6 +173,8 @@ def draw_code(code: int, cfg: GameConfig, p: Palette) -> np.ndarray:
     """The master (60 x 60 RGB) picture of one tile code."""
     if code == FLOOR:
         return _tile(p.floor)
+    if code == WALL:
+        return _tile(p.wall)
     if code == BOX:
         img = _tile(p.floor)
         _draw_box(img, p)
@@ -217,11 +223,12 @@ def slot_codes(cfg: GameConfig, status: np.ndarray) -> np.ndarray:
 
 
 class TileLayout:
-    """Which tile code sits on each tile of a picture of ``rows`` x ``width`` tiles."""
+    """Which tile code sits on each tile of a picture of ``rows`` x ``cols`` tiles: the factory, the band below."""
 
     def __init__(self, cfg: GameConfig, band_rows: int) -> None:
         self.cfg = cfg
         self.rows = cfg.height + band_rows
+        self.cols = cfg.width
         self.n_tiles = self.rows * cfg.width
         base = np.full((self.rows, cfg.width), FLOOR, dtype=np.int64)
         base[0] = BELT
@@ -270,6 +277,47 @@ def _grid_codes(
             codes[g, tile] = ROBOT_BASE + (robot * 3 + look[g, robot]) * 2 + is_box[tile]
 
 
+class WindowLayout:
+    """The tile codes of every robot's own window (``observation_radius`` R): K x K tiles centred on it, K = 2R + 1,
+    wall beyond the factory, and below them the holder's band, its slots in rows of K (whole: every robot's status).
+
+    A batch of G games gives G x N pictures, game-major: a :class:`MosaicRenderer` of G x N pictures draws them.
+    """
+
+    def __init__(self, cfg: GameConfig) -> None:
+        self.cfg = cfg
+        self.factory = TileLayout(cfg, band_rows=0)
+        self.cols = cfg.view_side
+        self.rows = cfg.view_side + cfg.view_band_rows
+        self.n_tiles = self.rows * self.cols
+
+    def codes(self, engine: MilkFactoryEngine, status: np.ndarray) -> np.ndarray:
+        """(G x N, tiles) codes: robot i of game g's window in row g x N + i."""
+        cfg, side = self.cfg, self.cols
+        whole = self.factory.codes(engine, status)
+        codes = np.full((engine.num_games, cfg.n_robots, self.n_tiles), SLOT_EMPTY, dtype=np.int64)
+        _window_codes(whole, engine.pos, cfg.observation_radius, cfg.width, codes)
+        if cfg.view_band_rows and cfg.comm_map != "blank":
+            codes[:, :, side * side : side * side + cfg.n_mapped] = slot_codes(cfg, status)[:, None]
+        return codes.reshape(-1, self.n_tiles)
+
+
+@compiled
+def _window_codes(whole: np.ndarray, pos: np.ndarray, radius: int, width: int, codes: np.ndarray) -> None:
+    """Fill the first K x K tiles of ``codes`` (G, N, tiles): robot i's window of the factory's codes ``whole``
+    (G, H x W), centred on it, WALL beyond the factory."""
+    height = whole.shape[1] // width
+    side = 2 * radius + 1
+    for g in range(codes.shape[0]):
+        for robot in range(codes.shape[1]):
+            top, left = pos[g, robot, 0] - radius, pos[g, robot, 1] - radius
+            for y in range(side):
+                for x in range(side):
+                    row, col = top + y, left + x
+                    inside = 0 <= row < height and 0 <= col < width
+                    codes[g, robot, y * side + x] = whole[g, row * width + col] if inside else WALL
+
+
 def tile_edges(n: int, size: int) -> np.ndarray:
     """Pixel edges of ``n`` tiles spread over ``size`` pixels (integer, as even as can be)."""
     return np.round(np.linspace(0, size, n + 1)).astype(np.int64)
@@ -279,14 +327,20 @@ class MosaicRenderer:
     """Keeps the current picture of every game of a batch and redraws only changed tiles."""
 
     def __init__(
-        self, layout: TileLayout, palette: Palette, height_px: int, width_px: int, channels: int, num_games: int
+        self,
+        layout: TileLayout | WindowLayout,
+        palette: Palette,
+        height_px: int,
+        width_px: int,
+        channels: int,
+        num_games: int,
     ) -> None:
-        cfg = layout.cfg
+        cfg, cols = layout.cfg, layout.cols
         self.layout = layout
-        ys, xs = tile_edges(layout.rows, height_px), tile_edges(cfg.width, width_px)
+        ys, xs = tile_edges(layout.rows, height_px), tile_edges(cols, width_px)
         masters = [draw_code(code, cfg, palette) for code in range(n_codes(cfg))]
         sizes = sorted(
-            {(int(ys[r + 1] - ys[r]), int(xs[c + 1] - xs[c])) for r in range(layout.rows) for c in range(cfg.width)}
+            {(int(ys[r + 1] - ys[r]), int(xs[c + 1] - xs[c])) for r in range(layout.rows) for c in range(cols)}
         )
         # every code's patch at each tile size, padded to the largest: (sizes, codes, h, w, channels)
         self._patches = np.zeros(
@@ -295,8 +349,8 @@ class MosaicRenderer:
         for i, (h, w) in enumerate(sizes):
             for code, master in enumerate(masters):
                 self._patches[i, code, :h, :w] = shrink(master, h, w, channels).reshape(h, w, channels)
-        rows, cols = np.divmod(np.arange(layout.n_tiles), cfg.width)
-        self._bounds = np.stack([ys[rows], ys[rows + 1], xs[cols], xs[cols + 1]], axis=1)  # (tiles, 4) pixel edges
+        row, col = np.divmod(np.arange(layout.n_tiles), cols)
+        self._bounds = np.stack([ys[row], ys[row + 1], xs[col], xs[col + 1]], axis=1)  # (tiles, 4) pixel edges
         self._size_of_tile = np.array([sizes.index((int(y1 - y0), int(x1 - x0))) for y0, y1, x0, x1 in self._bounds])
         shape = (num_games, height_px, width_px) + ((channels,) if channels > 1 else ())
         self.pictures = np.zeros(shape, dtype=np.uint8)
@@ -366,4 +420,4 @@ def colour_renderer(cfg: GameConfig) -> MosaicRenderer:
     )
 
 
-__all__ = ["MosaicRenderer", "TileLayout", "colour_frame", "colour_renderer", "grey_palette"]
+__all__ = ["MosaicRenderer", "TileLayout", "WindowLayout", "colour_frame", "colour_renderer", "grey_palette"]

@@ -235,15 +235,20 @@ def test_the_vector_channel_joins_at_the_fc_layer_and_skips_the_convolutions(obs
         assert not torch.equal(model(obs)[0], model(other)[0])
 
 
-def test_with_partial_views_each_robot_acts_from_its_own_window_and_index_and_the_critic_sees_the_team():
-    game = make_config("three-agent", observation="grid", observation_radius=1)
+@pytest.mark.parametrize(
+    ("observation", "comm_map", "high"), [("grid", "holder", 2), ("pixels", "holder", 256), ("pixels", "vector", 256)]
+)
+def test_with_partial_views_each_robot_acts_from_its_own_window_and_index_and_the_critic_sees_the_team(
+    observation, comm_map, high
+):
+    game = make_config("three-agent", observation=observation, comm_map=comm_map, observation_radius=1)
     model = make_model(game)
     assert model.per_robot and model.actors.out_features == N_ACTIONS  # one head shared by the robots
-    obs = random_obs(observation_shape(game), 2, high=2)
+    obs = random_obs(observation_shape(game), 2, high=high)
     logits, value = model(obs)
     assert logits.shape == (2, 3, N_ACTIONS) and value.shape == (2,)
     changed = obs.clone()
-    changed[:, 2] = 1 - changed[:, 2]  # robot 2's window only
+    changed[:, 2] = high - 1 - changed[:, 2]  # robot 2's window only
     other_logits, other_value = model(changed)
     assert torch.equal(other_logits[:, :2], logits[:, :2]) and not torch.equal(other_logits[:, 2], logits[:, 2])
     assert not torch.equal(other_value, value)

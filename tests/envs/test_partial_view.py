@@ -1,5 +1,6 @@
-"""observation_radius: each robot's egocentric window of the grid planes, walls beyond the factory, the map whole;
-the Gymnasium and PettingZoo checkers on it, and each PettingZoo agent observing its own window."""
+"""observation_radius: each robot's egocentric window of the grid planes or its own picture, walls beyond the
+factory, the map whole; the Gymnasium and PettingZoo checkers on it, and each PettingZoo agent observing its own
+window."""
 
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ import envs
 from envs.config import make_config
 from envs.engine import BUSY, FAILED, IDLE
 from envs.observe import Observer, grid_planes, observation_shape
+from envs.render import SLOT_BUSY, SLOT_EMPTY, SLOT_FAILED, WALL, TileLayout, WindowLayout, grey_palette
 from envs.validation import ConfigError
 
 CASES = [
@@ -27,9 +29,19 @@ CASES = [
 ]
 
 
-@pytest.mark.parametrize(("preset", "comm_map", "radius"), CASES)
-def test_the_checkers_pass_on_partial_views(preset, comm_map, radius):
-    kwargs = dict(preset=preset, comm_map=comm_map, observation="grid", observation_radius=radius)
+PIXEL_CASES = [
+    (preset, comm_map, radius)
+    for preset in ("two-agent", "three-agent", "ten-agent")
+    for comm_map in ("none", "holder", "blank", "vector")
+    for radius in (1, 2)
+]
+
+
+@pytest.mark.parametrize(("preset", "comm_map", "radius", "observation"), [
+    *[(*case, "grid") for case in CASES], *[(*case, "pixels") for case in PIXEL_CASES]
+])  # fmt: skip
+def test_the_checkers_pass_on_partial_views(preset, comm_map, radius, observation):
+    kwargs = dict(preset=preset, comm_map=comm_map, observation=observation, observation_radius=radius)
     env = gymnasium.make("MilkFactory-v0", **kwargs)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
@@ -122,10 +134,82 @@ def test_each_pettingzoo_agent_observes_its_own_window():
     assert not np.array_equal(obs["pickup_0"], obs["pickup_1"])
 
 
+def pictures_of(preset: str, pos, status, carrying=None, **overrides) -> tuple[np.ndarray, np.ndarray]:
+    """Each robot's latest picture (N, F, F) of one hand-built game, and its window's tile codes (N, tiles)."""
+    engine = make_engine(preset, **overrides)
+    set_state(engine, pos, carrying=carrying)
+    cfg = engine.config
+    status = np.array([status])
+    pictures = Observer(cfg, 1).observe(engine, status)[0, :, -1]
+    return pictures, WindowLayout(cfg).codes(engine, status)
+
+
+def tile_centre(picture: np.ndarray, cfg, tile: int) -> int:
+    """The grey level at the centre of tile ``tile`` (row-major) of a robot's own picture."""
+    rows, cols = cfg.view_side + cfg.view_band_rows, cfg.view_side
+    row, col = divmod(tile, cols)
+    f = cfg.frame_size
+    return int(picture[int((row + 0.5) * f / rows), int((col + 0.5) * f / cols)])
+
+
+def test_a_pixel_window_draws_the_factory_around_its_robot_with_wall_beyond_it_and_the_band_whole():
+    pos, status = [(1, 0), (4, 4), (2, 2)], [FAILED, BUSY, IDLE]
+    overrides = dict(comm_map="holder", observation_radius=1)
+    pictures, codes = pictures_of("three-agent", pos, status, carrying=[False, True], **overrides)
+    cfg = make_config("three-agent", **overrides)
+    assert pictures.shape == (3, 84, 84) and cfg.view_band_rows == 1  # 2 slots in a row of 3
+    whole = TileLayout(cfg, band_rows=0)
+    engine = make_engine("three-agent", **overrides)
+    set_state(engine, pos, carrying=[False, True])
+    factory = whole.codes(engine, np.array([status]))[0].reshape(cfg.height, cfg.width)
+    for robot, (row, col) in enumerate(pos):
+        window = codes[robot, :9].reshape(3, 3)
+        for dr in (-1, 0, 1):
+            for dc in (-1, 0, 1):
+                r, c = row + dr, col + dc
+                inside = 0 <= r < cfg.height and 0 <= c < cfg.width
+                assert window[1 + dr, 1 + dc] == (factory[r, c] if inside else WALL)
+        assert codes[robot, 9:].tolist() == [SLOT_FAILED, SLOT_BUSY, SLOT_EMPTY]  # the band: failed, busy
+    palette = grey_palette(cfg.n_pickup, cfg.n_mechanic)
+    others = [palette.floor, palette.belt, palette.box, palette.box_inner, palette.band, palette.bottle]
+    assert palette.wall not in [*others, *palette.pickups, *palette.mechanics]  # the wall has a grey of its own
+    assert tile_centre(pictures[0], cfg, 3) == palette.wall[0]  # left of pick-up 0 at (1, 0): outside
+    assert tile_centre(pictures[1], cfg, 8) == palette.wall[0]  # below right of pick-up 1 in a corner
+    for robot in range(3):  # every robot at its window's centre, in its own grey level
+        own = palette.pickups[robot] if robot < cfg.n_pickup else palette.mechanics[robot - cfg.n_pickup]
+        assert tile_centre(pictures[robot], cfg, 4) == own[0]
+    band = [tile_centre(pictures[robot], cfg, 9) for robot in range(3)]
+    assert len(set(band)) == 1 and band[0] != palette.band[0]  # pick-up 0's '?' in every robot's band
+
+
+def test_each_robot_stacks_its_own_pictures_and_a_reset_redraws_them():
+    cfg = make_config("three-agent", comm_map="vector", observation_radius=2)
+    assert observation_shape(cfg) == (3, 4, 85, 84)
+    env = envs.MilkFactoryVectorEnv(2, config=cfg)
+    obs, _ = env.reset(seed=0)
+    assert all(np.array_equal(obs[:, :, 0], obs[:, :, s]) for s in range(4))
+    entries = obs[:, :, :, -1, :8].reshape(2, 3, 4, 2, 4)  # each picture's status row: 2 pick-up robots x 4
+    assert (entries[..., 0] == 255).all() and entries[..., 1:].sum() == 0 and obs[:, :, :, -1, 8:].sum() == 0  # idle
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        before = obs.copy()
+        obs, *_ = env.step(rng.integers(0, 5, size=(2, 3)))
+        assert np.array_equal(obs[:, :, :-1], before[:, :, 1:])
+    fresh = envs.MilkFactoryVectorEnv(2, config=cfg)
+    fresh.reset(seed=0)
+    fresh.game.load_state_dict(env.game.state_dict())
+    fresh.game.observer.reset([0, 1])
+    assert np.array_equal(fresh.game.observe()[:, :, -1], obs[:, :, -1])  # drawn afresh, the same pictures
+
+
 @pytest.mark.parametrize(
     ("overrides", "named"),
     [
-        ({"observation_radius": 1}, "invalid observation_radius=1: a robot's own view is drawn in grid planes"),
+        (
+            {"observation_radius": 1, "comm_map": "separate"},
+            "invalid comm_map='separate': 'separate' draws one map picture per robot",
+        ),
+        ({"observation_radius": 1, "frame_size": 12}, "invalid frame_size=12: must be >= 16"),
         ({"observation_radius": -1, "observation": "grid"}, "invalid observation_radius=-1"),
         (
             {"observation_radius": 1, "observation": "grid", "comm_map": "vector", "map_all": True},
