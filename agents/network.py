@@ -82,6 +82,8 @@ class ActorCritic(nn.Module):
         self.status_inputs = status_inputs
         self.memory = memory
         self.grid = observation == "grid"
+        if per_robot and len(obs_shape) != (5 if self.grid else 4):
+            raise ValueError(f"per_robot needs one view a robot, (N, S, ...); got the shape {tuple(obs_shape)}")
         self.per_robot = per_robot
         """Each robot acts from its own window (input (N, S, C, K, K) or (N, S, F, F)), the torso applied robot by
         robot."""

@@ -23,6 +23,8 @@ STATUS_CODES = ("idle", "busy", "failed", "repairing")
 """What the map says of a mapped robot, in the order of the vector channel's one-hot entries (the holder's icons:
 none, a bottle, a question mark, a wrench)."""
 OBSERVATIONS = ("pixels", "grid")
+PIXEL_TORSO_MIN = 20
+"""The smallest frame the pixel ConvNet takes: conv 8x8 stride 4, then conv 4x4 stride 2 (agents/network.py)."""
 
 
 @dataclass(frozen=True)
@@ -195,6 +197,10 @@ def _validate(cfg: GameConfig) -> None:
         min_side = max(4 * (cfg.height + cfg.band_rows), 4 * cfg.width)
     if cfg.frame_size < min_side:
         fail("frame_size", cfg.frame_size, f"must be >= {min_side} (4 px per tile)")
+    if cfg.observation == "pixels" and cfg.frame_size < PIXEL_TORSO_MIN:
+        fail(
+            "frame_size", cfg.frame_size, f"must be >= {PIXEL_TORSO_MIN} (the pixel network's 8 x 8 and 4 x 4 kernels)"
+        )
     if cfg.frame_stack < 1:
         fail("frame_stack", cfg.frame_stack, "must be >= 1")
     if cfg.observation == "pixels" and cfg.status_vector_size > cfg.frame_size:  # the status row of each frame

@@ -165,7 +165,7 @@ class Observer:
     def _pictures_of(self, games: np.ndarray | list[int]) -> np.ndarray:
         """The renderer's pictures of these games: the game's own, or (partial views) its robots' N, game-major."""
         n = self._pictures_a_game
-        return (np.asarray(games, dtype=np.int64)[:, None] * n + np.arange(n)).reshape(-1)
+        return (np.atleast_1d(np.asarray(games, dtype=np.int64))[:, None] * n + np.arange(n)).reshape(-1)
 
     def observe(self, engine: MilkFactoryEngine, status: np.ndarray, fresh_only: bool = False) -> np.ndarray:
         """Push the current picture of every game onto its stack; return the (G, ...) stack.

@@ -256,3 +256,10 @@ def test_with_partial_views_each_robot_acts_from_its_own_window_and_index_and_th
     same[:, 1] = same[:, 0]  # robots 0 and 1 see the same window: their index tells them apart
     both, _ = model(same)
     assert not torch.equal(both[:, 0], both[:, 1])
+
+
+def test_a_per_robot_network_needs_one_view_a_robot():
+    with pytest.raises(
+        ValueError, match=r"per_robot needs one view a robot, \(N, S, ...\); got the shape \(4, 84, 84\)"
+    ):
+        ActorCritic((4, 84, 84), 2, "pixels", per_robot=True)

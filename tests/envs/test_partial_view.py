@@ -15,8 +15,8 @@ from pettingzoo.test import parallel_api_test
 
 import envs
 from envs.config import make_config
-from envs.engine import BUSY, FAILED, IDLE
-from envs.observe import Observer, grid_planes, observation_shape
+from envs.engine import BUSY, FAILED, IDLE, MilkFactoryEngine
+from envs.observe import Observer, grid_planes, observation_shape, status_one_hot
 from envs.render import SLOT_BUSY, SLOT_EMPTY, SLOT_FAILED, WALL, TileLayout, WindowLayout, grey_palette
 from envs.validation import ConfigError
 
@@ -182,24 +182,65 @@ def test_a_pixel_window_draws_the_factory_around_its_robot_with_wall_beyond_it_a
     assert len(set(band)) == 1 and band[0] != palette.band[0]  # pick-up 0's '?' in every robot's band
 
 
-def test_each_robot_stacks_its_own_pictures_and_a_reset_redraws_them():
+def test_each_robot_stacks_its_own_pictures():
     cfg = make_config("three-agent", comm_map="vector", observation_radius=2)
     assert observation_shape(cfg) == (3, 4, 85, 84)
     env = envs.MilkFactoryVectorEnv(2, config=cfg)
     obs, _ = env.reset(seed=0)
     assert all(np.array_equal(obs[:, :, 0], obs[:, :, s]) for s in range(4))
-    entries = obs[:, :, :, -1, :8].reshape(2, 3, 4, 2, 4)  # each picture's status row: 2 pick-up robots x 4
-    assert (entries[..., 0] == 255).all() and entries[..., 1:].sum() == 0 and obs[:, :, :, -1, 8:].sum() == 0  # idle
     rng = np.random.default_rng(0)
     for _ in range(5):
         before = obs.copy()
         obs, *_ = env.step(rng.integers(0, 5, size=(2, 3)))
         assert np.array_equal(obs[:, :, :-1], before[:, :, 1:])
-    fresh = envs.MilkFactoryVectorEnv(2, config=cfg)
-    fresh.reset(seed=0)
-    fresh.game.load_state_dict(env.game.state_dict())
-    fresh.game.observer.reset([0, 1])
-    assert np.array_equal(fresh.game.observe()[:, :, -1], obs[:, :, -1])  # drawn afresh, the same pictures
+
+
+TWO_GAMES = dict(  # two hand-built games of three-agent, apart in every robot's place and status
+    pos=[[(1, 0), (3, 3), (4, 4)], [(2, 2), (1, 4), (3, 0)]],
+    carrying=[[True, False], [False, False]],
+    failed=[[False, False], [False, True]],
+)
+
+
+def two_games(cfg) -> tuple[MilkFactoryEngine, np.ndarray]:
+    """A two-game engine in the TWO_GAMES states, and its status."""
+    engine = MilkFactoryEngine(cfg, num_games=2)
+    for game in range(2):
+        engine.seed_game(game, np.random.default_rng(game))
+        engine.reset_game(game)
+        set_state(engine, TWO_GAMES["pos"][game], TWO_GAMES["carrying"][game], TWO_GAMES["failed"][game], game=game)
+    return engine, engine.status()
+
+
+@pytest.mark.parametrize("comm_map", ["holder", "vector"])
+def test_each_game_s_robots_get_their_own_pictures_and_status_rows_in_order(comm_map):
+    """A batch of games draws what one game alone draws, game by game and robot by robot."""
+    cfg = make_config("three-agent", comm_map=comm_map, observation_radius=1, error_rate=0.0)
+    engine, status = two_games(cfg)
+    batch = Observer(cfg, 2).observe(engine, status)[:, :, -1]
+    assert not np.array_equal(batch[0], batch[1])
+    for game in range(2):
+        alone = make_engine("three-agent", comm_map=comm_map, observation_radius=1)
+        set_state(alone, TWO_GAMES["pos"][game], TWO_GAMES["carrying"][game], TWO_GAMES["failed"][game])
+        assert np.array_equal(batch[game], Observer(cfg, 1).observe(alone, alone.status())[0, :, -1])
+        if comm_map == "vector":
+            rows = batch[game, :, -1, : cfg.status_vector_size]
+            assert (rows == status_one_hot(cfg, status)[game] * 255).all()  # the same row in each robot's picture
+
+
+def test_a_reset_redraws_every_picture_of_its_games_and_no_other():
+    cfg = make_config("three-agent", comm_map="holder", observation_radius=1, error_rate=0.0)
+    engine, status = two_games(cfg)
+    observer = Observer(cfg, 2)
+    drawn = observer.observe(engine, status)[:, :, -1].copy()
+    observer.renderer.pictures[...] = 77  # a stale picture wherever a tile is not redrawn
+    observer.reset([1])
+    latest = observer.observe(engine, status)[:, :, -1]
+    assert np.array_equal(latest[1], drawn[1])  # all three of game 1's robots drawn afresh
+    assert (latest[0] == 77).all()  # game 0 unchanged since its last picture: nothing redrawn
+    observer.load_state_dict(observer.state_dict())
+    observer.reset([0, 1])
+    assert np.array_equal(observer.observe(engine, status)[:, :, -1], drawn)
 
 
 @pytest.mark.parametrize(
@@ -210,6 +251,7 @@ def test_each_robot_stacks_its_own_pictures_and_a_reset_redraws_them():
             "invalid comm_map='separate': 'separate' draws one map picture per robot",
         ),
         ({"observation_radius": 1, "frame_size": 12}, "invalid frame_size=12: must be >= 16"),
+        ({"observation_radius": 1, "frame_size": 16}, "invalid frame_size=16: must be >= 20 .the pixel network"),
         ({"observation_radius": -1, "observation": "grid"}, "invalid observation_radius=-1"),
         (
             {"observation_radius": 1, "observation": "grid", "comm_map": "vector", "map_all": True},
