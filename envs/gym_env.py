@@ -22,7 +22,9 @@ class MilkFactoryEnv(gym.Env):
     Action space        ``MultiDiscrete([5] * N)``: one action per robot
     Observation space   ``Box(0, 255, (4, 84, 84), uint8)`` (``holder``, ``none``);
                         ``(1 + M, 4, 84, 84)`` for ``separate``; ``(4, C, H, W)`` for
-                        ``observation="grid"``
+                        ``observation="grid"``; with ``observation_radius`` R each
+                        robot's own view first: ``(N, 4, 84, 84)`` or
+                        ``(N, 4, C + 1, 2R + 1, 2R + 1)`` (:mod:`envs.observe`)
     Import              ``gymnasium.make("MilkFactory-v0", preset="two-agent")``
     ==================  ===========================================================
 
