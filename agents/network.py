@@ -143,8 +143,8 @@ class ActorCritic(nn.Module):
         x = self.torso[0](obs)
         if out is not None:
             return out.copy_(x).mul_(self.scale)
-        if self.channels_last:  # re-laid out while still uint8: a quarter of the bytes of the floats
-            x = x.contiguous(memory_format=torch.channels_last)
+        if self.channels_last and not self.per_robot:  # re-laid out while still uint8: a quarter of the bytes
+            x = x.contiguous(memory_format=torch.channels_last)  # (per robot: once cut into windows, _features)
         return x.to(dtype).mul_(self.scale)  # the copy keeps the layout
 
     def input_dtype(self, device: torch.device) -> torch.dtype:
@@ -210,7 +210,7 @@ class ActorCritic(nn.Module):
         x = obs if obs.is_floating_point() else self.prepare(obs, self.input_dtype(obs.device))
         if self.per_robot:  # (B, N x S x C, K, K) -> a batch of B x N windows
             x = x.unflatten(1, (self.n_robots, -1)).flatten(0, 1)
-            if self.channels_last:  # the flatten gave a contiguous copy
+            if self.channels_last:
                 x = x.contiguous(memory_format=torch.channels_last)
         beside = []
         if self.status_inputs:
