@@ -134,14 +134,16 @@ def test_each_pettingzoo_agent_observes_its_own_window():
     assert not np.array_equal(obs["pickup_0"], obs["pickup_1"])
 
 
-def pictures_of(preset: str, pos, status, carrying=None, **overrides) -> tuple[np.ndarray, np.ndarray]:
-    """Each robot's latest picture (N, F, F) of one hand-built game, and its window's tile codes (N, tiles)."""
+def pictures_of(preset: str, pos, status, carrying=None, **overrides) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each robot's latest picture (N, F, F) of one hand-built game, its window's tile codes (N, tiles) and the
+    whole factory's (H, W)."""
     engine = make_engine(preset, **overrides)
     set_state(engine, pos, carrying=carrying)
     cfg = engine.config
     status = np.array([status])
     pictures = Observer(cfg, 1).observe(engine, status)[0, :, -1]
-    return pictures, WindowLayout(cfg).codes(engine, status)
+    factory = TileLayout(cfg, band_rows=0).codes(engine, status)[0].reshape(cfg.height, cfg.width)
+    return pictures, WindowLayout(cfg).codes(engine, status), factory
 
 
 def tile_centre(picture: np.ndarray, cfg, tile: int) -> int:
@@ -155,13 +157,9 @@ def tile_centre(picture: np.ndarray, cfg, tile: int) -> int:
 def test_a_pixel_window_draws_the_factory_around_its_robot_with_wall_beyond_it_and_the_band_whole():
     pos, status = [(1, 0), (4, 4), (2, 2)], [FAILED, BUSY, IDLE]
     overrides = dict(comm_map="holder", observation_radius=1)
-    pictures, codes = pictures_of("three-agent", pos, status, carrying=[False, True], **overrides)
+    pictures, codes, factory = pictures_of("three-agent", pos, status, carrying=[False, True], **overrides)
     cfg = make_config("three-agent", **overrides)
     assert pictures.shape == (3, 84, 84) and cfg.view_band_rows == 1  # 2 slots in a row of 3
-    whole = TileLayout(cfg, band_rows=0)
-    engine = make_engine("three-agent", **overrides)
-    set_state(engine, pos, carrying=[False, True])
-    factory = whole.codes(engine, np.array([status]))[0].reshape(cfg.height, cfg.width)
     for robot, (row, col) in enumerate(pos):
         window = codes[robot, :9].reshape(3, 3)
         for dr in (-1, 0, 1):
@@ -202,12 +200,10 @@ TWO_GAMES = dict(  # two hand-built games of three-agent, apart in every robot's
 )
 
 
-def two_games(cfg) -> tuple[MilkFactoryEngine, np.ndarray]:
-    """A two-game engine in the TWO_GAMES states, and its status."""
-    engine = MilkFactoryEngine(cfg, num_games=2)
+def two_games(**overrides) -> tuple[MilkFactoryEngine, np.ndarray]:
+    """A two-game three-agent engine in the TWO_GAMES states, and its status."""
+    engine = make_engine("three-agent", num_games=2, **overrides)
     for game in range(2):
-        engine.seed_game(game, np.random.default_rng(game))
-        engine.reset_game(game)
         set_state(engine, TWO_GAMES["pos"][game], TWO_GAMES["carrying"][game], TWO_GAMES["failed"][game], game=game)
     return engine, engine.status()
 
@@ -215,8 +211,8 @@ def two_games(cfg) -> tuple[MilkFactoryEngine, np.ndarray]:
 @pytest.mark.parametrize("comm_map", ["holder", "vector"])
 def test_each_game_s_robots_get_their_own_pictures_and_status_rows_in_order(comm_map):
     """A batch of games draws what one game alone draws, game by game and robot by robot."""
-    cfg = make_config("three-agent", comm_map=comm_map, observation_radius=1, error_rate=0.0)
-    engine, status = two_games(cfg)
+    engine, status = two_games(comm_map=comm_map, observation_radius=1)
+    cfg = engine.config
     batch = Observer(cfg, 2).observe(engine, status)[:, :, -1]
     assert not np.array_equal(batch[0], batch[1])
     for game in range(2):
@@ -229,8 +225,8 @@ def test_each_game_s_robots_get_their_own_pictures_and_status_rows_in_order(comm
 
 
 def test_a_reset_redraws_every_picture_of_its_games_and_no_other():
-    cfg = make_config("three-agent", comm_map="holder", observation_radius=1, error_rate=0.0)
-    engine, status = two_games(cfg)
+    engine, status = two_games(comm_map="holder", observation_radius=1)
+    cfg = engine.config
     observer = Observer(cfg, 2)
     drawn = observer.observe(engine, status)[:, :, -1].copy()
     observer.renderer.pictures[...] = 77  # a stale picture wherever a tile is not redrawn
