@@ -8,10 +8,10 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from envs.colour_view import colour_frame, colour_renderer
 from envs.config import GameConfig, make_config
 from envs.game import BatchedMilkFactory
 from envs.observe import observation_space
-from envs.render import colour_frame, colour_renderer
 
 
 class MilkFactoryEnv(gym.Env):

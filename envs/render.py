@@ -1,4 +1,4 @@
-"""Sprites, the agents' grey frames (grid, holder band, separate maps) and the colour view.
+"""Sprites, tile mosaics and the agents' grey frames (grid, holder band, separate maps, each robot's window).
 
 Every tile of a picture shows one *tile code*: a background (floor, box, belt, band slot, the
 wall beyond the factory in a robot's own window) with at most one thing on it (a bottle,
@@ -78,30 +78,6 @@ def grey_palette(n_pickup: int, n_mechanic: int) -> Palette:
         pickups=tuple(_grey(v) for v in levels[:n_pickup]),
         mechanics=tuple(_grey(v) for v in levels[n_pickup:]),
         labels=False,
-    )
-
-
-_PICKUP_COLOURS = ((40, 110, 230), (40, 170, 80), (150, 60, 200), (0, 170, 170), (200, 60, 120))
-_MECHANIC_COLOURS = ((240, 140, 20), (200, 40, 40), (120, 80, 20))
-
-
-def colour_palette(n_pickup: int, n_mechanic: int) -> Palette:
-    """The people's palette, used for videos and logs only."""
-    return Palette(
-        floor=(205, 205, 200),
-        belt=(70, 70, 75),
-        belt_mark=(230, 200, 40),
-        bottle=(250, 250, 250),
-        bottle_cap=(40, 90, 220),
-        box=(160, 110, 60),
-        box_inner=(110, 70, 35),
-        band=(25, 25, 30),
-        wall=(120, 120, 125),
-        question=(250, 60, 60),
-        wrench=(240, 140, 20),
-        pickups=tuple(_PICKUP_COLOURS[i % len(_PICKUP_COLOURS)] for i in range(n_pickup)),
-        mechanics=tuple(_MECHANIC_COLOURS[i % len(_MECHANIC_COLOURS)] for i in range(n_mechanic)),
-        labels=True,
     )
 
 
@@ -393,31 +369,4 @@ def shrink(master: np.ndarray, h: int, w: int, channels: int) -> np.ndarray:
     return cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
 
 
-# The people's colour view ------------------------------------------------------------------
-
-HEADER = 36
-
-
-def colour_frame(engine: MilkFactoryEngine, game: int, renderer: MosaicRenderer, status: np.ndarray) -> np.ndarray:
-    """The colour picture of one game: grid, status band (always shown) and a score header."""
-    body = renderer.update(renderer.layout.codes(engine, status)[game : game + 1])[0]
-    header = np.full((HEADER, body.shape[1], 3), 245, dtype=np.uint8)
-    text = f"step {int(engine.t[game])}  score {engine.score[game]:.0f}"
-    cv2.putText(header, text, (8, 25), cv2.FONT_HERSHEY_SIMPLEX, 0.7, (20, 20, 20), 2, cv2.LINE_AA)
-    return np.concatenate([header, body], axis=0)
-
-
-def colour_renderer(cfg: GameConfig) -> MosaicRenderer:
-    """A one-game colour renderer at the master tile size, with the status band always on."""
-    layout = TileLayout(cfg, band_rows=cfg.map_rows)
-    return MosaicRenderer(
-        layout,
-        colour_palette(cfg.n_pickup, cfg.n_mechanic),
-        layout.rows * MASTER,
-        cfg.width * MASTER,
-        channels=3,
-        num_games=1,
-    )
-
-
-__all__ = ["MosaicRenderer", "TileLayout", "WindowLayout", "colour_frame", "colour_renderer", "grey_palette"]
+__all__ = ["MosaicRenderer", "Palette", "TileLayout", "WindowLayout", "grey_palette"]

@@ -15,10 +15,10 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from envs.colour_view import colour_frame, colour_renderer
 from envs.config import GameConfig, check_error_rate, make_config
 from envs.game import BatchedMilkFactory
 from envs.observe import observation_space
-from envs.render import colour_frame, colour_renderer
 
 _AUTORESET = {
     "next_step": AutoresetMode.NEXT_STEP,
