@@ -17,6 +17,7 @@ from mcap.reader import make_reader
 from agents.evaluate import evaluate, scripted_policy
 from envs.config import GameConfig
 from envs.engine import N_ACTIONS
+from envs.observation_view import GAP
 from vmap_cli.experiment.recorder import TRAIN_LOG_EVERY
 from vmap_cli.store.logread import read_log
 
@@ -91,7 +92,7 @@ def test_the_training_log_reads_with_mcap(cli_trained: Trained) -> None:
         assert set(p["timestamp"]) == {"sec", "nsec"}
     observation = next(p for t, _, p in messages if t == "/eval/observation")
     grey = cv2.imdecode(np.frombuffer(base64.b64decode(observation["data"]), np.uint8), cv2.IMREAD_UNCHANGED)
-    assert grey is not None and grey.ndim == 2 and grey.shape[1] == 84
+    assert grey is not None and grey.shape == (84, 4 * 84 + 3 * GAP)  # the stack's four frames side by side
 
     episodes: dict[int, list[dict]] = defaultdict(list)
     for t, _, p in messages:

@@ -17,6 +17,8 @@ import numpy as np
 
 from agents.evaluate import EvalResult
 from agents.network import ActorCritic
+from envs.config import GameConfig
+from envs.observation_view import observation_picture
 from vmap_cli.experiment.checkpoint_evals import CheckpointEvaluations
 from vmap_cli.store.config import Config
 from vmap_cli.store.log import RunLog
@@ -99,6 +101,7 @@ class EvaluationRecorder:
         self.registry, self.run_id, self.log, self.evaluations = registry, record.id, log, evaluations
         self.checkpoints, self.frames_every = checkpoints, config.run.frames_every
         self.clock, self.wall_time, self.on_evaluation = clock, wall_time, on_evaluation
+        self.game = config.game
         self.best = record.best_mean
         self.steps = record.steps
         """The run's steps as run.json holds them (an evaluation recovered on resume is earlier: it leaves them)."""
@@ -115,7 +118,7 @@ class EvaluationRecorder:
         if done is None:
             return
         with self.clock("logging"):
-            log_evaluation(self.log, done.step, done.result, self.wall_time())
+            log_evaluation(self.log, self.game, done.step, done.result, self.wall_time())
         self.best = done.result.mean if self.best is None else max(self.best, done.result.mean)
         steps = done.step if done.step > self.steps else None
         self.steps = max(self.steps, done.step)
@@ -126,11 +129,11 @@ class EvaluationRecorder:
             self.on_evaluation(done.step, done.result)
 
 
-def log_evaluation(log: RunLog, step: int, result: EvalResult, wall_time: float) -> None:
+def log_evaluation(log: RunLog, game: GameConfig, step: int, result: EvalResult, wall_time: float) -> None:
     """Frames first, the summary last: ``/eval`` flushes the log, so both survive a kill."""
     for t, (frame, obs) in enumerate(zip(result.frames, result.observations, strict=True)):
         log.image("/eval/frame", step, frame, frame_id="colour")
-        log.image("/eval/observation", step, np.asarray(obs).reshape(-1, obs.shape[-1]), frame_id="observation")
+        log.image("/eval/observation", step, observation_picture(game, obs), frame_id="observation")
         if t < len(result.actions):
             log.episode_step(step, 0, t, result.actions[t], result.statuses[t], reward=result.rewards[t])
     log.evaluation(step, result.mean, result.stderr, result.episode_rewards, result.agent_means, wall_time=wall_time)

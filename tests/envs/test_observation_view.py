@@ -1,0 +1,69 @@
+"""The observation as a person sees it in Foxglove: every image in its place, scaled, none lost."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import envs
+from envs.observation_view import GAP, GAP_GREY, observation_picture
+from envs.observe import observation_space
+
+MODES = {
+    "pixels holder": {"comm_map": "holder"},
+    "pixels separate": {"comm_map": "separate"},
+    "pixels vector": {"comm_map": "vector"},
+    "pixels window": {"comm_map": "holder", "observation_radius": 1},
+    "grid whole": {"observation": "grid", "comm_map": "holder"},
+    "grid window": {"observation": "grid", "comm_map": "holder", "observation_radius": 2},
+}
+
+
+def played_observation(cfg: envs.GameConfig) -> np.ndarray:
+    """Game 0's observation after a few random steps (so the stack's frames differ)."""
+    env = envs.MilkFactoryVectorEnv(1, config=cfg)
+    obs, _ = env.reset(seed=3)
+    for _ in range(5):
+        obs, *_ = env.step(env.action_space.sample())
+    env.close()
+    return obs[0]
+
+
+def images_of(picture: np.ndarray, rows: int, columns: int) -> np.ndarray:
+    """Cut a picture back into its (rows, columns, h, w) images."""
+    h = (picture.shape[0] + GAP) // rows - GAP
+    w = (picture.shape[1] + GAP) // columns - GAP
+    tops, lefts = range(0, rows * (h + GAP), h + GAP), range(0, columns * (w + GAP), w + GAP)
+    return np.stack([np.stack([picture[t : t + h, x : x + w] for x in lefts]) for t in tops])
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_every_image_is_in_its_place(mode: str) -> None:
+    cfg = envs.make_config("three-agent", **MODES[mode])
+    obs = played_observation(cfg)
+    picture = observation_picture(cfg, obs)
+    assert picture.dtype == np.uint8 and picture.ndim == 2
+    columns = obs.shape[-3]
+    rows = int(np.prod(obs.shape[:-3]))
+    images = images_of(picture, rows, columns)
+    height, width = obs.shape[-2:]
+    zoom = images.shape[-1] // width
+    assert images.shape[-2:] == (height * zoom, width * zoom) and min(images.shape[-2:]) >= 48
+    scale = 255 // int(observation_space(cfg).high.max())
+    expected = (obs.reshape(rows, columns, height, width) * scale).repeat(zoom, axis=-2).repeat(zoom, axis=-1)
+    np.testing.assert_array_equal(images, expected)
+    if rows > 1:
+        gap_row = picture[images.shape[-2] : images.shape[-2] + GAP]
+        assert (gap_row == GAP_GREY).all()
+
+
+def test_a_grid_plane_is_white_where_set() -> None:
+    cfg = envs.make_config("two-agent", observation="grid")
+    picture = observation_picture(cfg, played_observation(cfg))
+    assert set(np.unique(picture)) <= {0, GAP_GREY, 255} and (picture == 255).any()
+
+
+def test_an_observation_of_another_game_is_refused() -> None:
+    cfg = envs.make_config("two-agent")
+    with pytest.raises(ValueError, match=r"observation of shape \(4, 84\), but this game's is \(4, 84, 84\)"):
+        observation_picture(cfg, np.zeros((4, 84), dtype=np.uint8))
