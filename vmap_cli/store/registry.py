@@ -41,10 +41,11 @@ from typing import Any
 
 from vmap_cli.store import provenance
 from vmap_cli.store.checkpoint_entries import CheckpointEntries
-from vmap_cli.store.config import REFUSED_BY_THE_MACHINE, Config, unwritable
+from vmap_cli.store.config import Config
 from vmap_cli.store.files import atomic_write_json, iso, utc_now
 from vmap_cli.store.index import FolderIndex, RunIndex
 from vmap_cli.store.logrecover import recover_log
+from vmap_cli.store.paths import REFUSED_BY_THE_MACHINE, unwritable
 from vmap_cli.store.record import STATUSES, CorruptRecord, OutdatedRecord, RegistryError, RunRecord, RunRow, UnknownRun
 from vmap_cli.store.sweep_files import RUN_ID_RE, SweepFiles
 

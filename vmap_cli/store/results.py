@@ -25,7 +25,8 @@ from typing import Any
 
 from agents.atomic import atomic_write
 from envs.validation import ConfigError
-from vmap_cli.store.config import Config, check_out_folder, entry_kind, read_toml, resolve
+from vmap_cli.store.config import Config, read_toml, resolve
+from vmap_cli.store.paths import check_out_folder, entry_kind
 from vmap_cli.store.record import RegistryError, with_added_settings
 
 RUN_COLUMNS = (

@@ -14,8 +14,8 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
 
-from vmap_cli.store.config import NAME_MAX
 from vmap_cli.store.files import atomic_write_json, iso, utc_now
+from vmap_cli.store.paths import NAME_MAX
 from vmap_cli.store.record import RegistryError
 
 RUN_ID_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")

@@ -34,7 +34,7 @@ def report(sources: tuple[str, ...], out: str, runs_dir: str, as_json: bool) -> 
       vmap report SWEEP --out reports/today --json
     """
     from vmap_cli.analysis.report_files import write_report
-    from vmap_cli.store.config import check_out_folder
+    from vmap_cli.store.paths import check_out_folder
 
     check_out_folder("--out", Path(out))  # before any source is read
     results = load_sources(sources, runs_dir)
@@ -58,7 +58,7 @@ def load_sources(sources: tuple[str, ...], runs_dir: str) -> list:
     """Every run of the sources, each once: folders with runs.csv read alone, ids from the registry."""
     from vmap_cli.analysis.export import result_of
     from vmap_cli.cli.context import open_registry
-    from vmap_cli.store.config import entry_kind
+    from vmap_cli.store.paths import entry_kind
     from vmap_cli.store.results import read_results
 
     results, ids = {}, []
