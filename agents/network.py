@@ -225,11 +225,17 @@ class ActorCritic(nn.Module):
 
     def _remember(self, features: torch.Tensor, state: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The LSTM over a sequence (L, B, 256) in its weights' dtype: its outputs in the features' dtype, the
-        last (h, c) in fp32."""
+        last (h, c) in fp32.
+
+        Outside autocast: a bf16 training's autocast would run the fp32 learning model's LSTM in
+        bf16, which oneDNN cannot do on a CPU without native bf16 (AVX2: "could not create a
+        primitive descriptor"); the LSTM is small beside the torso, so fp32 costs little.
+        """
         dtype = self.core.weight_ih_l0.dtype
         games = state.shape[1]
         state = state.flatten(1, -2)  # with partial views each robot's state is one sequence of the batch
-        output, (h, c) = self.core(features.to(dtype), (state[:1].to(dtype), state[1:].to(dtype)))
+        with torch.autocast(features.device.type, enabled=False):
+            output, (h, c) = self.core(features.to(dtype), (state[:1].to(dtype), state[1:].to(dtype)))
         remembered = torch.cat([h, c]).float()
         return output.to(features.dtype), remembered.unflatten(1, (games, -1)) if self.per_robot else remembered
 

@@ -30,6 +30,7 @@ __all__ = [
     "grid_result",
     "learn_tiny_game",
     "make_engine",
+    "play_step_by_step",
     "positions",
     "resume_steps",
     "set_state",
@@ -173,3 +174,15 @@ def grid_result(preset: str, algo: str, seed: int, fraction: float, reach_at: in
     row |= {"total_steps": steps, "ceiling_mean": ceiling, "random_mean": 10.0, "steps": steps, "status": "finished"}
     row |= {"wall_s": settings.get("wall_s", 3600.0)}
     return RunResult(row=row, config=config, evaluations=evaluations)
+
+
+def play_step_by_step(model, obs: torch.Tensor, state: torch.Tensor, ended: torch.Tensor):
+    """``model.step`` over (T, B, ...) frames, the state zeroed after a step where a game's episode ended (by hand,
+    not with the network's own ``forget``): the outputs (T*B, N, 5) and (T*B,), and the last state."""
+    stepped = []
+    for t in range(obs.shape[0]):
+        logits, values, state = model.step(obs[t], state)
+        stepped.append((logits, values))
+        done = ended[t].view(1, -1, *[1] * (state.dim() - 2))
+        state = torch.where(done, torch.zeros_like(state), state)
+    return torch.cat([lg for lg, _ in stepped]), torch.cat([v for _, v in stepped]), state

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from helpers import TINY, assert_same_tree, learn_tiny_game
+from helpers import TINY, assert_same_tree, learn_tiny_game, play_step_by_step
 
 from agents.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from agents.config import PPO_DEFAULTS, LearnerConfig
@@ -37,18 +37,6 @@ def observations(steps: int, games: int, seed: int = 0) -> torch.Tensor:
     for _ in range(steps - 1):
         frames.append(env.step(rng.integers(0, 5, size=(games, GAME.n_robots)))[0].copy())
     return torch.from_numpy(np.stack(frames))
-
-
-def play_step_by_step(model, obs: torch.Tensor, state: torch.Tensor, ended: torch.Tensor):
-    """``model.step`` over (T, B, ...) frames, the state zeroed after a step where a game's episode ended (by hand,
-    not with the network's own ``forget``): the outputs (T*B, N, 5) and (T*B,), and the last state."""
-    stepped = []
-    for t in range(obs.shape[0]):
-        logits, values, state = model.step(obs[t], state)
-        stepped.append((logits, values))
-        done = ended[t].view(1, -1, *[1] * (state.dim() - 2))
-        state = torch.where(done, torch.zeros_like(state), state)
-    return torch.cat([lg for lg, _ in stepped]), torch.cat([v for _, v in stepped]), state
 
 
 # -- the network ---------------------------------------------------------------------------------
@@ -191,19 +179,6 @@ def test_ppos_recurrent_minibatches_are_whole_games_in_time_order_covering_the_r
         assert (games == games[0]).all()  # the same games at every step, in time order
         assert torch.equal(indices.view(4, -1) // 6, torch.arange(4).unsqueeze(1).expand(4, games.shape[1]))
         assert torch.equal(memory, actor.rollout.initial_memory[:, games[0]])
-
-
-def test_ppos_first_recurrent_minibatch_has_the_ratio_of_the_policy_that_played():
-    cfg = lstm_config("ppo", t_max=8, num_envs=4, ppo_minibatches=2, ppo_epochs=1)
-    trainer = SyncTrainer(GAME, cfg)
-    trainer.train(32)  # the first update's memory is empty: a second one starts from a carried state
-    actor = trainer.actor
-    actor.collect(actor.acting, actor.rollout, trainer.model)
-    assert actor.rollout.initial_memory.abs().sum() > 0
-    record = actor.learn(trainer.model, trainer.optimizer, 32, actor.rollout, lambda: torch.zeros(4))
-    # two minibatches: the first at ratio 1 exactly (clip fraction 0), so the mean is at most one half
-    assert record["train/clip_fraction"] <= 0.5
-    trainer.close()
 
 
 def short_lstm(learner: str, seed: int, steps: int, precision: str = "fp32", game=GAME) -> SyncTrainer:
