@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import gymnasium
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
 import envs
+from agents.evaluate import evaluate, scripted_policy
 from envs.config import make_config
 from envs.engine import ACT, LEFT, RIGHT, UP
 from envs.optimum import best_from
@@ -157,19 +160,23 @@ def test_two_mechanics_head_for_two_failed_robots_one_each():
     assert left in (LEFT, UP) and right in (RIGHT, UP), actions
 
 
+def documented_ceiling(preset: str, column: str) -> str:
+    """The cell of docs/game.md's ceiling table (mean ± standard error) for ``preset`` under ``column``."""
+    lines = (Path(__file__).parents[2] / "docs" / "game.md").read_text().splitlines()
+    header = next(line for line in lines if line.startswith("| preset | ER 0 |"))
+    columns = [cell.strip() for cell in header.strip("|").split("|")]
+    row = next(line for line in lines if line.startswith(f"| {preset} |"))
+    return [cell.strip() for cell in row.strip("|").split("|")][columns.index(column)]
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("preset", ["four-agent", "six-agent", "ten-agent"])
-def test_the_bigger_presets_are_played_well_by_the_scripted_policy(preset):
-    """One episode at ER 0.05: the team delivers (the bottles' flow, not the robots, is the limit: the robot
-    nearest the belt takes most), every pick-up robot delivers at least once, the mechanics repair. Measured over
-    10,000 steps (docs/game.md): 968.0, 1006.6 and 1331.6 an episode against random's 103.2, 169.4 and 275.2."""
-    env = gymnasium.make("MilkFactory-v0", preset=preset, observation="grid", error_rate=0.05)
-    c = env.unwrapped.config
-    rewards = np.zeros(c.n_robots)
-    policy = envs.ScriptedPolicy(env)
-    _, info = env.reset(seed=0)
-    truncated = False
-    while not truncated:
-        _, _, _, truncated, info = env.step(policy.act(info))
-        rewards += info["agent_rewards"]
-    assert rewards[: c.n_pickup].sum() >= 300 and (rewards[: c.n_pickup] >= 20).all(), rewards
-    assert rewards[c.n_pickup :].sum() >= 50, rewards
+def test_the_bigger_presets_are_played_as_docs_game_says_every_robot_doing_its_part(preset):
+    """At ER 0.05 over the protocol's 10,000 steps: the score docs/game.md gives (so a weaker scripted policy, or a
+    stale table, fails), every pick-up robot delivering (the bottles' flow, not the robots, is the limit: the robot
+    nearest the belt takes most) and the mechanics repairing."""
+    cfg = make_config(preset, error_rate=0.05)
+    result = evaluate(cfg, scripted_policy, steps=10_000, seed=0)
+    assert f"{result.mean:.1f} ± {result.stderr:.1f}" == documented_ceiling(preset, "ER 0.05")
+    pickups, mechanics = result.agent_means[: cfg.n_pickup], result.agent_means[cfg.n_pickup :]
+    assert min(pickups) >= 20 and sum(mechanics) >= 50, result.agent_means
