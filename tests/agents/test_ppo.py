@@ -204,11 +204,18 @@ def test_the_ppo_algos_bring_ppos_defaults_below_what_the_user_gives():
     assert (a3c.learner.learner, a3c.learner.lr, a3c.learner.optimizer) == ("a2c", 1e-3, "rmsprop")
 
 
-def test_a_learner_that_disagrees_with_the_algo_is_refused_naming_both():
+@pytest.mark.parametrize("learner", ["a2c", "ppo"])
+@pytest.mark.parametrize("algo", ["a3c", "vma3c", "ppo", "vmappo"])
+def test_a_learner_beside_an_algo_is_taken_where_it_is_the_algos_and_refused_naming_both_where_not(algo, learner):
     from vmap_cli.store.config import resolve
 
-    with pytest.raises(ConfigError, match=r"invalid learner for algo vma3c='ppo': vma3c learns with a2c"):
-        resolve(cli_values={"run": {"algo": "vma3c"}, "learner": {"learner": "ppo"}})
+    own = "ppo" if "ppo" in algo else "a2c"
+    values = {"run": {"algo": algo}, "learner": {"learner": learner}}
+    if learner == own:
+        assert resolve(cli_values=values).learner.learner == learner
+        return
+    with pytest.raises(ConfigError, match=rf"invalid learner for algo {algo}='{learner}': {algo} learns with {own}"):
+        resolve(cli_values=values)
 
 
 def test_a_record_from_before_ppo_reads_as_an_a2c_run():

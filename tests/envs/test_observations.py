@@ -78,14 +78,25 @@ def test_blank_holder_is_the_holder_picture_with_an_empty_band_whatever_the_stat
     assert not np.array_equal(holder[1], holder[0])
 
 
-def test_blank_holder_is_a3cs_and_vma3c_refuses_it():
+@pytest.mark.parametrize("comm_map", ["none", "blank", "holder", "separate", "vector"])
+@pytest.mark.parametrize("algo", ["a3c", "vma3c", "ppo", "vmappo"])
+def test_an_algo_without_the_map_takes_none_or_blank_and_one_with_it_a_status_map(algo, comm_map):
+    """Every learner meets every channel, under the algo that names the pair; the other pairings are refused in one
+    line naming the map and the algo (blank: A3C's or PPO's control, the band with nothing in it)."""
     from vmap_cli.store.config import resolve
 
-    assert resolve(cli_values={"run": {"algo": "a3c"}, "game": {"comm_map": "blank"}}).game.band_rows == 1
-    with pytest.raises(ConfigError, match="VMA3C needs a map"):
-        resolve(cli_values={"run": {"algo": "vma3c"}, "game": {"comm_map": "blank"}})
-    with pytest.raises(ConfigError, match="A3C sees no map"):
-        resolve(cli_values={"run": {"algo": "a3c"}, "game": {"comm_map": "holder"}})
+    def resolved():
+        return resolve(cli_values={"run": {"algo": algo}, "game": {"comm_map": comm_map}})
+
+    with_map = algo in ("vma3c", "vmappo")
+    if with_map == (comm_map in ("holder", "separate", "vector")):
+        config = resolved()
+        assert config.game.comm_map == comm_map and config.learner.learner == ("ppo" if "ppo" in algo else "a2c")
+        assert config.game.band_rows == (1 if comm_map in ("blank", "holder") else 0)
+        return
+    said = f"{algo.upper()} needs a map" if with_map else f"{algo.upper()} sees no map"
+    with pytest.raises(ConfigError, match=f"comm_map='{comm_map}' for algo.*{algo}.*{said}"):
+        resolved()
 
 
 def test_holder_slot_i_shows_robot_i():
