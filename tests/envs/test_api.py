@@ -49,6 +49,15 @@ def test_pettingzoo_parallel_seed(preset):
     parallel_seed_test(functools.partial(envs.parallel_env, preset=preset, error_rate=0.05), num_cycles=60)
 
 
+@pytest.mark.parametrize("observation", OBSERVATIONS)
+@pytest.mark.parametrize("preset", ["three-agent", "four-agent"])
+def test_pettingzoo_parallel_seed_with_each_agent_its_own_window(preset, observation):
+    make = functools.partial(
+        envs.parallel_env, preset=preset, error_rate=0.05, observation=observation, observation_radius=1
+    )
+    parallel_seed_test(make, num_cycles=60)
+
+
 def test_pettingzoo_agents_and_spaces():
     env = envs.parallel_env(preset="three-agent")
     assert env.possible_agents == ["pickup_0", "pickup_1", "mechanic_0"]

@@ -8,6 +8,18 @@ import pytest
 
 import envs
 
+VIEWS = {
+    "whole": {},
+    "grid window": {"observation": "grid", "observation_radius": 1},
+    "pixel window": {"observation_radius": 1},
+}
+"""The vector env's own behaviour holds for every view: the whole factory and each robot's window."""
+
+
+def stack_frame(game_obs: np.ndarray, view: str, k: int) -> np.ndarray:
+    """Frame ``k`` of a game's stack: the first axis of the whole view's observation, the second of a window's."""
+    return game_obs[k] if view == "whole" else game_obs[:, k]
+
 
 def played(num_envs=3, steps=5, **kwargs):
     vec = envs.make_vec(num_envs, preset="two-agent", error_rate=0.0, **kwargs)
@@ -18,18 +30,21 @@ def played(num_envs=3, steps=5, **kwargs):
     return vec, obs
 
 
-def test_reset_mask_resets_only_the_masked_games():
-    vec, before = played()
+@pytest.mark.parametrize("view", VIEWS)
+def test_reset_mask_resets_only_the_masked_games(view):
+    vec, before = played(**VIEWS[view])
     state = vec.game.engine.pos.copy(), vec.game.engine.t.copy()
     obs, info = vec.reset(options={"reset_mask": np.array([False, True, False])})
     assert info["step"].tolist() == [5, 0, 5]
     np.testing.assert_array_equal(info["robots"][[0, 2]], state[0][[0, 2]])
-    for k in range(1, 4):
-        np.testing.assert_array_equal(obs[1, k], obs[1, 0])  # a fresh stack for the reset game
+    for k in range(1, 4):  # a fresh stack for the reset game
+        np.testing.assert_array_equal(stack_frame(obs[1], view, k), stack_frame(obs[1], view, 0))
+    assert not np.array_equal(stack_frame(before[1], view, 0), stack_frame(before[1], view, 3))
 
 
-def test_reset_mask_leaves_the_other_stacks_alone():
-    vec, before = played()
+@pytest.mark.parametrize("view", VIEWS)
+def test_reset_mask_leaves_the_other_stacks_alone(view):
+    vec, before = played(**VIEWS[view])
     obs, _ = vec.reset(options={"reset_mask": np.array([False, True, False])})
     # Games 0 and 2 were not reset: their observation is the one the last step returned.
     np.testing.assert_array_equal(obs[0], before[0])
@@ -47,8 +62,9 @@ def test_copy_false_returns_the_internal_buffer():
     assert not np.shares_memory(a, b)
 
 
-def test_same_step_final_obs_survives_the_reset():
-    vec = envs.make_vec(2, preset="two-agent", autoreset_mode="same_step", max_steps=5)
+@pytest.mark.parametrize("view", VIEWS)
+def test_same_step_final_obs_survives_the_reset(view):
+    vec = envs.make_vec(2, preset="two-agent", autoreset_mode="same_step", max_steps=5, **VIEWS[view])
     vec.reset(seed=0)
     for _ in range(4):
         obs, *_ = vec.step(np.full((2, 2), 4))
@@ -57,7 +73,7 @@ def test_same_step_final_obs_survives_the_reset():
     assert info["_final_obs"].tolist() == [True, True]
     assert info["final_info"]["step"].tolist() == [5, 5]
     assert info["step"].tolist() == [0, 0]  # the new episodes
-    twin = envs.make_vec(2, preset="two-agent", autoreset_mode="disabled", max_steps=5)
+    twin = envs.make_vec(2, preset="two-agent", autoreset_mode="disabled", max_steps=5, **VIEWS[view])
     twin.reset(seed=0)
     for _ in range(5):
         last, *_ = twin.step(np.full((2, 2), 4))
