@@ -11,6 +11,7 @@ import pytest
 from conftest import read_record, run_cli, run_dirs, spawn_vmap, wait_for
 
 from agents.checkpoint import load_checkpoint
+from vmap_cli.store.logread import read_log
 from vmap_cli.store.results import read_results
 
 pytestmark = pytest.mark.slow
@@ -48,6 +49,11 @@ def test_an_interrupted_ppo_run_resumed_equals_the_whole_run(tmp_path: Path) -> 
     assert whole.exit_code == 0, whole.output + whole.stderr
     (whole_dir,) = run_dirs(tmp_path / "whole")
     assert read_record(whole_dir)["config"]["learner"]["learner"] == "ppo"
+    log = read_log(whole_dir)
+    assert log.incomplete == {} and len(log.metrics["/eval"]) == 4
+    train = log.metrics["/train"]
+    assert train and all({"train/approx_kl", "train/clip_fraction", "loss/policy", "train/lr"} <= set(r) for r in train)
+    assert all(0.0 <= r["train/clip_fraction"] <= 1.0 for r in train)
 
     runs_dir = tmp_path / "stopped"
     run_dir = stopped_by_ctrl_c(BUDGET, runs_dir, tmp_path / "train.out")
