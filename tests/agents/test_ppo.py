@@ -235,3 +235,21 @@ def old_record_config() -> dict:
         del data["learner"][key]
     del data["learner"]["ppo_clip_value"], data["learner"]["normalize_advantages"]
     return data
+
+
+def test_the_defaults_docs_learners_lists_for_ppo_are_what_algo_ppo_runs_with():
+    """Every `--flag value` of the PPO column of docs/learners.md's table, against the resolved config."""
+    import re
+    from pathlib import Path
+
+    from vmap_cli.store.config import resolve
+
+    text = (Path(__file__).parents[2] / "docs" / "learners.md").read_text()
+    table = text[text.index("| setting | A3C (the paper) | PPO (CleanRL's ppo_atari) |") :].split("\n\n")[0]
+    column = "\n".join(row.split("|")[3] for row in table.splitlines()[2:])
+    given = re.findall(r"`--([a-z-]+) ([^`\s]+)`", column)
+    assert len(given) >= 12, given
+    learner = resolve(cli_values={"run": {"algo": "ppo"}}).learner
+    for flag, value in given:
+        default = getattr(learner, flag.replace("-", "_"))
+        assert str(default) == value or (isinstance(default, float) and default == float(value)), (flag, default)
