@@ -73,8 +73,9 @@ PPO = {**PPO_DEFAULTS, "total_steps": 10**9, "precision": "fp32"}
     [
         ("vma3c", {"comm_map": "separate", "map_all": True}, {"total_steps": 10**9, "precision": "fp32"}),
         ("vmappo", {"observation": "grid", "observation_radius": 2, "comm_map": "holder"}, {**PPO, "memory": "lstm"}),
+        ("vma3c", {"observation_radius": 1, "comm_map": "holder"}, {"total_steps": 10**9, "precision": "fp32"}),
     ],
-    ids=["ten-agent-separate-map-all-a2c", "ten-agent-radius-2-ppo-lstm"],
+    ids=["ten-agent-separate-map-all-a2c", "ten-agent-radius-2-ppo-lstm", "ten-agent-pixel-windows-a2c"],
 )
 def test_the_estimate_bounds_what_a_run_of_the_biggest_preset_uses(algo: str, game: dict, learner: dict) -> None:
     config = Config(RunConfig(algo=algo), make_config("ten-agent", **game), LearnerConfig(**learner))
