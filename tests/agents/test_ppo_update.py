@@ -21,6 +21,8 @@ from agents.ppo import gae
 from agents.sync import SyncTrainer
 from envs.config import make_config
 
+pytestmark = pytest.mark.slow  # each test trains an update first
+
 GAME = make_config("two-agent", comm_map="holder", error_rate=0.05, max_steps=12)
 """Episodes of 12 steps: a rollout of 8 steps crosses episode ends."""
 T_MAX, GAMES, EPOCHS, MINIBATCHES = 8, 4, 2, 2
