@@ -35,6 +35,7 @@ in bench/parts.py).
 
 from __future__ import annotations
 
+import contextlib
 import math
 
 import torch
@@ -234,7 +235,9 @@ class ActorCritic(nn.Module):
         dtype = self.core.weight_ih_l0.dtype
         games = state.shape[1]
         state = state.flatten(1, -2)  # with partial views each robot's state is one sequence of the batch
-        with torch.autocast(features.device.type, enabled=False):
+        device = features.device.type
+        outside = device in ("cpu", "cuda") and torch.is_autocast_enabled(device)  # not on "meta" (the budget)
+        with torch.autocast(device, enabled=False) if outside else contextlib.nullcontext():
             output, (h, c) = self.core(features.to(dtype), (state[:1].to(dtype), state[1:].to(dtype)))
         remembered = torch.cat([h, c]).float()
         return output.to(features.dtype), remembered.unflatten(1, (games, -1)) if self.per_robot else remembered
