@@ -236,7 +236,7 @@ class ActorCritic(nn.Module):
         games = state.shape[1]
         state = state.flatten(1, -2)  # with partial views each robot's state is one sequence of the batch
         device = features.device.type
-        outside = device in ("cpu", "cuda") and torch.is_autocast_enabled(device)  # not on "meta" (the budget)
+        outside = device != "meta" and torch.is_autocast_enabled(device)  # "meta" (the budget) has no autocast
         with torch.autocast(device, enabled=False) if outside else contextlib.nullcontext():
             output, (h, c) = self.core(features.to(dtype), (state[:1].to(dtype), state[1:].to(dtype)))
         remembered = torch.cat([h, c]).float()

@@ -3,9 +3,10 @@
 Every observation mode ends in images (its last two axes): the stacked frames, the map
 pictures, a grid's planes, each robot's window. Laid end to end they would be a strip
 many times taller than wide, and a grid's 0/1 planes would look black. The picture puts
-the axis just before the images across (the stack's frames, or a grid's planes) and every
-axis before that down (the robots, or the map pictures), scales the values to 0..255 and
-enlarges small grids, so Foxglove's image panel shows what the network saw.
+the axis just before the images across (a pixel stack's frames, or a grid's planes) and
+every axis before that down (the map pictures, each robot's window, a grid's stacked
+frames), scales the values to 0..255 and enlarges small grids, so Foxglove's image panel
+shows what the network saw.
 """
 
 from __future__ import annotations
@@ -25,12 +26,12 @@ GAP_GREY = 128
 
 def observation_picture(cfg: GameConfig, observation: np.ndarray) -> np.ndarray:
     """(H, W) uint8: ``observation`` (one game's, of ``cfg``'s shape) as rows and columns of its images."""
-    obs = np.asarray(observation)
-    if obs.shape != observation_space(cfg).shape:
-        raise ValueError(f"observation of shape {obs.shape}, but this game's is {observation_space(cfg).shape}")
-    high = int(observation_space(cfg).high.max())
+    obs, space = np.asarray(observation), observation_space(cfg)
+    if obs.shape != space.shape:
+        raise ValueError(f"observation of shape {obs.shape}, but this game's is {space.shape}")
+    high = int(space.high.max())
     height, width = obs.shape[-2:]
-    zoom = max(1, -(-MIN_IMAGE_SIDE // max(height, width)))
+    zoom = max(1, -(-MIN_IMAGE_SIDE // min(height, width)))
     images = (obs.astype(np.uint16) * (255 // high)).astype(np.uint8)
     images = images.repeat(zoom, axis=-2).repeat(zoom, axis=-1)
     grid = images.reshape(-1, obs.shape[-3], height * zoom, width * zoom)  # (rows, columns, h, w)

@@ -12,6 +12,7 @@ from mcap.stream_reader import StreamReader
 
 from agents.config import LearnerConfig
 from agents.evaluate import evaluate, model_policy, random_policy, scripted_policy
+from agents.network import ActorCritic
 from agents.sync import SyncTrainer
 from envs.config import GameConfig, make_config
 from envs.engine import ACT, DOWN, LEFT, RIGHT, UP, MilkFactoryEngine
@@ -176,7 +177,9 @@ def grid_result(preset: str, algo: str, seed: int, fraction: float, reach_at: in
     return RunResult(row=row, config=config, evaluations=evaluations)
 
 
-def play_step_by_step(model, obs: torch.Tensor, state: torch.Tensor, ended: torch.Tensor):
+def play_step_by_step(
+    model: ActorCritic, obs: torch.Tensor, state: torch.Tensor, ended: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """``model.step`` over (T, B, ...) frames, the state zeroed after a step where a game's episode ended (by hand,
     not with the network's own ``forget``): the outputs (T*B, N, 5) and (T*B,), and the last state."""
     stepped = []

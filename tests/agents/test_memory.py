@@ -16,7 +16,7 @@ from agents.loss import a3c_loss, n_step_returns
 from agents.network import make_acting_model, make_model
 from agents.policy import load_policy
 from agents.ppo import PPOLearner
-from agents.precision import resolve_pipeline
+from agents.precision import autocast, resolve_pipeline
 from agents.sync import SyncTrainer
 from envs.config import make_config
 from envs.validation import ConfigError
@@ -115,6 +115,18 @@ def test_the_bf16_acting_copy_plays_with_an_fp32_state_close_to_the_fp32_network
 
 
 # -- the learners --------------------------------------------------------------------------------
+
+
+def test_under_bf16_autocast_the_lstm_runs_in_fp32_and_the_torso_in_bf16():
+    """oneDNN has no bf16 LSTM on a CPU without native bf16 (AVX2), so the LSTM leaves bf16 training's autocast."""
+    model = make_model(GAME, memory="lstm")
+    seen: dict[str, torch.dtype] = {}
+    model.core.register_forward_hook(lambda module, inputs, output: seen.update(lstm=output[0].dtype))
+    obs, ended = observations(3, 2), torch.zeros(3, 2, dtype=torch.bool)
+    with autocast("bf16", CPU):
+        logits, _ = model.unroll(obs.flatten(0, 1), model.initial_state(2), ended)
+    assert seen["lstm"] == torch.float32
+    assert logits.dtype == torch.bfloat16  # the heads' linear layers stay in autocast
 
 
 def lstm_config(learner: str = "a2c", **changes) -> LearnerConfig:

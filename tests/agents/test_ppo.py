@@ -238,7 +238,8 @@ def old_record_config() -> dict:
 
 
 def test_the_defaults_docs_learners_lists_for_ppo_are_what_algo_ppo_runs_with():
-    """Every `--flag value` of the PPO column of docs/learners.md's table, against the resolved config."""
+    """Every `--flag value` of the PPO column of docs/learners.md's table, and every switch it says is on
+    (`off: --no-flag`), against the resolved config."""
     import re
     from pathlib import Path
 
@@ -248,8 +249,11 @@ def test_the_defaults_docs_learners_lists_for_ppo_are_what_algo_ppo_runs_with():
     table = text[text.index("| setting | A3C (the paper) | PPO (CleanRL's ppo_atari) |") :].split("\n\n")[0]
     column = "\n".join(row.split("|")[3] for row in table.splitlines()[2:])
     given = re.findall(r"`--([a-z-]+) ([^`\s]+)`", column)
-    assert len(given) >= 12, given
+    switches = re.findall(r"off: `--no-([a-z-]+)`", column)
+    assert len(given) == 13 and len(switches) == 2, (given, switches)
     learner = resolve(cli_values={"run": {"algo": "ppo"}}).learner
     for flag, value in given:
         default = getattr(learner, flag.replace("-", "_"))
         assert str(default) == value or (isinstance(default, float) and default == float(value)), (flag, default)
+    for flag in switches:
+        assert getattr(learner, flag.replace("-", "_")) is True, flag

@@ -4,7 +4,8 @@ test_ppo checks GAE and the clipped loss against hand-computed values; here the 
 between them: each minibatch's actions, old log-probabilities, old values, advantages
 (normalised within the minibatch) and returns must be the rollout's, as the network that
 played it computes them independently (step by step, with memory), and the first minibatch
-must see the policy that played (ratio 1).
+must see the policy that played (ratio 1). The expected advantages come from ``gae`` and the
+batches from the learner's own ``_minibatches`` replayed with the same draws; test_ppo checks both.
 """
 
 from __future__ import annotations
@@ -78,7 +79,9 @@ def test_each_minibatch_gets_the_rollouts_old_policy_advantages_and_returns(monk
         last = actor.value(before, actor.obs_tensor(), actor.memory)
     actions = ro.actions.flatten(0, 1)
     old_log_probs = torch.distributions.Categorical(logits=logits).log_prob(actions).sum(dim=1)
-    advantages, returns = gae(ro.rewards, ro.ended, ro.bootstrap, values.view(T_MAX, GAMES), last, cfg.gamma, 0.95)
+    advantages, returns = gae(
+        ro.rewards, ro.ended, ro.bootstrap, values.view(T_MAX, GAMES), last, cfg.gamma, cfg.gae_lambda
+    )
     advantages, returns = advantages.flatten(), returns.flatten()
     shuffle = actor.shuffle.get_state()
     calls = spy_on_the_loss(monkeypatch)

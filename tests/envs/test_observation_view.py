@@ -10,12 +10,13 @@ from envs.observation_view import GAP, GAP_GREY, observation_picture
 from envs.observe import observation_space
 
 MODES = {
-    "pixels holder": {"comm_map": "holder"},
-    "pixels separate": {"comm_map": "separate"},
-    "pixels vector": {"comm_map": "vector"},
-    "pixels window": {"comm_map": "holder", "observation_radius": 1},
-    "grid whole": {"observation": "grid", "comm_map": "holder"},
-    "grid window": {"observation": "grid", "comm_map": "holder", "observation_radius": 2},
+    "pixels holder": ("three-agent", {"comm_map": "holder"}),
+    "pixels separate": ("three-agent", {"comm_map": "separate"}),
+    "pixels vector": ("three-agent", {"comm_map": "vector"}),
+    "pixels window": ("three-agent", {"comm_map": "holder", "observation_radius": 1}),
+    "grid whole": ("three-agent", {"observation": "grid", "comm_map": "holder"}),
+    "grid whole, not square": ("six-agent", {"observation": "grid", "comm_map": "holder"}),
+    "grid window": ("three-agent", {"observation": "grid", "comm_map": "holder", "observation_radius": 2}),
 }
 
 
@@ -39,7 +40,8 @@ def images_of(picture: np.ndarray, rows: int, columns: int) -> np.ndarray:
 
 @pytest.mark.parametrize("mode", MODES)
 def test_every_image_is_in_its_place(mode: str) -> None:
-    cfg = envs.make_config("three-agent", **MODES[mode])
+    preset, overrides = MODES[mode]
+    cfg = envs.make_config(preset, **overrides)
     obs = played_observation(cfg)
     picture = observation_picture(cfg, obs)
     assert picture.dtype == np.uint8 and picture.ndim == 2
@@ -52,9 +54,18 @@ def test_every_image_is_in_its_place(mode: str) -> None:
     scale = 255 // int(observation_space(cfg).high.max())
     expected = (obs.reshape(rows, columns, height, width) * scale).repeat(zoom, axis=-2).repeat(zoom, axis=-1)
     np.testing.assert_array_equal(images, expected)
-    if rows > 1:
-        gap_row = picture[images.shape[-2] : images.shape[-2] + GAP]
-        assert (gap_row == GAP_GREY).all()
+    h, w = images.shape[-2:]
+    in_an_image = np.zeros(picture.shape, dtype=bool)
+    for top in range(0, rows * (h + GAP), h + GAP):
+        for left in range(0, columns * (w + GAP), w + GAP):
+            in_an_image[top : top + h, left : left + w] = True
+    assert (picture[~in_an_image] == GAP_GREY).all()
+
+
+def test_a_grid_has_a_row_per_frame_and_a_column_per_plane() -> None:
+    """Three-agent's grid is 4 frames x 9 planes of 5 x 5 tiles, each enlarged 10 times to 50 x 50 px."""
+    cfg = envs.make_config("three-agent", observation="grid", comm_map="holder")
+    assert observation_picture(cfg, played_observation(cfg)).shape == (4 * 50 + 3 * GAP, 9 * 50 + 8 * GAP)
 
 
 def test_a_grid_plane_is_white_where_set() -> None:

@@ -3,8 +3,8 @@
 Each check refuses in one line naming the flag and the path: what the user gave that no file
 or folder can be (a FIFO, a symbolic link to nothing, a path under a file, a name too long)
 is bad input (a ConfigError, exit 2); where the file system refuses this user (permissions,
-a read-only mount), the machine's refusal (an OSError, exit 1). Without the checks, each
-failed at the end of a long job, in the file system's words.
+a read-only mount), the machine's refusal (an OSError, exit 1). Unchecked, each would fail at
+the end of a long job, in the file system's words.
 """
 
 from __future__ import annotations
@@ -54,7 +54,7 @@ def check_out_folder(flag: str, path: Path) -> None:
 
     What the user gave (a FIFO, a symbolic link to nothing, a path under a file, a name longer
     than a file name may be) is bad input, exit 2; where the file system refuses this user, the
-    machine's refusal, exit 1. Without it, each failed when the folder was made, in the file
+    machine's refusal, exit 1. Unchecked, each would fail when the folder is made, in the file
     system's words ("File exists" for a symbolic link loop), as the machine's error.
     """
     if too_long := [part for part in path.parts if len(os.fsencode(part)) > NAME_MAX]:
