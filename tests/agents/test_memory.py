@@ -114,10 +114,7 @@ def test_the_bf16_acting_copy_plays_with_an_fp32_state_close_to_the_fp32_network
     assert torch.allclose(logits_16.float(), logits_32, atol=0.05)
 
 
-# -- the learners --------------------------------------------------------------------------------
-
-
-def test_under_bf16_autocast_the_lstm_runs_in_fp32_and_the_torso_in_bf16():
+def test_under_bf16_autocast_the_lstm_runs_in_fp32_and_the_heads_in_bf16():
     """oneDNN has no bf16 LSTM on a CPU without native bf16 (AVX2), so the LSTM leaves bf16 training's autocast."""
     model = make_model(GAME, memory="lstm")
     seen: dict[str, torch.dtype] = {}
@@ -127,6 +124,9 @@ def test_under_bf16_autocast_the_lstm_runs_in_fp32_and_the_torso_in_bf16():
         logits, _ = model.unroll(obs.flatten(0, 1), model.initial_state(2), ended)
     assert seen["lstm"] == torch.float32
     assert logits.dtype == torch.bfloat16  # the heads' linear layers stay in autocast
+
+
+# -- the learners --------------------------------------------------------------------------------
 
 
 def lstm_config(learner: str = "a2c", **changes) -> LearnerConfig:

@@ -30,12 +30,17 @@ def played_observation(cfg: envs.GameConfig) -> np.ndarray:
     return obs[0]
 
 
-def images_of(picture: np.ndarray, rows: int, columns: int) -> np.ndarray:
-    """Cut a picture back into its (rows, columns, h, w) images."""
+def image_boxes(picture: np.ndarray, rows: int, columns: int) -> list[list[tuple[slice, slice]]]:
+    """Where each of a picture's (rows, columns) images lies, as (row slice, column slice)."""
     h = (picture.shape[0] + GAP) // rows - GAP
     w = (picture.shape[1] + GAP) // columns - GAP
     tops, lefts = range(0, rows * (h + GAP), h + GAP), range(0, columns * (w + GAP), w + GAP)
-    return np.stack([np.stack([picture[t : t + h, x : x + w] for x in lefts]) for t in tops])
+    return [[(slice(t, t + h), slice(x, x + w)) for x in lefts] for t in tops]
+
+
+def images_of(picture: np.ndarray, rows: int, columns: int) -> np.ndarray:
+    """Cut a picture back into its (rows, columns, h, w) images."""
+    return np.stack([np.stack([picture[box] for box in row]) for row in image_boxes(picture, rows, columns)])
 
 
 @pytest.mark.parametrize("mode", MODES)
@@ -54,11 +59,9 @@ def test_every_image_is_in_its_place(mode: str) -> None:
     scale = 255 // int(observation_space(cfg).high.max())
     expected = (obs.reshape(rows, columns, height, width) * scale).repeat(zoom, axis=-2).repeat(zoom, axis=-1)
     np.testing.assert_array_equal(images, expected)
-    h, w = images.shape[-2:]
     in_an_image = np.zeros(picture.shape, dtype=bool)
-    for top in range(0, rows * (h + GAP), h + GAP):
-        for left in range(0, columns * (w + GAP), w + GAP):
-            in_an_image[top : top + h, left : left + w] = True
+    for box in (box for row in image_boxes(picture, rows, columns) for box in row):
+        in_an_image[box] = True
     assert (picture[~in_an_image] == GAP_GREY).all()
 
 
