@@ -204,10 +204,28 @@ def test_a_sweep_on_a_new_machine_runs_only_what_is_not_exported(swept: Path, tm
     ran = run_cli(*grid, "--exported", out, "--runs-dir", fresh)
     assert ran.exit_code == 0, ran.output
     assert sorted(r.seed for r in Registry(fresh).list(sweep="fix")) == [3, 3]
-    status = run_cli("sweep", "--name", "fix", "--exported", out, "--runs-dir", fresh, "--status", "--json")
+    status = run_cli("sweep", "--name", "fix", "--runs-dir", fresh, "--status", "--json")  # the folder remembered
     assert sorted(c["state"] for c in json.loads(status.stdout)) == ["exported"] * 4 + ["finished"] * 2
+    assert Registry(fresh).get_sweep("fix")["exported"] == [str(out.absolute())]
     other = run_cli(*grid, "--lr", "0.0005", "--exported", out, "--runs-dir", tmp_path / "other", "--list", "--json")
     assert {c["state"] for c in json.loads(other.stdout)} == {"missing"}  # other settings: not this grid's results
+
+
+def test_a_remembered_exported_folder_that_is_gone_is_said_and_its_cells_are_missing(
+    swept: Path, tmp_path: Path
+) -> None:
+    """The sweep counted a folder once; moved away, its cells are missing again, and stderr says why."""
+    out = tmp_path / "results"
+    assert run_cli("export", "fix", "--out", out, "--runs-dir", swept).exit_code == 0
+    fresh = tmp_path / "new-machine"
+    grid = ["sweep", "--name", "fix", "--er", "0.01", *SWEPT]
+    assert run_cli(*grid, "--exported", out, "--runs-dir", fresh, "--list").exit_code == 0
+    out.rename(tmp_path / "moved")
+    status = run_cli("sweep", "--name", "fix", "--runs-dir", fresh, "--status", "--json")
+    assert status.exit_code == 0, status.output
+    assert {c["state"] for c in json.loads(status.stdout)} == {"missing"}
+    assert f"runs exported to {out.absolute()}, which is not there" in status.stderr
+    assert status.stderr.count("\n") == 1
 
 
 def test_a_damaged_exported_folder_is_one_line_and_makes_nothing(tmp_path: Path) -> None:

@@ -1,4 +1,5 @@
-"""Sweep files: ``sweeps/<id>.json`` (id, creation time, name, spec) and the claim one driver holds on a sweep.
+"""Sweep files: ``sweeps/<id>.json`` (id, creation time, name, spec, the exported folders it counts) and the
+claim one driver holds on a sweep.
 
 A part of :class:`vmap_cli.store.registry.Registry` (a mixin: its root and its lock are the
 registry's), in a file of its own so that the registry's file keeps to the runs.
@@ -10,8 +11,9 @@ import json
 import os
 import re
 import secrets
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
+from pathlib import Path
 from typing import Any
 
 from vmap_cli.store.files import atomic_write_json, iso, utc_now
@@ -85,8 +87,22 @@ class SweepFiles:
             data = self.get_sweep(sweep_id)
             atomic_write_json(self.root / "sweeps" / f"{sweep_id}.json", {**data, "spec": spec})
 
+    def remember_exported(self, sweep_id: str, folders: Sequence[str | Path]) -> None:
+        """Add exported results folders (``vmap sweep --exported``) to the ones the sweep counts, as absolute paths.
+
+        So that ``vmap sweep --name NAME --status``, or a continue without the option, still counts
+        the runs that live only in those folders instead of calling their cells missing.
+        """
+        if not folders:
+            return
+        with self.index.write():
+            data = self.get_sweep(sweep_id)
+            known = list(data.get("exported", []))
+            known += [path for path in (str(Path(f).absolute()) for f in folders) if path not in known]
+            atomic_write_json(self.root / "sweeps" / f"{sweep_id}.json", {**data, "exported": known})
+
     def get_sweep(self, sweep_id: str) -> dict[str, Any]:
-        """A sweep's ``id``, ``created``, ``name`` and ``spec``, from its file."""
+        """A sweep's ``id``, ``created``, ``name``, ``spec`` and ``exported`` folders (if any), from its file."""
         if not RUN_ID_RE.match(sweep_id):
             raise RegistryError(f"invalid sweep id {sweep_id!r}")
         path = self.root / "sweeps" / f"{sweep_id}.json"
@@ -98,6 +114,9 @@ class SweepFiles:
             raise RegistryError(f"corrupt sweep file {path}: {exc}") from None
         if not isinstance(data, dict) or data.get("id") != sweep_id or not isinstance(data.get("spec"), dict):
             raise RegistryError(f"corrupt sweep file {path}: not this sweep's record")
+        exported = data.get("exported", [])
+        if not isinstance(exported, list) or not all(isinstance(folder, str) for folder in exported):
+            raise RegistryError(f"corrupt sweep file {path}: 'exported' is not a list of folders")
         return data
 
     @contextmanager

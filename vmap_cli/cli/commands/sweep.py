@@ -21,6 +21,7 @@ from vmap_cli.cli.options import (
 )
 from vmap_cli.cli.sweep_actions import drive_cells, run_one_cell
 from vmap_cli.cli.sweep_display import print_commands, show_cells
+from vmap_cli.store.results import RunResult
 from vmap_cli.sweep.grid import GRID_AXES, SweepConfig, cells_of, expand, read_exported, with_exported
 from vmap_cli.sweep.ray_backend import import_ray
 from vmap_cli.sweep.service import continued, create_or_join
@@ -47,7 +48,7 @@ from vmap_cli.sweep.service import continued, create_or_join
     multiple=True,
     metavar="DIR",
     help="An exported results folder (vmap export): a cell whose finished run is there with the same settings is "
-    "done, not run again (a sweep continued where its run folders are gone). Repeatable.",
+    "done, not run again (a sweep continued where its run folders are gone). Repeatable; the sweep remembers it.",
 )
 @click.option("--quiet", is_flag=True, help="No live table and no line a finished cell (a failed cell still says so).")
 @runs_dir_option
@@ -111,6 +112,7 @@ def sweep(
                 "adds cells (a new --name makes a smaller one)",
                 err=True,
             )
+        exported += remembered_exported(existing, exported_dirs)
     elif show_status or cfg.er is None:
         where = Path(runs_dir).absolute()
         fail("--name", cfg.name, f"no sweep of that name in {where} (vmap runs list shows the sweeps' runs)")
@@ -124,8 +126,10 @@ def sweep(
     driving = not (show_status or list_cells or cell_index is not None)
     with registry.claim_sweep(sweep_id) if driving else contextlib.nullcontext():
         # claimed before the cells are read: two drivers started together must not both run them
-        if existing is not None and existing["spec"] != spec and not show_status and cell_index is None:
-            registry.update_sweep(sweep_id, spec)  # grown: --list shows, and --index runs, it
+        if not show_status and cell_index is None:
+            if existing is not None and existing["spec"] != spec:
+                registry.update_sweep(sweep_id, spec)  # grown: --list shows, and --index runs, it
+            registry.remember_exported(sweep_id, exported_dirs)
         cells = with_exported(cells_of(jobs, registry.list(sweep=sweep_id)), exported)
         if show_status:
             show_cells(sweep_id, cells, as_json)
@@ -135,3 +139,25 @@ def sweep(
             run_one_cell(cells, cell_index, runs_dir, sweep_id)
         else:
             drive_cells(cfg, registry, runs_dir, sweep_id, cells, train_values, as_json, quiet)
+
+
+def remembered_exported(existing: dict[str, Any], given: tuple[str, ...]) -> list[RunResult]:
+    """The runs of the exported folders a continued sweep was given before and this command does not name.
+
+    A folder that is gone is said on stderr, and its cells count as missing here: the runs are
+    nowhere this machine can see (a damaged one is refused, as a given one is).
+    """
+    named = {str(Path(folder).absolute()) for folder in given}
+    present = []
+    for folder in existing.get("exported", []):
+        if folder in named:
+            continue
+        if Path(folder).is_dir():
+            present.append(folder)
+        else:
+            click.echo(
+                f"sweep {existing['id']} counts the runs exported to {folder}, which is not there: "
+                "their cells count as missing",
+                err=True,
+            )
+    return read_exported(present)
