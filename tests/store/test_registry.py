@@ -213,6 +213,24 @@ def test_sweeps_group_runs(tmp_path: Path) -> None:
         make_run(reg, sweep="sweep-nope")
 
 
+def test_a_sweep_remembers_each_exported_folder_once_as_an_absolute_path(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Given relative, again absolute, then another: two folders, in the order first given, kept when the grid grows."""
+    monkeypatch.chdir(tmp_path)
+    reg = Registry(tmp_path / "runs")
+    sweep = reg.create_sweep({"seeds": 1}, name="e3")
+    assert "exported" not in reg.get_sweep(sweep)
+    reg.remember_exported(sweep, ["results/e3", "results/e3"])
+    reg.remember_exported(sweep, [tmp_path / "results" / "e3", "other"])
+    reg.update_sweep(sweep, {"seeds": 3})
+    assert reg.get_sweep(sweep)["exported"] == [str(tmp_path / "results" / "e3"), str(tmp_path / "other")]
+    path = tmp_path / "runs" / "sweeps" / "e3.json"
+    path.write_text(json.dumps({**json.loads(path.read_text()), "exported": "results/e3"}))
+    with pytest.raises(RegistryError, match="'exported' is not a list of folders"):
+        reg.get_sweep(sweep)
+
+
 def test_code_version(tmp_path: Path) -> None:
     assert code_version(tmp_path) == {"commit": None, "dirty": None}
     project = Path(__file__).resolve().parents[2]

@@ -98,8 +98,9 @@ class SweepFiles:
         with self.index.write():
             data = self.get_sweep(sweep_id)
             known = list(data.get("exported", []))
-            known += [path for path in (str(Path(f).absolute()) for f in folders) if path not in known]
-            atomic_write_json(self.root / "sweeps" / f"{sweep_id}.json", {**data, "exported": known})
+            new = [path for path in dict.fromkeys(str(Path(f).absolute()) for f in folders) if path not in known]
+            if new:
+                atomic_write_json(self.root / "sweeps" / f"{sweep_id}.json", {**data, "exported": known + new})
 
     def get_sweep(self, sweep_id: str) -> dict[str, Any]:
         """A sweep's ``id``, ``created``, ``name``, ``spec`` and ``exported`` folders (if any), from its file."""
