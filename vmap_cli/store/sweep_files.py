@@ -44,6 +44,11 @@ def check_sweep_name(name: str) -> None:
         )
 
 
+def recorded_folder(folder: str | Path) -> str:
+    """An exported folder as a sweep file records it: absolute, so a command run from any directory finds it."""
+    return str(Path(folder).absolute())
+
+
 def _plain_json(spec: Any) -> None:
     try:
         json.dumps(spec, allow_nan=False)
@@ -98,7 +103,7 @@ class SweepFiles:
         with self.index.write():
             data = self.get_sweep(sweep_id)
             known = list(data.get("exported", []))
-            new = [path for path in dict.fromkeys(str(Path(f).absolute()) for f in folders) if path not in known]
+            new = [path for path in dict.fromkeys(map(recorded_folder, folders)) if path not in known]
             if new:
                 atomic_write_json(self.root / "sweeps" / f"{sweep_id}.json", {**data, "exported": known + new})
 

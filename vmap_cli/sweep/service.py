@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
 from envs.validation import fail
@@ -17,7 +18,9 @@ from vmap_cli.store.config import resolve
 from vmap_cli.store.config_args import to_args
 from vmap_cli.store.record import RegistryError
 from vmap_cli.store.registry import Registry
-from vmap_cli.sweep.grid import Job, SweepCell, SweepConfig, with_sweep_defaults
+from vmap_cli.store.results import RunResult
+from vmap_cli.store.sweep_files import recorded_folder
+from vmap_cli.sweep.grid import Job, SweepCell, SweepConfig, read_exported, with_sweep_defaults
 from vmap_cli.sweep.local_backend import Backend, LocalBackend
 from vmap_cli.sweep.progress import SweepProgress
 from vmap_cli.sweep.ray_backend import RayBackend
@@ -48,6 +51,18 @@ def same_settings(name: str, recorded: dict[str, Any], given: dict[str, dict[str
         was = " ".join(to_args(recorded.get("train", {}))) or "no option"
         fail("--name", name, f"this sweep was made with {was}: continue it with those, or name a new sweep")
     return recorded.get("train", {})
+
+
+def remembered_exported(recorded: dict[str, Any], given: Sequence[str]) -> tuple[list[RunResult], list[str]]:
+    """The runs of the exported folders a continued sweep was given before and ``given`` does not name, and
+    the remembered folders that are gone (their runs are nowhere this machine can see: their cells are missing).
+
+    A damaged folder is a ResultsError, as a given one is.
+    """
+    named = set(map(recorded_folder, given))
+    remembered = [folder for folder in recorded.get("exported", []) if folder not in named]
+    present = [folder for folder in remembered if Path(folder).is_dir()]
+    return read_exported(present), [folder for folder in remembered if folder not in present]
 
 
 def create_or_join(registry: Registry, spec: dict[str, Any], name: str | None) -> str:

@@ -21,10 +21,9 @@ from vmap_cli.cli.options import (
 )
 from vmap_cli.cli.sweep_actions import drive_cells, run_one_cell
 from vmap_cli.cli.sweep_display import print_commands, show_cells
-from vmap_cli.store.results import RunResult
 from vmap_cli.sweep.grid import GRID_AXES, SweepConfig, cells_of, expand, read_exported, with_exported
 from vmap_cli.sweep.ray_backend import import_ray
-from vmap_cli.sweep.service import continued, create_or_join
+from vmap_cli.sweep.service import continued, create_or_join, remembered_exported
 
 
 @click.command("sweep")
@@ -112,7 +111,14 @@ def sweep(
                 "adds cells (a new --name makes a smaller one)",
                 err=True,
             )
-        exported += remembered_exported(existing, exported_dirs)
+        remembered, gone = remembered_exported(existing, exported_dirs)
+        exported += remembered
+        for folder in gone:
+            click.echo(
+                f"sweep {cfg.name} counts the runs exported to {folder}, which is not there: "
+                "their cells count as missing",
+                err=True,
+            )
     elif show_status or cfg.er is None:
         where = Path(runs_dir).absolute()
         fail("--name", cfg.name, f"no sweep of that name in {where} (vmap runs list shows the sweeps' runs)")
@@ -139,25 +145,3 @@ def sweep(
             run_one_cell(cells, cell_index, runs_dir, sweep_id)
         else:
             drive_cells(cfg, registry, runs_dir, sweep_id, cells, train_values, as_json, quiet)
-
-
-def remembered_exported(existing: dict[str, Any], given: tuple[str, ...]) -> list[RunResult]:
-    """The runs of the exported folders a continued sweep was given before and this command does not name.
-
-    A folder that is gone is said on stderr, and its cells count as missing here: the runs are
-    nowhere this machine can see (a damaged one is refused, as a given one is).
-    """
-    named = {str(Path(folder).absolute()) for folder in given}
-    present = []
-    for folder in existing.get("exported", []):
-        if folder in named:
-            continue
-        if Path(folder).is_dir():
-            present.append(folder)
-        else:
-            click.echo(
-                f"sweep {existing['id']} counts the runs exported to {folder}, which is not there: "
-                "their cells count as missing",
-                err=True,
-            )
-    return read_exported(present)
