@@ -5,6 +5,7 @@ from __future__ import annotations
 from helpers import grid_result
 
 from vmap_cli.analysis.questions import (
+    ANY_SCHEDULE,
     QUESTIONS,
     figure_stem,
     parse_method,
@@ -106,20 +107,23 @@ def test_every_question_compares_methods_that_can_be_trained_and_are_named_as_th
     """A question whose method no config can have (e.g. a blank band under VMA3C) never gets a row."""
     import dataclasses
 
+    from agents.curriculum import close_schedule, parse_schedule
     from vmap_cli.analysis.report import method_of
     from vmap_cli.store.config import SECTIONS, resolve
     from vmap_cli.store.results import RunResult
 
     sections = {name: {f.name for f in dataclasses.fields(SECTIONS[name])} for name in ("game", "learner")}
     for method in {m for q in QUESTIONS for m in (q.a, q.b)}:
-        algo, settings = parse_method(method)
+        concrete = method.replace(ANY_SCHEDULE, "er_schedule=0:0.01,400000:0.01,600000")  # any schedule: one
+        algo, settings = parse_method(concrete)
         values: dict = {"run": {"preset": "two-agent", "algo": algo.lower()}, "game": {}, "learner": {}}
         for setting in settings:
             key, text = setting.split("=")
             section = next(name for name, keys in sections.items() if key in keys)
-            values[section][key] = {"True": True, "False": False}.get(text, int(text) if text.isdigit() else text)
+            value = {"True": True, "False": False}.get(text, int(text) if text.isdigit() else text)
+            values[section][key] = close_schedule(parse_schedule(text), 0.01) if key == "er_schedule" else value
         config = resolve(cli_values=values)
-        assert method_of(RunResult(row={"id": "x", "error_rate": "0.01"}, config=config)) == method
+        assert method_of(RunResult(row={"id": "x", "error_rate": "0.01"}, config=config)) == concrete
 
 
 def test_a_side_reaches_95_percent_at_the_median_seed_in_steps_and_hours() -> None:
@@ -185,6 +189,28 @@ def test_the_curriculum_question_pairs_only_methods_on_the_same_schedule() -> No
     rows = [r for r in question_rows([exp]) if r["question"] == "Is the map needed under the same ER schedule?"]
     assert [r["settings"] for r in rows] == [f"{ramp} precision=fp32"]
     assert rows[0]["says"] == "a higher" and rows[0]["difference"]["low"] == 497.9 - 99.6
+
+
+def test_the_curriculum_against_none_pairs_every_schedule_with_the_same_learner_trained_at_its_final_er() -> None:
+    """``er_schedule=*`` meets any schedule, and the row names the one it met as the first side's alone."""
+    ramp, other = "er_schedule=0:0.01,400000:0.01,600000", "er_schedule=0:0.01,800000:0.01,1500000"
+    exp = experiment(
+        cell(f"VMAPPO {ramp} precision=fp32", 0.05, [503.8, 505.0, 500.2]),
+        cell(f"VMAPPO {other} precision=fp32", 0.05, [480.0]),
+        cell("VMAPPO precision=fp32", 0.05, [105.3, 104.0, 106.0]),
+        cell(f"PPO {ramp} precision=fp32", 0.05, [99.4, 99.0, 98.0]),
+        cell("PPO", 0.05, [104.8, 103.8, 106.2]),  # another precision: no twin of the fp32 PPO
+        cell(f"A3C {ramp}", 0.05, [99.0]),
+    )
+    rows = [r for r in question_rows([exp]) if "curriculum against none" in r["question"]]
+    assert [(r["question"], r["settings"]) for r in rows] == [
+        ("Under PPO, the ER curriculum against none, with the map", f"precision=fp32; a: {ramp}"),
+        ("Under PPO, the ER curriculum against none, with the map", f"precision=fp32; a: {other}"),
+    ]
+    assert rows[0]["says"] == "a higher" and rows[0]["difference"]["low"] == 500.2 - 106.0
+    assert rows[1]["says"] == "too few seeds to say"
+    text = "\n".join(questions_markdown(rows, []))
+    assert f"| two-agent | 1 M | 0.05 | precision=fp32; a: {ramp} |" in text
 
 
 def test_the_side_that_wins_is_named_by_its_letter_when_one_method_is_the_other_with_a_setting_more() -> None:

@@ -7,7 +7,8 @@ views, and does the condensed rule hold there? Is the map still needed when both
 error-rate curriculum (``--er-schedule``)? Each question names two methods as
 :func:`vmap_cli.analysis.report.method_of` names them; a cell of the first with more settings
 (``precision=fp32``, ``observation=grid``, a memory) meets the cell of the second with the same
-extra settings at its ER: a row, with the difference of their final performances bracketed as
+extra settings at its ER (a setting ``key=*`` of the first: any value of ``key``, which the row names
+as the first side's alone): a row, with the difference of their final performances bracketed as
 the summary's is (:func:`vmap_cli.analysis.stats.difference`), when each side reached 95 % of the
 ceiling, its seeds stuck in repair farming, and what the bracket says.
 """
@@ -50,6 +51,10 @@ GRID = "observation=grid"
 R1, R4 = f"{GRID} observation_radius=1", f"{GRID} observation_radius=4"
 """A 3 x 3 window, and a 9 x 9 one: the whole 5 x 5 factory from anywhere in it, seen robot by robot, which sets
 apart what a partial view changes at once, the narrower window and a policy computed from each robot's own view."""
+ANY = "*"
+ANY_SCHEDULE = f"er_schedule={ANY}"
+"""Any ER schedule: the curriculum questions set each schedule that ran against the same learner trained at its
+final ER from the start, so the row names the schedule, not the question."""
 QUESTIONS = (
     Question(PPO, "Does the map help PPO?", "VMAPPO", "PPO"),
     Question(PPO, "PPO against A3C, with the map", "VMAPPO", "VMA3C"),
@@ -75,6 +80,10 @@ QUESTIONS = (
     Question(SCALE, "A 3 x 3 window against a 9 x 9 one, with the map", f"VMA3C {R1}", f"VMA3C {R4}"),
     Question(SCALE, "A 3 x 3 window against a 9 x 9 one, without it", f"A3C {R1}", f"A3C {R4}"),
     Question(CURRICULUM, "Is the map needed under the same ER schedule?", "VMA3C", "A3C", "er_schedule="),
+    Question(CURRICULUM, "The ER curriculum against none, with the map", f"VMA3C {ANY_SCHEDULE}", "VMA3C"),
+    Question(CURRICULUM, "The ER curriculum against none, without it", f"A3C {ANY_SCHEDULE}", "A3C"),
+    Question(CURRICULUM, "Under PPO, the ER curriculum against none, with the map", f"VMAPPO {ANY_SCHEDULE}", "VMAPPO"),
+    Question(CURRICULUM, "Under PPO, the ER curriculum against none, without it", f"PPO {ANY_SCHEDULE}", "PPO"),
 )
 REACH = 0.95
 """The fraction of the scripted ceiling whose first reaching each row gives a side, in steps and in wall time (one
@@ -90,6 +99,19 @@ def parse_method(method: str) -> tuple[str, frozenset[str]]:
     """``"VMAPPO precision=fp32 comm_map=vector"`` -> ``("VMAPPO", {"precision=fp32", "comm_map=vector"})``."""
     algo, *settings = method.split()
     return algo, frozenset(settings)
+
+
+def named_by(wanted: frozenset[str], settings: frozenset[str]) -> frozenset[str] | None:
+    """The settings of a cell that a question's side ``wanted`` names (``key=*``: the cell's value of ``key``), or
+    ``None`` where the cell lacks one of them."""
+    named = set()
+    for want in wanted:
+        key = want.removesuffix(ANY)
+        hits = [s for s in settings if s.startswith(key)] if want.endswith(f"={ANY}") else [want] * (want in settings)
+        if not hits:
+            return None
+        named.update(hits)
+    return frozenset(named)
 
 
 def _says(gap: Any, seeds: int) -> str:
@@ -141,11 +163,16 @@ def question_rows(experiments: list[dict[str, Any]]) -> list[dict[str, Any]]:
             cells = {(*parse_method(c["method"]), c["error_rate"]): c for c in exp["cells"] if finals_of(c)}
             found = []
             for (algo, settings, er), a in cells.items():
-                shared = settings - a_settings
+                named = named_by(a_settings, settings) if algo == a_algo else None
+                if named is None:
+                    continue
+                shared = settings - named
                 b = cells.get((b_algo, b_settings | shared, er))
                 needed = not question.needs or any(s.startswith(question.needs) for s in shared)
-                if algo == a_algo and a_settings <= settings and b is not None and needed:
-                    found.append((" ".join(sorted(shared)) or DEFAULTS, er, a, b))
+                if b is not None and needed:
+                    a_only = " ".join(sorted(named - a_settings))
+                    text = (" ".join(sorted(shared)) or DEFAULTS) + (f"; a: {a_only}" if a_only else "")
+                    found.append((text, er, a, b))
             for shared, er, a, b in sorted(found, key=lambda f: f[:2]):
                 gap = difference(finals_of(a), finals_of(b))
                 seeds = {"a": len(finals_of(a)), "b": len(finals_of(b))}
@@ -173,7 +200,8 @@ def question_rows(experiments: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 QUESTIONS_NOTE = (
-    "Each row: two methods at one ER of one experiment, with the same other settings (*settings of both*), "
+    "Each row: two methods at one ER of one experiment, with the same other settings (*settings of both*; "
+    f"after *a:*, the value a side named ``key={ANY}`` (any value) had), "
     "final performance as mean over seeds [seed range below 5 seeds, 95 % bootstrap interval from 5]; "
     "*a - b* the difference of the means, in brackets "
     f"the lowest and highest difference over every pairing of their seeds ({RANGE}s, below 5 seeds a side) or a "
