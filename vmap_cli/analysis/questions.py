@@ -106,8 +106,10 @@ def named_by(wanted: frozenset[str], settings: frozenset[str]) -> frozenset[str]
     ``None`` where the cell lacks one of them."""
     named = set()
     for want in wanted:
-        key = want.removesuffix(ANY)
-        hits = [s for s in settings if s.startswith(key)] if want.endswith(f"={ANY}") else [want] * (want in settings)
+        if want.endswith(f"={ANY}"):
+            hits = {s for s in settings if s.startswith(want.removesuffix(ANY))}
+        else:
+            hits = {want} & settings
         if not hits:
             return None
         named.update(hits)
