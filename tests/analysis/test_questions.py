@@ -223,15 +223,19 @@ def test_the_side_that_wins_is_named_by_its_letter_when_one_method_is_the_other_
 
 
 def test_the_window_questions_set_the_per_robot_policy_apart_from_the_narrower_view() -> None:
-    whole, r1, r4 = "observation=grid", "observation=grid observation_radius=1", "observation=grid observation_radius=4"
+    whole = "observation=grid"
+    r1, r2, r4 = (f"{whole} observation_radius={r}" for r in (1, 2, 4))
     exp = experiment(
         cell(f"VMA3C {whole} precision=fp32", 0.01, [300.0, 310.0, 305.0]),
         cell(f"VMA3C {r4} precision=fp32", 0.01, [420.0, 430.0, 425.0]),
         cell(f"VMA3C {r1} precision=fp32", 0.01, [440.0, 450.0, 445.0]),
+        cell(f"VMA3C {r2} precision=fp32", 0.01, [200.0, 210.0, 205.0]),
     )
     rows = {r["question"]: r for r in question_rows([exp]) if r["topic"] == "bigger factories, narrower views"}
     own = rows["Each robot's own 9 x 9 window against one picture, with the map"]
     assert own["settings"] == "precision=fp32" and own["difference"]["low"] == 420.0 - 310.0
     narrower = rows["A 3 x 3 window against a 9 x 9 one, with the map"]
     assert narrower["difference"]["high"] == 450.0 - 420.0 and narrower["says"] == "a higher"
+    wider = rows["A 5 x 5 window against a 9 x 9 one, with the map"]
+    assert wider["difference"]["high"] == 210.0 - 420.0 and wider["says"] == "b higher"
     assert "Each robot's own 9 x 9 window against one picture, without it" not in rows  # no A3C cells

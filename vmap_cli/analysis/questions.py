@@ -48,9 +48,10 @@ class Question:
 PPO, CHANNEL, MEMORY, SCALE = "the map with PPO", "a non-visual channel", "memory", "bigger factories, narrower views"
 CURRICULUM = "the ER curriculum"
 GRID = "observation=grid"
-R1, R4 = f"{GRID} observation_radius=1", f"{GRID} observation_radius=4"
-"""A 3 x 3 window, and a 9 x 9 one: the whole 5 x 5 factory from anywhere in it, seen robot by robot, which sets
-apart what a partial view changes at once, the narrower window and a policy computed from each robot's own view."""
+R1, R2, R4 = (f"{GRID} observation_radius={r}" for r in (1, 2, 4))
+"""A 3 x 3 window, a 5 x 5 one, and a 9 x 9 one: the whole 5 x 5 factory (two- and four-agent) from anywhere in it,
+seen robot by robot, which sets apart what a partial view changes at once, the narrower window and a policy computed
+from each robot's own view."""
 ANY = "*"
 ANY_SCHEDULE = f"er_schedule={ANY}"
 """Any ER schedule: the curriculum questions set each schedule that ran against the same learner trained at its
@@ -79,6 +80,8 @@ QUESTIONS = (
     Question(SCALE, "Each robot's own 9 x 9 window against one picture, without it", f"A3C {R4}", f"A3C {GRID}"),
     Question(SCALE, "A 3 x 3 window against a 9 x 9 one, with the map", f"VMA3C {R1}", f"VMA3C {R4}"),
     Question(SCALE, "A 3 x 3 window against a 9 x 9 one, without it", f"A3C {R1}", f"A3C {R4}"),
+    Question(SCALE, "A 5 x 5 window against a 9 x 9 one, with the map", f"VMA3C {R2}", f"VMA3C {R4}"),
+    Question(SCALE, "A 5 x 5 window against a 9 x 9 one, without it", f"A3C {R2}", f"A3C {R4}"),
     Question(CURRICULUM, "Is the map needed under the same ER schedule?", "VMA3C", "A3C", "er_schedule="),
     Question(CURRICULUM, "The ER curriculum against none, with the map", f"VMA3C {ANY_SCHEDULE}", "VMA3C"),
     Question(CURRICULUM, "The ER curriculum against none, without it", f"A3C {ANY_SCHEDULE}", "A3C"),
