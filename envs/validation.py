@@ -11,6 +11,7 @@ is wanted). The dataclasses' annotations are the only description of the types.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import types
 import typing
@@ -57,13 +58,20 @@ def _describe(kinds: tuple[Any, ...]) -> str:
     return "must be " + " or ".join(names.get(k, getattr(k, "__name__", str(k))) for k in kinds)
 
 
+@functools.cache
+def _type_hints(cls: type) -> dict[str, Any]:
+    """A config class's resolved annotations: resolving them compiles each one, too slow to do per instance (a
+    report builds a default config for every run)."""
+    return typing.get_type_hints(cls)
+
+
 def check_types(config: Any) -> None:
     """Check every field of a frozen dataclass against its annotation (and ``choices`` metadata), normalising.
 
     numpy scalars count as the Python value they hold, and an integer given for a float field
     becomes a float, so that a config and its round trip through TOML or JSON compare equal.
     """
-    hints = typing.get_type_hints(type(config))
+    hints = _type_hints(type(config))
     for f in dataclasses.fields(config):
         value = getattr(config, f.name)
         if isinstance(value, np.generic):

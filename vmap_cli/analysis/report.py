@@ -189,20 +189,29 @@ def experiment_key(r: RunResult) -> ExperimentKey:
     return (r.row["preset"], int(r.row["total_steps"]), r.config.learner.checkpoints, r.config.run.eval_steps)
 
 
+CellRuns = list[tuple[tuple[str, float], list[RunResult]]]
+"""An experiment's (method, error rate) pairs, each with every run that claims it, in the results' order."""
+
+
+def runs_by_experiment(results: list[RunResult]) -> dict[ExperimentKey, CellRuns]:
+    """Each experiment's cells with all their runs, ordered by method then error rate; the experiments by robot
+    count, then preset. One pass over the results: naming a run's method resolves its defaults, which is the
+    cost of a report."""
+    grouped: dict[ExperimentKey, dict[tuple[str, float], list[RunResult]]] = defaultdict(lambda: defaultdict(list))
+    robots: dict[ExperimentKey, int] = {}
+    for r in results:
+        key = experiment_key(r)
+        grouped[key][(method_of(r), round(float(r.row["error_rate"]), 9))].append(r)
+        robots[key] = len(r.config.game.agent_names)
+    return {key: sorted(grouped[key].items()) for key in sorted(grouped, key=lambda k: (robots[k], k))}
+
+
 def experiments_of(results: list[RunResult]) -> dict[ExperimentKey, list[MethodCell]]:
     """Each experiment's cells, ordered by method then error rate; the experiments by robot count, then preset."""
-    grouped: dict[ExperimentKey, dict[tuple[str, float], list[RunResult]]] = defaultdict(lambda: defaultdict(list))
-    for r in results:
-        grouped[experiment_key(r)][(method_of(r), round(float(r.row["error_rate"]), 9))].append(r)
-    out = {}
-    robots = {experiment_key(r): len(r.config.game.agent_names) for r in results}
-    for key in sorted(grouped, key=lambda k: (robots[k], k)):
-        cells = [
-            MethodCell(method, runs[0].row["algo"], er, one_per_seed(runs))
-            for (method, er), runs in sorted(grouped[key].items())
-        ]
-        out[key] = cells
-    return out
+    return {
+        key: [MethodCell(method, runs[0].row["algo"], er, one_per_seed(runs)) for (method, er), runs in cells]
+        for key, cells in runs_by_experiment(results).items()
+    }
 
 
 def one_per_seed(runs: list[RunResult]) -> list[RunResult]:
@@ -222,21 +231,17 @@ def seeds_run_twice(results: list[RunResult]) -> list[dict[str, Any]]:
 
     Not an error (a rerun, or a run in two exported folders), but never silent: a report names each."""
     found = []
-    for key, cells in experiments_of(results).items():
-        preset, budget = key[0], key[1]
-        for cell in cells:
-            used = {int(r.row["seed"]): r.id for r in cell.runs}
+    for (preset, budget, *_), cells in runs_by_experiment(results).items():
+        for (method, error_rate), runs in cells:
+            used = {int(r.row["seed"]): r.id for r in one_per_seed(runs)}
             claims: dict[int, list[str]] = defaultdict(list)
-            for r in results:
-                if r.id in used.values() or experiment_key(r) != key:
-                    continue
-                if method_of(r) == cell.method and round(float(r.row["error_rate"]), 9) == cell.error_rate:
+            for r in runs:
+                if r.id not in used.values():
                     claims[int(r.row["seed"])].append(r.id)
             for seed, others in sorted(claims.items()):
-                if seed in used:
-                    entry = {"preset": preset, "total_steps": budget, "method": cell.method}
-                    entry |= {"error_rate": cell.error_rate, "seed": seed, "used": used[seed], "not_used": others}
-                    found.append(entry)
+                entry = {"preset": preset, "total_steps": budget, "method": method}
+                entry |= {"error_rate": error_rate, "seed": seed, "used": used[seed], "not_used": others}
+                found.append(entry)
     return found
 
 
