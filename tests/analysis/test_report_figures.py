@@ -68,3 +68,29 @@ def test_the_curves_of_one_error_rate_keep_their_layout(tmp_path: Path) -> None:
         warnings.simplefilter("error")
         paths = report_figures.draw_curves("one-er", cells, tmp_path)
     assert sorted(p.name for p in paths) == ["one-er-curves.png", "one-er-curves.svg"]
+
+
+def test_the_boxes_are_what_matplotlibs_boxplot_draws() -> None:
+    """draw_boxes (three artists a panel) against ax.boxplot (seven a box) on the same samples: the same box,
+    median, whiskers, caps and outliers."""
+    import matplotlib.pyplot as plt
+
+    from vmap_cli.analysis.plot import draw_boxes
+
+    rng = np.random.default_rng(0)
+    samples = [list(rng.normal(100 * i, 10, 50)) + [100 * i + 80] for i in range(1, 4)]
+    positions, width = [1000.0, 2000.0, 3000.0], 400.0
+    fig, (mine, theirs) = plt.subplots(1, 2)
+    draw_boxes(mine, samples, positions, width, flier_size=6)
+    drawn = theirs.boxplot(samples, positions=positions, widths=width, manage_ticks=False)
+    frames, medians = (np.concatenate(c.get_segments()) for c in mine.collections)
+    expected = np.concatenate(
+        [np.c_[line.get_xdata(), line.get_ydata()] for box in range(3) for kind in ("boxes", "whiskers", "caps")
+         for line in (drawn[kind][box:box + 1] if kind == "boxes" else drawn[kind][2 * box:2 * box + 2])]
+    )  # fmt: skip
+    assert np.allclose(frames, expected)
+    assert np.allclose(medians, np.concatenate([np.c_[m.get_xdata(), m.get_ydata()] for m in drawn["medians"]]))
+    (fliers,) = mine.get_lines()
+    theirs_fliers = np.concatenate([np.c_[f.get_xdata(), f.get_ydata()] for f in drawn["fliers"]])
+    assert len(theirs_fliers) >= 3 and np.allclose(np.c_[fliers.get_xdata(), fliers.get_ydata()], theirs_fliers)
+    plt.close(fig)

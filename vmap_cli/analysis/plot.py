@@ -21,6 +21,7 @@ matplotlib.use("Agg")
 matplotlib.rcParams["svg.hashsalt"] = "vmap"  # the same ids in every SVG of the same figure
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.collections import LineCollection  # noqa: E402
 
 from vmap_cli.analysis.stats import BOOTSTRAP_MIN_SEEDS, seed_curve  # noqa: E402
 from vmap_cli.store.evaluations import RunEvaluations  # noqa: E402
@@ -81,19 +82,54 @@ def millions_axis(ax: plt.Axes) -> None:
     ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda x, _: f"{x / 1e6:g}"))
 
 
+def draw_boxes(
+    ax: plt.Axes, samples: list[list[float]], positions: list[float], width: float, flier_size: float
+) -> None:
+    """Box plots of ``samples`` at ``positions``, as ``ax.boxplot`` draws them (quartile box, median, whiskers to
+    1.5 IQR with caps, the points beyond as open circles), in three artists a panel.
+
+    ``ax.boxplot`` makes seven artists a box; the report's distribution figures hold 40 boxes a seed
+    (8,000 in the docs' report), and drawing that many artists twice (PNG, SVG) was most of ``vmap report``'s
+    time. The statistics are matplotlib's own (``cbook.boxplot_stats``)."""
+    stats = matplotlib.cbook.boxplot_stats(samples, whis=1.5)
+    frames, medians, flier_x, flier_y = [], [], [], []
+    for x, box in zip(positions, stats, strict=True):
+        left, right, cap = x - width / 2, x + width / 2, width / 4
+        q1, q3 = box["q1"], box["q3"]
+        frames.append([(left, q1), (right, q1), (right, q3), (left, q3), (left, q1)])
+        frames += [[(x, q1), (x, box["whislo"])], [(x, q3), (x, box["whishi"])]]
+        frames += [
+            [(x - cap, box["whislo"]), (x + cap, box["whislo"])],
+            [(x - cap, box["whishi"]), (x + cap, box["whishi"])],
+        ]
+        medians.append([(left, box["med"]), (right, box["med"])])
+        flier_x += [x] * len(box["fliers"])
+        flier_y += list(box["fliers"])
+    rc = matplotlib.rcParams
+    ax.add_collection(
+        LineCollection(frames, colors=rc["boxplot.boxprops.color"], linewidths=rc["boxplot.boxprops.linewidth"])
+    )
+    ax.add_collection(
+        LineCollection(medians, colors=rc["boxplot.medianprops.color"], linewidths=rc["boxplot.medianprops.linewidth"])
+    )
+    ax.plot(
+        flier_x,
+        flier_y,
+        linestyle="none",
+        marker=rc["boxplot.flierprops.marker"],
+        markersize=flier_size,
+        markerfacecolor="none",
+        markeredgecolor=rc["boxplot.flierprops.markeredgecolor"],
+    )
+    ax.autoscale_view()
+
+
 def plot_distribution(curve: RunCurve, out: Path, name: str) -> list[Path]:
     """Figs. 8 and 10: every evaluation episode's total reward at each checkpoint."""
     fig, ax = plt.subplots(figsize=(8, 4))
     if curve.steps:
         width = (curve.steps[-1] / max(len(curve.steps), 1)) * 0.6
-        ax.boxplot(
-            curve.episodes,
-            positions=curve.steps,
-            widths=width,
-            manage_ticks=False,
-            showfliers=True,
-            flierprops={"markersize": 2},
-        )
+        draw_boxes(ax, curve.episodes, curve.steps, width, flier_size=2)
         ax.set_xlim(0, curve.steps[-1] * 1.03)
     _ceiling(ax, [curve])
     millions_axis(ax)

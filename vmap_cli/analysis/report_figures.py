@@ -10,7 +10,7 @@ from typing import Any
 import matplotlib.pyplot as plt
 import numpy as np
 
-from vmap_cli.analysis.plot import COLOURS, draw_seed_curve, millions_axis, save_figure
+from vmap_cli.analysis.plot import COLOURS, draw_boxes, draw_seed_curve, millions_axis, save_figure
 from vmap_cli.analysis.questions import figure_stem
 from vmap_cli.analysis.report import ExperimentKey, MethodCell
 from vmap_cli.analysis.scaling import RADIUS as SCALING_RADIUS
@@ -187,7 +187,7 @@ def draw_distributions(name: str, cell: MethodCell, out: Path) -> list[Path]:
         if evals:
             steps = [e["step"] for e in evals]
             width = steps[-1] / max(len(steps), 1) * 0.6
-            ax.boxplot([e["episode_rewards"] for e in evals], positions=steps, widths=width, manage_ticks=False)
+            draw_boxes(ax, [e["episode_rewards"] for e in evals], steps, width, flier_size=6)
             ax.set_xlim(0, steps[-1] * 1.03)
         millions_axis(ax)
         ax.set_title(f"seed {run.row['seed']}", fontsize=9)
