@@ -5,10 +5,12 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 
 from vmap_cli.analysis import report_figures
+from vmap_cli.analysis.plot import draw_boxes
 
 METHODS = ["A3C", "VMA3C", *(f"VMA3C lr={k}" for k in range(5)), "A3C comm_map=blank"]
 
@@ -73,10 +75,6 @@ def test_the_curves_of_one_error_rate_keep_their_layout(tmp_path: Path) -> None:
 def test_the_boxes_are_what_matplotlibs_boxplot_draws() -> None:
     """draw_boxes (three artists a panel) against ax.boxplot (seven a box) on the same samples: the same box,
     median, whiskers, caps and outliers."""
-    import matplotlib.pyplot as plt
-
-    from vmap_cli.analysis.plot import draw_boxes
-
     rng = np.random.default_rng(0)
     samples = [list(rng.normal(100 * i, 10, 50)) + [100 * i + 80] for i in range(1, 4)]
     positions, width = [1000.0, 2000.0, 3000.0], 400.0

@@ -118,7 +118,7 @@ def draw_boxes(
         linestyle="none",
         marker=rc["boxplot.flierprops.marker"],
         markersize=flier_size,
-        markerfacecolor="none",
+        markerfacecolor=rc["boxplot.flierprops.markerfacecolor"],
         markeredgecolor=rc["boxplot.flierprops.markeredgecolor"],
     )
     ax.autoscale_view()

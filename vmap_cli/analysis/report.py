@@ -208,9 +208,14 @@ def runs_by_experiment(results: list[RunResult]) -> dict[ExperimentKey, CellRuns
 
 def experiments_of(results: list[RunResult]) -> dict[ExperimentKey, list[MethodCell]]:
     """Each experiment's cells, ordered by method then error rate; the experiments by robot count, then preset."""
+    return method_cells(runs_by_experiment(results))
+
+
+def method_cells(grouped: dict[ExperimentKey, CellRuns]) -> dict[ExperimentKey, list[MethodCell]]:
+    """:func:`runs_by_experiment`'s cells, each with one run a seed."""
     return {
         key: [MethodCell(method, runs[0].row["algo"], er, one_per_seed(runs)) for (method, er), runs in cells]
-        for key, cells in runs_by_experiment(results).items()
+        for key, cells in grouped.items()
     }
 
 
@@ -226,12 +231,13 @@ def one_per_seed(runs: list[RunResult]) -> list[RunResult]:
     return [best[seed] for seed in sorted(best)]
 
 
-def seeds_run_twice(results: list[RunResult]) -> list[dict[str, Any]]:
-    """Each seed of a cell that more than one run claims, with the runs and the one the report uses.
+def seeds_run_twice(grouped: dict[ExperimentKey, CellRuns]) -> list[dict[str, Any]]:
+    """Each seed of a cell of ``grouped`` (:func:`runs_by_experiment`) that more than one run claims, with the
+    runs and the one the report uses.
 
     Not an error (a rerun, or a run in two exported folders), but never silent: a report names each."""
     found = []
-    for (preset, budget, *_), cells in runs_by_experiment(results).items():
+    for (preset, budget, *_), cells in grouped.items():
         for (method, error_rate), runs in cells:
             used = {int(r.row["seed"]): r.id for r in one_per_seed(runs)}
             claims: dict[int, list[str]] = defaultdict(list)
@@ -269,7 +275,8 @@ def improvements(cells: list[MethodCell]) -> list[dict[str, Any]]:
 def build_report(results: list[RunResult]) -> dict[str, Any]:
     """Every number of the report, as plain JSON."""
     experiments = []
-    for (preset, budget, checkpoints, eval_steps), cells in experiments_of(results).items():
+    grouped = runs_by_experiment(results)
+    for (preset, budget, checkpoints, eval_steps), cells in method_cells(grouped).items():
         experiment = {
             "name": f"{preset}-{budget // 1000}k-c{checkpoints}-e{eval_steps}",
             "preset": preset,
@@ -286,7 +293,7 @@ def build_report(results: list[RunResult]) -> dict[str, Any]:
     report["questions"] = question_rows(experiments)
     report["scaling"] = scaling_rows(experiments)
     report["claims_by_budget"] = by_budget(experiments)
-    report["seeds_run_twice"] = seeds_run_twice(results)
+    report["seeds_run_twice"] = seeds_run_twice(grouped)
     return plain(report)  # JSON-ready: a run with no evaluation yet gives NaN somewhere, which JSON has no word for
 
 
