@@ -21,6 +21,7 @@ from agents.checkpoint_format import CheckpointError
 from agents.errors import TrainingDiverged
 from envs.validation import ConfigError
 from vmap_cli.experiment.signals import sigterm_interrupts
+from vmap_cli.store.index import is_corruption
 from vmap_cli.store.logformat import LogError
 from vmap_cli.store.record import RegistryError
 
@@ -87,20 +88,27 @@ class VmapGroup(click.Group):
                 echo_json_error(exc.format_message(), exc.exit_code)
             exit_with_usage_error(exc)
         except USER_ERRORS as exc:
-            click.echo(f"Error: {exc}", err=True)
-            if wants_json:
-                echo_json_error(str(exc), 2)
-            ctx.exit(2)
+            exit_with_error(ctx, str(exc), 2, wants_json)
         except ENVIRONMENT_ERRORS as exc:
             where = f" ({exc.filename})" if isinstance(exc, OSError) and exc.filename else ""
             reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
-            click.echo(f"Error: {reason}{where}", err=True)
-            if wants_json:
-                echo_json_error(f"{reason}{where}", 1)
-            ctx.exit(1)
+            exit_with_error(ctx, f"{reason}{where}", 1, wants_json)
+        except sqlite3.DatabaseError as exc:  # damaged while the command ran: opening checks it, and moves it aside
+            if not is_corruption(exc):
+                raise
+            message = f"the run index is damaged ({exc}); the next vmap command rebuilds it from the run folders"
+            exit_with_error(ctx, message, 2, wants_json)
         except KeyboardInterrupt:  # click would print "Aborted!" and exit 1; every vmap command exits 130
             click.echo("Aborted.", err=True)
             ctx.exit(130)
+
+
+def exit_with_error(ctx: click.Context, message: str, code: int, wants_json: bool) -> NoReturn:
+    """One line on stderr (and the JSON form on stdout for ``--json``), then exit ``code``."""
+    click.echo(f"Error: {message}", err=True)
+    if wants_json:
+        echo_json_error(message, code)
+    ctx.exit(code)
 
 
 def echo_json_error(message: str, code: int) -> None:

@@ -115,7 +115,10 @@ class RunIndex:
         with self.connect() as conn:
             conn.execute("PRAGMA journal_mode=WAL")
             version = conn.execute("PRAGMA user_version").fetchone()[0]
-            conn.execute("PRAGMA quick_check").fetchone()
+            damage = [row[0] for row in conn.execute("PRAGMA quick_check")]
+            if damage != ["ok"]:  # a damaged page reads as rows until a query meets it: never trusted
+                problems = sum(1 for line in "\n".join(damage).splitlines() if not line.startswith("***"))
+                raise sqlite3.DatabaseError(f"database disk image is malformed (quick_check: {problems} problems)")
             listed = conn.execute("SELECT name FROM sqlite_master WHERE type='table' AND name NOT LIKE 'sqlite_%'")
             tables = [row[0] for row in listed]
             if version != LAYOUT_VERSION and tables:  # a cache of another layout: emptied, then refilled
