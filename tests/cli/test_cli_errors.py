@@ -88,6 +88,9 @@ def test_resume_errors(cli_trained_copy: Trained) -> None:
         (("--er", "0.01..abc"), ("--er",)),
         (("--er", ","), ("--er",)),  # no error rate at all: not an empty sweep
         (("--er", "1.5"), ("1.5", "[0, 1]")),
+        (("--er", "0..inf"), ("0..inf", "finite")),  # Decimal parses infinities and NaNs
+        (("--er", "sNaN"), ("sNaN", "finite")),
+        (("--er", "0..1e999999999"), ("0..1e999999999", "a range")),  # too large to step through
         (("--er", "0.01..0.02", "--step", "0"), ("--step",)),
         (("--er", "0.01", "--algo", "x"), ("--algo", "'x'")),
         (("--er", "0.01", "--algo", ","), ("--algo",)),

@@ -89,6 +89,15 @@ def test_a_grid_grown_by_list_is_the_grid_that_later_array_tasks_see(tmp_path):
     assert len(later.output.strip().splitlines()) == 2 and later.output == grown.output
 
 
+def test_the_command_that_makes_a_sweep_numbers_its_cells_as_every_later_one(tmp_path):
+    base = ["sweep", "--name", "order", "--runs-dir", str(tmp_path / "runs"), "--list"]
+    first = run_cli(*base, "--er", "0.05,0.01,0.05", "--algo", "vma3c,a3c,vma3c", *TINY)  # the first array task
+    later = run_cli(*base)  # every other task
+    assert first.exit_code == later.exit_code == 0
+    assert first.output == later.output and len(first.output.strip().splitlines()) == 4  # 2 ERs x 2 algos
+    assert "--algo vma3c --error-rate 0.01 " in first.output.splitlines()[0]
+
+
 def test_a_narrower_grid_on_a_named_sweep_says_which_cells_it_keeps(tmp_path):
     base = ["sweep", "--name", "keep", "--runs-dir", str(tmp_path / "runs"), "--list"]
     settings = ["--algo", "vma3c", "--steps", "800", "--checkpoints", "1"]

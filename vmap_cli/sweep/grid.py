@@ -13,7 +13,7 @@ import itertools
 import json
 from collections.abc import Sequence
 from dataclasses import dataclass
-from decimal import Decimal, InvalidOperation
+from decimal import Decimal, DecimalException
 from pathlib import Path
 from typing import Any
 
@@ -34,7 +34,12 @@ MAX_RUNS = 1_000
 
 
 def parse_float_list(text: str, step: float | None, name: str = "--er") -> list[float]:
-    """``a..b`` (with ``step``, default 0.01), ``a,b,c`` or a single value, as floats (at most MAX_RUNS)."""
+    """``a..b`` (with ``step``, default 0.01), ``a,b,c`` or a single value, as floats (at most MAX_RUNS).
+
+    Sorted and each once, as a continued sweep's grid is (:meth:`SweepConfig.grown`): the cells,
+    and so an array task's ``--index``, are the same for the command that made the sweep and
+    every later one.
+    """
     if step is not None:
         check_number("--step", step, low=0, low_open=True)
         if ".." not in text:
@@ -42,7 +47,7 @@ def parse_float_list(text: str, step: float | None, name: str = "--er") -> list[
     try:
         if ".." in text:
             start_text, end_text = text.split("..", 1)
-            start, end = Decimal(start_text), Decimal(end_text)
+            start, end = finite(Decimal(start_text), name, text), finite(Decimal(end_text), name, text)
             inc = Decimal(str(step if step is not None else 0.01))
             if start > end:
                 fail(name, text, "a range must go up (start <= end), e.g. 0.02..0.05")
@@ -50,16 +55,24 @@ def parse_float_list(text: str, step: float | None, name: str = "--er") -> list[
             if count > MAX_RUNS:
                 fail(name, text, f"{count:,} values with --step {inc}: a sweep holds at most {MAX_RUNS:,} runs")
             return [float(start + i * inc) for i in range(count)]
-        values = [float(Decimal(v)) for v in text.split(",") if v.strip()]
-    except InvalidOperation:
+        values = [float(finite(Decimal(v), name, text)) for v in text.split(",") if v.strip()]
+    except DecimalException:  # not a number, or one too large to step through
         fail(name, text, "expected a number, a list (0.01,0.03) or a range (0.02..0.05)")
     if not values:
         fail(name, text, "give at least one value, e.g. 0.01 or 0.01,0.03")
-    return values
+    return sorted(set(values))
+
+
+def finite(value: Decimal, name: str, text: str) -> Decimal:
+    """``value``, unless it is infinite or NaN (which Decimal parses, and no grid can step through)."""
+    if not value.is_finite():
+        fail(name, text, "expected finite numbers, e.g. 0.01,0.03 or 0.02..0.05")
+    return value
 
 
 def parse_choice_list(text: str, allowed: Sequence[str], name: str) -> list[str]:
-    values = [v.strip() for v in text.split(",") if v.strip()]
+    """The names of ``text`` in its order, each once (``a3c,a3c`` is one algo, not two cells a seed)."""
+    values = list(dict.fromkeys(v.strip() for v in text.split(",") if v.strip()))
     for v in values:
         if v not in allowed:
             fail(name, v, f"allowed: {', '.join(allowed)}")
