@@ -6,6 +6,7 @@ import json
 import multiprocessing
 import os
 import shutil
+import sqlite3
 import subprocess
 import sys
 from datetime import timedelta
@@ -148,6 +149,24 @@ def test_stale_running_run_becomes_failed(tmp_path: Path) -> None:
     assert reg.list(status="failed")[0].id == killed.id
     assert reg.mark_stale() == []
     assert reg.reopen(killed.id).status == "running"
+
+
+def test_a_stale_run_is_tidied_before_anyone_can_resume_it(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Tidying rewrites a cut log and deletes temporary files: a resumption beside it would lose its writes."""
+    reg = Registry(tmp_path)
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    killed = make_run(reg, pid=dead.pid)
+    seen = []
+
+    def resume_attempt(record) -> None:  # another process's `vmap train --resume`, mid-tidy
+        with sqlite3.connect(tmp_path / "index.sqlite", timeout=0) as other:
+            with pytest.raises(sqlite3.OperationalError, match="locked"):
+                other.execute("BEGIN IMMEDIATE")
+        seen.append(record.id)
+
+    monkeypatch.setattr(reg, "tidy", resume_attempt)
+    assert reg.mark_stale() == [killed.id] and seen == [killed.id]
 
 
 def test_pid_reuse_is_detected() -> None:

@@ -55,7 +55,7 @@ def test_array_jobs_need_a_name_and_a_cell_of_the_grid(tmp_path: Path) -> None:
     assert unnamed.exit_code == 2 and "--name" in unnamed.stderr
     outside = run_cli("sweep", *GRID, "--index", "2", "--runs-dir", tmp_path / "runs")
     assert outside.exit_code == 2 and "0..1" in outside.stderr
-    assert not (tmp_path / "runs" / "sweeps").exists()  # refused before anything was made
+    assert not (tmp_path / "runs").exists()  # refused before anything was made
 
 
 def test_the_live_table_shows_each_cell_from_the_run_folders(tmp_path: Path) -> None:

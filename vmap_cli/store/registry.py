@@ -357,7 +357,8 @@ class Registry(CheckpointEntries, SweepFiles):
                 record.status, record.ended = "failed", iso(utc_now())
                 self._save(conn, record)
                 stale.append(record.id)
-            self.tidy(record)
+                # inside the lock: a resumption (reopen takes it) must not start before this tidying ends
+                self.tidy(record)
         return stale
 
     def tidy(self, record: RunRecord) -> None:

@@ -123,10 +123,10 @@ def sweep(
         where = Path(runs_dir).absolute()
         fail("--name", cfg.name, f"no sweep of that name in {where} (vmap runs list shows the sweeps' runs)")
     jobs = expand(cfg, train_values, memory=not show_status)  # every cell's config validated before anything is made
-    if registry is None:
-        registry = open_registry(runs_dir, create=True, index=cell_index is None)
     if cell_index is not None and not 0 <= cell_index < len(jobs):
         fail("--index", cell_index, f"the grid has {len(jobs)} cells: 0..{len(jobs) - 1} (see --list)")
+    if registry is None:
+        registry = open_registry(runs_dir, create=True, index=cell_index is None)
     spec = cfg.spec(train_values)
     sweep_id = existing["id"] if existing is not None else create_or_join(registry, spec, cfg.name)
     driving = not (show_status or list_cells or cell_index is not None)
