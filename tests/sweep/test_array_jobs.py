@@ -77,6 +77,11 @@ def test_the_live_table_shows_each_cell_from_the_run_folders(tmp_path: Path) -> 
     console.print(progress.table())
     text = console.export_text()
     assert "1/2 finished" in text and "800 / 800" in text and "0 / 800" in text
+    # a cell whose run was exported (vmap sweep --exported) and whose folder is gone is done, not missing
+    exported = SweepProgress(str(runs_dir), "arr", jobs, 800, enabled=False, exported={jobs[1].key: "gone-run"})
+    assert [(r["state"], r["steps"]) for r in exported.rows()] == [("finished", 800), ("exported", 800)]
+    console.print(exported.table())
+    assert "2/2 finished" in console.export_text()
 
 
 def test_a_grid_grown_by_list_is_the_grid_that_later_array_tasks_see(tmp_path):

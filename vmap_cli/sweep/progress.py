@@ -7,9 +7,10 @@ when its node ships a checkpoint.
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 from vmap_cli.store.registry import Registry
@@ -21,8 +22,18 @@ REFRESH_S = 3.0
 class SweepProgress:
     """``with SweepProgress(...):`` draws the table on stderr while the sweep runs (when ``enabled``)."""
 
-    def __init__(self, runs_dir: str, sweep_id: str, jobs: Sequence[Job], total_steps: int, enabled: bool) -> None:
+    def __init__(
+        self,
+        runs_dir: str,
+        sweep_id: str,
+        jobs: Sequence[Job],
+        total_steps: int,
+        enabled: bool,
+        exported: Mapping[tuple[str, str, float, int], str] | None = None,
+    ) -> None:
+        """``exported``: the run id exported for a cell (by its key), done though no run folder holds it."""
         self.runs_dir, self.sweep_id, self.jobs = runs_dir, sweep_id, list(jobs)
+        self.exported = dict(exported or {})
         self.total, self.enabled = total_steps, enabled
         self.start_time = time.monotonic()
         self.start_steps: int | None = None
@@ -34,13 +45,14 @@ class SweepProgress:
         registry = Registry(self.runs_dir, create=False, index=False)
         rows = []
         for cell in cells_of(self.jobs, registry.list(sweep=self.sweep_id)):
+            cell = dataclasses.replace(cell, exported=self.exported.get(cell.job.key))
             record = registry.get(cell.run.id) if cell.run else None
             latest = record.evaluations[-1]["mean"] if record and record.evaluations else None
             rows.append(
                 {
                     "cell": cell.job.label,
                     "state": cell.state,
-                    "steps": record.steps if record else 0,
+                    "steps": record.steps if record else self.total if cell.state == "exported" else 0,
                     "latest": latest,
                     "node": record.hostname if record else None,
                 }
@@ -61,7 +73,7 @@ class SweepProgress:
 
         rows = self.rows()
         eta = self.eta(rows)
-        finished = sum(r["state"] == "finished" for r in rows)
+        finished = sum(r["state"] in ("finished", "exported") for r in rows)
         when = f"{eta / 60:.0f} min left" if eta is not None else "time left: measuring"
         table = Table(title=f"sweep {self.sweep_id}: {finished}/{len(rows)} finished, {when}")
         for column in ("cell", "state", "steps", "latest eval", "node"):

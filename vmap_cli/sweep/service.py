@@ -104,7 +104,8 @@ def drive(
     """
     total_steps = resolve(cli_values=train_values).learner.total_steps
     backend = make_backend(cfg, registry, runs_dir, sweep_id)
-    with SweepProgress(runs_dir, sweep_id, [c.job for c in cells], total_steps, enabled=live):
+    exported = {cell.job.key: cell.exported for cell in cells if cell.exported is not None}
+    with SweepProgress(runs_dir, sweep_id, [c.job for c in cells], total_steps, enabled=live, exported=exported):
         codes = backend.run(jobs_left(cells), on_done)
     registry.reconcile()
     return codes, backend
