@@ -41,7 +41,7 @@ def assert_images(paths: list[Path]) -> None:
 
 def test_train_writes_a_complete_run(cli_trained: Trained) -> None:
     run_dir = cli_trained.run_dir
-    assert {p.name for p in run_dir.iterdir()} >= {"run.json", "config.toml", "checkpoints", "log.mcap"}
+    assert {p.name for p in run_dir.iterdir()} >= {"run.json", "config.toml", "checkpoints", "log.mcap", ".heartbeat"}
     record = read_record(run_dir)
     assert record["status"] == "finished" and record["steps"] == 800
     assert [c["step"] for c in record["checkpoints"]] == [400, 800]

@@ -9,11 +9,13 @@ import shutil
 import sqlite3
 import subprocess
 import sys
+import time
 from datetime import timedelta
 from pathlib import Path
 
 import pytest
 
+from vmap_cli.store import heartbeat
 from vmap_cli.store import registry as registry_module
 from vmap_cli.store.config import Config, resolve
 from vmap_cli.store.provenance import code_version, pid_alive, process_start
@@ -167,6 +169,41 @@ def test_a_stale_run_is_tidied_before_anyone_can_resume_it(tmp_path: Path, monke
 
     monkeypatch.setattr(reg, "tidy", resume_attempt)
     assert reg.mark_stale() == [killed.id] and seen == [killed.id]
+
+
+def on_another_host(reg: Registry, run_id: str, beat_age_s: float | None) -> None:
+    """The run as a compute node left it: its hostname that node's, its last beat ``beat_age_s`` ago (None: none)."""
+    path = reg.get(run_id).path
+    record = json.loads((path / "run.json").read_text())
+    record["hostname"] = "node17"
+    (path / "run.json").write_text(json.dumps(record))
+    if beat_age_s is not None:
+        (path / heartbeat.FILE).write_text(f"{time.time() - beat_age_s}\n")
+
+
+def test_a_run_of_another_host_is_failed_once_its_heartbeat_stops(tmp_path: Path) -> None:
+    """Its pid means nothing here: a node that died (or a task Slurm SIGKILLed) is told by its silent heartbeat."""
+    reg = Registry(tmp_path)
+    lost, beating, older_vmap = (make_run(reg, seed=seed) for seed in (1, 2, 3))
+    on_another_host(reg, lost.id, beat_age_s=heartbeat.LOST_AFTER_S + 60)
+    on_another_host(reg, beating.id, beat_age_s=heartbeat.BEAT_EVERY_S)
+    on_another_host(reg, older_vmap.id, beat_age_s=None)  # no heartbeat: nothing tells, so it is left running
+    reg.reindex()
+    assert reg.mark_stale() == [lost.id]
+    assert [reg.get(r.id).status for r in (lost, beating, older_vmap)] == ["failed", "running", "running"]
+    assert reg.reopen(lost.id).status == "running"  # resumable: a requeued array task continues it
+
+
+def test_a_training_beats_from_its_start_to_its_end(tmp_path: Path) -> None:
+    with heartbeat.Heartbeat(tmp_path, every_s=0.01):
+        first = heartbeat.last_beat(tmp_path)
+        time.sleep(0.2)
+        later = heartbeat.last_beat(tmp_path)
+    assert first is not None and later is not None and later > first
+    assert not heartbeat.is_lost(tmp_path)
+    assert heartbeat.is_lost(tmp_path, now=later + heartbeat.LOST_AFTER_S + 1)
+    (tmp_path / heartbeat.FILE).write_text("half a numb")
+    assert heartbeat.last_beat(tmp_path) is None and not heartbeat.is_lost(tmp_path)  # unreadable: not proof
 
 
 def test_pid_reuse_is_detected() -> None:

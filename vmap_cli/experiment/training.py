@@ -36,6 +36,7 @@ from vmap_cli.experiment.recorder import (
 from vmap_cli.experiment.reference import scripted_ceiling
 from vmap_cli.experiment.signals import stop_on_signals
 from vmap_cli.store.config import Config
+from vmap_cli.store.heartbeat import Heartbeat
 from vmap_cli.store.record import RunRecord
 from vmap_cli.store.registry import Registry
 from vmap_cli.store.schedule import checkpoint_steps, unevaluated_checkpoints
@@ -72,7 +73,8 @@ def run_training(
     trainer: Trainer | None = None
     evaluations: CheckpointEvaluations | None = None
     clock = Stopwatch()
-    with stop_on_signals() as stop_asked:  # from the start: Ctrl-C during set-up is an interruption too
+    # from the start: Ctrl-C during set-up is an interruption too; the heartbeat tells other hosts it lives
+    with stop_on_signals() as stop_asked, Heartbeat(record.path):
         try:
             with clock("set-up"):
                 trainer = make_trainer(config.game, config.learner)

@@ -20,8 +20,8 @@ Every write happens inside one write transaction of the index, which is the regi
 run.json is read, changed and atomically replaced while it is held, so no update is lost. A
 run folder is built under a temporary name and renamed into place, so a failed creation leaves
 neither a folder nor an index row. A process killed with SIGKILL cannot mark its run:
-:meth:`Registry.mark_stale`, which the next command calls, turns ``running`` runs of this host
-whose process is gone into ``failed``.
+:meth:`Registry.mark_stale`, which the next command calls, turns ``running`` runs whose process
+is gone (by its pid on this host, by its heartbeat on another) into ``failed``.
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
-from vmap_cli.store import provenance
+from vmap_cli.store import heartbeat, provenance
 from vmap_cli.store.checkpoint_entries import CheckpointEntries
 from vmap_cli.store.config import Config
 from vmap_cli.store.files import atomic_write_json, iso, utc_now
@@ -341,10 +341,14 @@ class Registry(CheckpointEntries, SweepFiles):
         return not isinstance(pid, int) or not provenance.pid_alive(pid, data.get("pid_start"))
 
     def mark_stale(self) -> builtins.list[str]:
-        """Set ``failed`` on the ``running`` runs of this host whose process is gone; returns their ids."""
+        """Set ``failed`` on the ``running`` runs whose process is gone; returns their ids.
+
+        On this host a run's pid tells; on another (a compute node sharing the runs dir) its
+        heartbeat does (:mod:`vmap_cli.store.heartbeat`), and a run with none is left running.
+        """
         host = provenance.hostname()
         stale = []
-        for row in self.index.query({"status": "running", "hostname": host}):
+        for row in self.index.query({"status": "running"}):
             with self.index.write() as conn:
                 try:
                     record = self.get(row["id"])
@@ -352,7 +356,9 @@ class Registry(CheckpointEntries, SweepFiles):
                     continue  # reported by whoever reads it; not ours to fix here
                 if record.status != "running" or record.pid is None:
                     continue
-                if provenance.pid_alive(record.pid, record.pid_start):
+                if record.hostname == host and provenance.pid_alive(record.pid, record.pid_start):
+                    continue
+                if record.hostname != host and not heartbeat.is_lost(record.path):
                     continue
                 record.status, record.ended = "failed", iso(utc_now())
                 self._save(conn, record)
