@@ -37,8 +37,8 @@ class LocalBackend:
         return [*train, "--runs-dir", self.runs_dir, "--sweep", self.sweep_id, "--quiet", *self.extra]
 
     def run(self, jobs: Sequence[Job], on_done: Callable[[Job, int], None]) -> list[int]:
-        # the cores shared out, unless the user chose a thread count ($VMAP_THREADS)
-        threads = os.environ.get("VMAP_THREADS") or str(max(1, (os.cpu_count() or 1) // self.workers))
+        # the cores this process may use (a Slurm job's, not the node's) shared out, unless $VMAP_THREADS says
+        threads = os.environ.get("VMAP_THREADS") or str(max(1, len(os.sched_getaffinity(0)) // self.workers))
         env = {**os.environ, "OMP_NUM_THREADS": threads, "VMAP_THREADS": threads}
         running: set[subprocess.Popen] = set()
         stopping = threading.Event()
