@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import sqlite3
 from pathlib import Path
 
@@ -207,6 +208,24 @@ def test_a_record_of_another_layout_is_refused_in_one_line(cli_trained_copy: Tra
     record["record_version"], record["config"] = 2, {}
     path.write_text(json.dumps(record))
     assert_user_error(run_cli("runs", "show", cli_trained_copy.run_id, *runs), "corrupt run record", "config")
+
+
+def test_a_rebuild_leaves_out_what_is_not_a_readable_run_and_says_so(cli_trained_copy: Trained) -> None:
+    """A copied folder or a damaged run.json failed the first command after a rebuild, and no later one."""
+    runs = ("--runs-dir", cli_trained_copy.runs_dir)
+    shutil.copytree(cli_trained_copy.run_dir, cli_trained_copy.runs_dir / f"{cli_trained_copy.run_id} (copy)")
+    damaged = cli_trained_copy.runs_dir / "20260101-000000-two-agent-a3c-er0.01-s9"
+    damaged.mkdir()
+    (damaged / "run.json").write_text("{not json")
+    for name in ("index.sqlite", "index.sqlite-wal", "index.sqlite-shm"):
+        (cli_trained_copy.runs_dir / name).unlink(missing_ok=True)
+    for _ in range(2):  # the rebuild, then a command on the rebuilt index
+        listed = run_cli("runs", "list", "--json", *runs)
+        assert listed.exit_code == 0 and "Traceback" not in listed.output
+        assert [r["id"] for r in json.loads(listed.stdout)] == [cli_trained_copy.run_id]
+    rebuilt = run_cli("runs", "reindex", *runs)
+    assert rebuilt.exit_code == 0 and "index rebuilt: 1 runs" in rebuilt.stdout
+    assert "(copy)', its name is not a run id" in rebuilt.stderr and "corrupt run record" in rebuilt.stderr
 
 
 def test_a_lost_or_damaged_index_is_rebuilt_from_the_run_folders(cli_trained_copy: Trained) -> None:

@@ -64,6 +64,7 @@ def trained(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def as_v01(run_dir: Path, total_steps: int = 1200, checkpoints: int = 3, status: str = "interrupted") -> None:
     """Rewrite ``run_dir`` as vmap 0.1 left it; by default stopped at 800 of a 1,200-step budget, so it resumes."""
     record = read_record(run_dir)
+    (run_dir / ".heartbeat").unlink()  # vmap 0.1's runs had none
     config = record["config"]
     del config["run"]["keep_checkpoints"]
     for key in ADDED_LEARNER:

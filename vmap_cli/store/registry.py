@@ -86,6 +86,8 @@ class Registry(CheckpointEntries, SweepFiles):
         self.index = RunIndex(self.root / "index.sqlite") if index else FolderIndex(self.root, self._row)
         self.notices: list[str] = []
         """What a user should know about this registry (an index rebuilt from the folders)."""
+        self.left_out: dict[str, str] = {}
+        """The folders holding a run.json that the last :meth:`reindex` left out, each with why."""
         if self.index.needs_rebuild is not None:
             reason = self.index.needs_rebuild
             count = self.reindex()
@@ -94,6 +96,7 @@ class Registry(CheckpointEntries, SweepFiles):
             # beside runs of vmap 0.1 the news is theirs: whatever reads them says `vmap runs migrate`
             if (count or reason != "missing") and not self.outdated:
                 self.notices.append(f"{reason}: rebuilt it from the run folders ({count} runs)")
+            self.notices += [f"left out of the index: {name!r}, {why}" for name, why in self.left_out.items()]
 
     # Runs -----------------------------------------------------------------------------------
     def create_run(
@@ -375,14 +378,24 @@ class Registry(CheckpointEntries, SweepFiles):
         recover_log(record.path)
 
     def reindex(self) -> int:
-        """Rebuild the index from the run folders (the truth); returns how many runs it holds (not vmap 0.1's)."""
+        """Rebuild the index from the run folders (the truth); returns how many runs it holds (not vmap 0.1's).
+
+        A folder whose name is no run id (a copy, ``RUN (copy)``) or whose run.json is damaged is
+        left out and said in :attr:`left_out`, as :meth:`reconcile` leaves them out every time.
+        """
         records = []
+        self.left_out = {}
         for child in sorted(self.root.iterdir()):
             if child.is_dir() and not child.name.startswith(".") and (child / "run.json").is_file():
+                if not RUN_ID_RE.match(child.name):
+                    self.left_out[child.name] = "its name is not a run id (letters, digits, '.', '_' and '-')"
+                    continue
                 try:
                     records.append(self.get(child.name))
                 except OutdatedRecord as exc:  # left out, and refused by list() until migrated
                     self.outdated[child.name] = str(exc)
+                except CorruptRecord as exc:
+                    self.left_out[child.name] = str(exc)
         self.index.replace_all(record.index_row() for record in records)
         return len(records)
 
