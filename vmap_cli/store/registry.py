@@ -96,7 +96,7 @@ class Registry(CheckpointEntries, SweepFiles):
             # beside runs of vmap 0.1 the news is theirs: whatever reads them says `vmap runs migrate`
             if (count or reason != "missing") and not self.outdated:
                 self.notices.append(f"{reason}: rebuilt it from the run folders ({count} runs)")
-            self.notices += [f"left out of the index: {name!r}, {why}" for name, why in self.left_out.items()]
+            self.notices += self.left_out_notices()
 
     # Runs -----------------------------------------------------------------------------------
     def create_run(
@@ -398,6 +398,10 @@ class Registry(CheckpointEntries, SweepFiles):
                     self.left_out[child.name] = str(exc)
         self.index.replace_all(record.index_row() for record in records)
         return len(records)
+
+    def left_out_notices(self) -> builtins.list[str]:
+        """What the last :meth:`reindex` left out, a line a folder, for the user."""
+        return [f"left out of the index: {name!r}, {why}" for name, why in self.left_out.items()]
 
     def records(self, ids: tuple[str, ...]) -> builtins.list[RunRecord]:
         """The runs named: run ids as they are, sweep ids as their runs; each once, in the order named."""

@@ -55,8 +55,8 @@ def runs_reindex(runs_dir: str) -> None:
     count = registry.reindex()
     left_out = f"; {len(registry.outdated)} run folder(s) {MIGRATE}" if registry.outdated else ""
     click.echo(f"index rebuilt: {count} runs{left_out}")
-    for name, why in registry.left_out.items():
-        click.echo(f"Notice: left out of the index: {name!r}, {why}", err=True)
+    for notice in registry.left_out_notices():
+        click.echo(f"Notice: {notice}", err=True)
 
 
 @click.command("migrate")
